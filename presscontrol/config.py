@@ -75,9 +75,11 @@ def read_yaml(path) -> dict:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "somewhere"
+        lines = text.splitlines()
+        near = lines[mark.line].strip() if mark and mark.line < len(lines) else "the end of the file"
         problem = getattr(exc, "problem", None) or str(exc)
-        raise ConfigError([("", where, f"valid YAML ({problem})")], source=str(p)) from None
+        raise ConfigError([(f"YAML syntax at {where}", near, f"valid YAML ({problem})")], source=str(p)) from None
     if data is None:
         data = {}
     if not isinstance(data, dict):

@@ -1,0 +1,92 @@
+"""``pressctl config``: check configuration files before anything runs; print the reference."""
+
+from __future__ import annotations
+
+import sys
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("config", help="check configuration files, print the configuration reference")
+    csub = p.add_subparsers(dest="config_command", metavar="ACTION")
+    csub.required = True
+    c = csub.add_parser("check", help="validate press configurations, scenarios and frame maps; exit 2 on any error")
+    c.add_argument("files", nargs="+", metavar="FILE", help="YAML files (press configuration, scenario or frame map)")
+    c.set_defaults(func=_check)
+    r = csub.add_parser("reference", help="print the configuration reference (every key, unit, default, range)")
+    r.add_argument("--out", metavar="FILE", help="write it to FILE instead of stdout (docs/configuration.md)")
+    r.set_defaults(func=_reference)
+
+
+def _check(args) -> int:
+    from presscontrol.config import load_any
+    from presscontrol.errors import ConfigError
+
+    status = 0
+    for path in args.files:
+        try:
+            kind, obj = load_any(path)
+        except ConfigError as exc:
+            print(f"FAIL {path}:", file=sys.stderr)
+            for line in str(exc).splitlines():
+                print(f"  {line}", file=sys.stderr)
+            status = 2
+            continue
+        print(f"OK   {path} ({kind})")
+        for line in _describe(kind, obj):
+            print(f"     {line}")
+    return status
+
+
+def _describe(kind, obj):
+    if kind == "scenario":
+        s = obj.scenario
+        lo, hi = s.trajectory.span()
+        yield f"{s.description or obj.name}: {s.duration_s:g} s, reference {s.trajectory.kind} {lo * 1e3:.1f}..{hi * 1e3:.1f} mm, {len(s.loads)} load(s), seed {s.seed}"
+        yield f"press configuration {obj.press_path}"
+    elif kind == "press configuration":
+        p = obj.press
+        yield f"m {p.mass_kg:g} kg, A1 {p.area_cap_m2 * 1e4:.3f} cm^2, A2 {p.area_rod_m2 * 1e4:.3f} cm^2, stroke {p.stroke_m * 1e3:g} mm, ps {p.supply_pressure_pa / 1e6:g} MPa, beta {p.bulk_modulus_pa / 1e9:g} GPa"
+    elif kind == "frame map":
+        from presscontrol import frames
+
+        describe = getattr(frames, "describe", None)
+        if describe is not None:
+            yield from str(describe(obj)).splitlines()
+
+
+def reference_records():
+    """The records documented in docs/configuration.md, in order."""
+    from presscontrol.config import PressConfig
+    from presscontrol.params import Scenario
+
+    out = [("Press configuration (config/press.yaml)", PressConfig), ("Scenario (config/scenarios/*.yaml)", Scenario)]
+    try:
+        from presscontrol.frames import FrameMapParams  # the frame map's own declaration, if it has one
+
+        out.append(("Frame map (config/frames/*.yaml)", FrameMapParams))
+    except ImportError:
+        pass
+    return out
+
+
+def reference_text() -> str:
+    from presscontrol.params import reference_markdown
+
+    head = (
+        "# Configuration reference\n\n"
+        "Generated from the parameter declarations (`presscontrol/params.py` and the records beside the code that\n"
+        "uses them) by `pressctl config reference --out docs/configuration.md`; a test keeps it current.\n"
+        "SI units throughout; a key's unit is also the end of its name. Ranges are inclusive unless shown with\n"
+        "a parenthesis. Check a file with `pressctl config check FILE...` before using it.\n\n"
+    )
+    return head + reference_markdown(reference_records())
+
+
+def _reference(args) -> int:
+    text = reference_text()
+    if args.out:
+        with open(args.out, "w") as fh:
+            fh.write(text)
+    else:
+        sys.stdout.write(text)
+    return 0
