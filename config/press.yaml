@@ -37,3 +37,21 @@ sensors:
     current_max_ma: 21.0          # mA, above: short circuit / overrange
 
 frame_map: frames/canopen-aio.yaml
+
+# The real-time loop (presscontrol/rt/params.py; `pressctl latency` shows which RT settings took effect).
+loop:
+  rate_hz: 1000.0                 # Hz, cycle rate
+  pacing: timer                   # timer (absolute deadlines, SYNC sent in write) | bus (cycle on the sensor frame)
+  bus_timeout_s: 0.002            # s, bus pacing: longest wait for the sensor frame
+  spin_us: 100.0                  # us, sleep to deadline - spin_us, then busy-wait
+  sched_fifo_priority: 80         # -, SCHED_FIFO priority (0 = do not ask)
+  cpu_affinity: []                # -, CPUs for the loop (empty = leave as is)
+  mlockall: true                  # -, lock memory (MCL_CURRENT | MCL_FUTURE)
+  timer_slack_ns: 1               # ns, prctl(PR_SET_TIMERSLACK) (0 = leave)
+  gc_freeze: true                 # -, gc.collect(); gc.freeze(); gc.disable() after start-up
+  ring_capacity_cycles: 120000    # cycles kept in the per-cycle ring buffer (2 min at 1 kHz)
+  overrun_threshold_us: 0.0       # us, overrun = cycle ends after its deadline + this (0 = one period)
+  overrun_fault_slots: 0          # cycles skipped by one overrun that latch LOOP_OVERRUN (0 = never)
+  feedback_timeout_cycles: 3      # cycles without a fresh sensor sample -> FEEDBACK_LOST (<= 5)
+  command_fail_cycles: 3          # cycles of failed valve-command sends -> COMMAND_LOST
+  settle_cycles: 50               # cycles of valid feedback, outputs safe, before `pressctl run` enables
