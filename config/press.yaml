@@ -54,4 +54,67 @@ loop:
   overrun_fault_slots: 0          # cycles skipped by one overrun that latch LOOP_OVERRUN (0 = never)
   feedback_timeout_cycles: 3      # cycles without a fresh sensor sample -> FEEDBACK_LOST (<= 5)
   command_fail_cycles: 3          # cycles of failed valve-command sends -> COMMAND_LOST
+  startup_timeout_s: 2.0          # s, the first complete sensor sample must arrive within this
   settle_cycles: 50               # cycles of valid feedback, outputs safe, before `pressctl run` enables
+
+# Controllers (presscontrol/control/gains.py declares every key: `pressctl config reference`).
+# Each controller name has its own complete gain set; a key left out takes the declared default of the
+# *tuned* record, so the paper's sets are written out in full here.
+control:
+  velocity_filter_hz: 100.0       # Hz, Butterworth low-pass on the differentiated position
+  dp_floor_pa: 2.0e+5             # Pa, floor of the sqrt arguments in the EDO's f2
+  default_controller: edo
+  edo:                            # tuned (notes/control-law.md section 5)
+    observer_bandwidth_radps: 100.0   # rad/s, w1 = 2 m w_o, k12 = m^2 w_o^2 (overrides w1_nspm, k12)
+    k11: 5.0e+5                   # kg N s/m^3
+    k2: 100.0                     # -
+    k31: 1.0                      # -
+    lam_ps: 150.0                 # 1/s, lambda
+    lam_i_ps2: 3000.0             # 1/s^2, integral term (not in the paper)
+    c1_ps: 20.0                   # 1/s
+    c2_mps2: 10.0                 # m/s^2 (switching force m c2 = 1750 N)
+    phi_mps: 0.026                # m/s, tanh boundary layer (K = c1 + c2/phi = 405 1/s)
+    c3_ps: 300.0                  # 1/s, force loop
+    b0_nspm: 1.0e+5               # N s/m, b_hat(0)
+    b_min_nspm: 2.0e+4            # N s/m, projection
+    b_max_nspm: 3.0e+5            # N s/m
+    d_min_n: -2.0e+4              # N, projection (12)
+    d_max_n: 2.0e+4               # N
+  edo_paper:                      # the paper's Table 2, literally; sgn(s)
+    observer_bandwidth_radps: null    # use w1_nspm and k12 as written
+    w1_nspm: 6000.0               # N s/m (observer pole w1/m = 34 rad/s)
+    k12: 8.0                      # kg N/m (d_hat inert: time constant ~1e5 s)
+    k11: 5.0e+5                   # kg N s/m^3
+    k2: 100.0                     # -
+    k31: 1.0                      # -
+    lam_ps: 60.0                  # 1/s
+    lam_i_ps2: 0.0                # 1/s^2 (none in the paper)
+    c1_ps: 20.0                   # 1/s
+    c2_mps2: 10.0                 # m/s^2
+    phi_mps: 0.0                  # m/s, 0 = literal sgn(s)
+    c3_ps: 150.0                  # 1/s
+    b0_nspm: 1.0e+5               # N s/m
+  arc:                            # same loop gains as the tuned EDO
+    k1_per_s: 150.0               # 1/s
+    k2_per_s: 400.0               # 1/s (k2s = m k2)
+    k3_per_s: 300.0               # 1/s
+    w3_m_per_n: 1.0e-7            # m/N
+    gamma_b: 1.0e+7               # N s^2/m^3
+    gamma_d: 7.0e+6               # N/m
+  arc_soft:                       # softer: robust to a 25 Hz valve
+    k1_per_s: 100.0               # 1/s
+    k2_per_s: 300.0               # 1/s
+    k3_per_s: 200.0               # 1/s
+  pid:                            # (39)
+    kp_v_per_m: 2300.0            # V/m
+    ki_v_per_m_s: 100.0           # V/(m s)
+    kd_v_s_per_m: 10.0            # V s/m
+  pid_e:                          # (40)
+    kp_v_per_m: 1800.0            # V/m
+    ki_v_per_m_s: 300.0           # V/(m s)
+    kd_v_s_per_m: 10.0            # V s/m
+  pid_ff:                         # (39) + velocity feed-forward v1d/Kv
+    kp_v_per_m: 2300.0            # V/m
+    ki_v_per_m_s: 100.0           # V/(m s)
+    kd_v_s_per_m: 10.0            # V s/m
+    feedforward: true

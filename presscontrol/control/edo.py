@@ -1,0 +1,256 @@
+"""The paper's EDO controller (extended disturbance observer + sliding-mode outer loop + backstepping inner
+pressure loop), corrected as in ``notes/control-law.md``.
+
+Per sample (forward Euler at the measured dt, states x2_hat, b_hat, d_hat and the integral of z1):
+
+    pL    = A1 p1 - A2 p2                                        (the hydraulic force, N)
+    x2~   = x2 - x2_hat
+    db/dt = -(k11/m) x2 (x2~ + s/k2)                              (11) + corrector (25)
+    dd/dt = Proj(-(k12/m) x2~)                                    (11), (12): clamp after the update
+    m dx2_hat/dt = pL + G - Fc tanh(x2/vs) - b_hat x2 - d_hat + w1 x2~                       (8)
+    z1 = x1 - x1d,  s = (x2 - v1d) + lam z1 + lam_i int(z1)                                  (18) + integral
+    alpha2 = -G + Fc tanh(v1d/vs) + b_hat x2 + d_hat
+             + m [a1d - lam (x2 - v1d) - lam_i z1 - c1 s - c2 sw(s)]                       (20)
+    alpha2_dot (analytic, section 3 of the note) from the model acceleration a2_hat of the measured pressures and
+             the estimates, the adaptation rates of the same sample and the trajectory's jerk
+    z2 = pL - alpha2
+    u = [f1 x2 + alpha2_dot - c3 z2 - k31 s/(k2 m)] / (kqv f2)                              (33)
+
+sw(s) = tanh(s/phi) with its analytic derivative; phi = 0 is the literal sgn(s) (derivative dropped: a Dirac).
+f2's valve branch (g3/g4) follows the sign of the numerator (f2 > 0), square-root arguments are floored at
+dp_floor. Friction compensation is evaluated at the desired velocity (analytic derivative); the observer uses
+the measured one. x1 is clamped to [0, L] in the volumes. All constants come from the HydraulicModel.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from presscontrol.control.base import BASE_DIAG, Controller
+from presscontrol.params import param
+
+_tanh = math.tanh
+_sqrt = math.sqrt
+
+
+@dataclass(frozen=True)
+class EdoGains:
+    """Gains of the EDO controller (paper eqs 8-33; names follow the paper, units in the key)."""
+
+    observer_bandwidth_radps: float | None = param(
+        100.0, "rad/s", "observer bandwidth w_o; when set, w1 = 2 m w_o and k12 = m^2 w_o^2 (critically damped x2_hat/d_hat "
+        "estimator) override w1_nspm and k12; null uses them literally", 1.0, 2000.0)
+    w1_nspm: float = param(3.5e4, "N s/m", "observer injection gain w1 of (8) (observer pole w1/m)", 0.0, 1e9)
+    k12: float = param(3.0625e8, "kg N/m", "disturbance adaptation gain k12 of (11): dd_hat/dt = -(k12/m) x2~", 0.0, 1e14)
+    k11: float = param(5e5, "kg N s/m^3", "damping adaptation gain k11 of (11)", 0.0, 1e14)
+    k2: float = param(100.0, "-", "weight of s^2 in V2 (23); enters the corrector (25) as 1/k2", 1e-9, 1e12)
+    k31: float = param(1.0, "-", "weight of z2^2 in V (35); the coupling term k31 s/(k2 m) of (33)", 0.0, 1e12)
+    lam_ps: float = param(150.0, "1/s", "sliding-surface slope lambda of (18)", 0.0, 1e5)
+    lam_i_ps2: float = param(3000.0, "1/s^2", "integral term lambda_i of s = z1' + lambda z1 + lambda_i int z1 (not in the paper; 0 = off)", 0.0, 1e7)
+    c1_ps: float = param(20.0, "1/s", "linear reaching gain c1 of (20)", 0.0, 1e5)
+    c2_mps2: float = param(10.0, "m/s^2", "switching gain c2 of (20) (switching force m c2)", 0.0, 1e5)
+    phi_mps: float = param(0.026, "m/s", "boundary layer: tanh(s/phi) replaces sgn(s); 0 = the literal sgn", 0.0, 10.0)
+    c3_ps: float = param(300.0, "1/s", "force-loop gain c3 of (33)", 0.0, 1e5)
+    b0_nspm: float = param(1e5, "N s/m", "initial damping estimate b_hat(0)", 0.0, 1e8)
+    b_min_nspm: float = param(2e4, "N s/m", "projection: lower bound of b_hat", 0.0, 1e8)
+    b_max_nspm: float = param(3e5, "N s/m", "projection: upper bound of b_hat", 0.0, 1e8)
+    d_min_n: float = param(-2e4, "N", "projection (12): lower bound of d_hat", -1e7, 0.0)
+    d_max_n: float = param(2e4, "N", "projection (12): upper bound of d_hat", 0.0, 1e7)
+    d_init_from_measurement: bool = param(
+        True, "-", "on reset, d_hat starts where the model acceleration from the measured pressures equals the "
+        "reference acceleration (bumpless enable); false: d_hat(0) = 0 as in Table 2")
+
+    def check(self):
+        out = []
+        if self.b_max_nspm < self.b_min_nspm:
+            out.append(("b_max_nspm", self.b_max_nspm, f"at least b_min_nspm ({self.b_min_nspm:g})"))
+        if not (self.b_min_nspm <= self.b0_nspm <= self.b_max_nspm):
+            out.append(("b0_nspm", self.b0_nspm, f"within [b_min_nspm, b_max_nspm] = [{self.b_min_nspm:g}, {self.b_max_nspm:g}]"))
+        return out
+
+
+# Table 2 of the paper, literally (simulation): the observer pole w1/m = 34 rad/s and k12 = 8 make d_hat inert
+# (time constant ~1e5 s), lambda = 60, c3 = 150, sgn(s) (phi = 0), no integral term. One deliberate departure:
+# Table 2's d_hat(0) = 0 is replaced by the bumpless preset from the measurement (an enable at rest would
+# otherwise step the command by ~0.5 V); with k12 = 8 d_hat then simply stays near that value.
+EDO_PAPER = EdoGains(observer_bandwidth_radps=None, w1_nspm=6000.0, k12=8.0, k11=5e5, k2=100.0, k31=1.0,
+                     lam_ps=60.0, lam_i_ps2=0.0, c1_ps=20.0, c2_mps2=10.0, phi_mps=0.0, c3_ps=150.0,
+                     b0_nspm=1e5, d_init_from_measurement=True)
+
+
+class EdoController(Controller):
+    """The corrected EDO (see the module docstring). Diagnostics: x2_hat, b_hat, d_hat, s, z2, alpha2,
+    alpha2_dot, the integral of z1, sat, input_fault."""
+
+    NAME = "edo"
+    diag_names = ("x2_hat_mps", "b_hat_nspm", "d_hat_n", "s_mps", "z2_n", "alpha2_n", "alpha2_dot_nps",
+                  "int_z1_ms") + BASE_DIAG
+
+    __slots__ = ("gains", "dp_floor", "m", "A1", "A2", "L", "V01", "V02", "ps", "pt", "beta", "kqv", "Fc", "vs",
+                 "G", "w1", "k12", "k11", "k2", "k31", "lam", "lam_i", "c1", "c2", "phi", "c3", "b0",
+                 "bmin", "bmax", "dmin", "dmax", "x2h", "bh", "dh", "iz", "d_from_meas")
+
+    def __init__(self, model, gains: EdoGains = EdoGains(), dp_floor_pa: float = 2e5, name: str | None = None):
+        super().__init__(model, name)
+        self.gains = gains
+        self.dp_floor = float(dp_floor_pa)
+        for k in ("m", "A1", "A2", "L", "V01", "V02", "ps", "pt", "beta", "kqv", "Fc", "vs", "G"):
+            setattr(self, k, float(getattr(model, k)))
+        g = gains
+        if g.observer_bandwidth_radps is not None:
+            wo = g.observer_bandwidth_radps
+            self.w1 = 2.0 * self.m * wo
+            self.k12 = self.m * self.m * wo * wo
+        else:
+            self.w1 = g.w1_nspm
+            self.k12 = g.k12
+        self.k11 = g.k11
+        self.k2 = g.k2
+        self.k31 = g.k31
+        self.lam = g.lam_ps
+        self.lam_i = g.lam_i_ps2
+        self.c1 = g.c1_ps
+        self.c2 = g.c2_mps2
+        self.phi = g.phi_mps
+        self.c3 = g.c3_ps
+        self.b0 = g.b0_nspm
+        self.bmin, self.bmax = g.b_min_nspm, g.b_max_nspm
+        self.dmin, self.dmax = g.d_min_n, g.d_max_n
+        self.d_from_meas = bool(g.d_init_from_measurement)
+        self.x2h = 0.0
+        self.bh = self.b0
+        self.dh = 0.0
+        self.iz = 0.0
+
+    def _reset(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d):
+        self.x2h = x2
+        self.bh = self.b0
+        self.iz = 0.0
+        if self.d_from_meas:
+            # d_hat such that the model acceleration from the measured pressures is the reference acceleration
+            pL = self.A1 * p1 - self.A2 * p2
+            d = pL + self.G - self.Fc * _tanh(x2 / self.vs) - self.bh * x2 - self.m * a1d
+            self.dh = self.dmin if d < self.dmin else (self.dmax if d > self.dmax else d)
+        else:
+            self.dh = 0.0
+        diag = self.diag
+        diag[0] = self.x2h
+        diag[1] = self.bh
+        diag[2] = self.dh
+
+    def _law(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d, dt):
+        m = self.m
+        A1 = self.A1
+        A2 = self.A2
+        bh = self.bh
+        dh = self.dh
+        pL = A1 * p1 - A2 * p2
+        # outer loop
+        z1 = x1 - x1d
+        ez = x2 - v1d
+        lam = self.lam
+        lam_i = self.lam_i
+        s = ez + lam * z1 + lam_i * self.iz
+        xt = x2 - self.x2h
+        # adaptation rates of this sample (11) + (25), projection (12) on the rate
+        bdot = -(self.k11 / m) * x2 * (xt + s / self.k2)
+        if (bh >= self.bmax and bdot > 0.0) or (bh <= self.bmin and bdot < 0.0):
+            bdot = 0.0
+        ddot = -(self.k12 / m) * xt
+        if (dh >= self.dmax and ddot > 0.0) or (dh <= self.dmin and ddot < 0.0):
+            ddot = 0.0
+        # model acceleration from the measured pressures and the estimates (observer RHS without injection)
+        Fc = self.Fc
+        vs = self.vs
+        G = self.G
+        fric = Fc * _tanh(x2 / vs)
+        a2h = (pL + G - fric - bh * x2 - dh) / m
+        # friction compensation at the desired velocity, with its analytic derivative
+        th = _tanh(v1d / vs)
+        phi = self.phi
+        if phi > 0.0:
+            ts = _tanh(s / phi)
+            dsw = (1.0 - ts * ts) / phi
+        else:
+            ts = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+            dsw = 0.0
+        c1 = self.c1
+        c2 = self.c2
+        alpha2 = -G + Fc * th + bh * x2 + dh + m * (a1d - lam * ez - lam_i * z1 - c1 * s - c2 * ts)
+        sdot = a2h - a1d + lam * ez + lam_i * z1
+        alpha2_dot = (Fc * (1.0 - th * th) * a1d / vs + bdot * x2 + bh * a2h + ddot
+                      + m * (j1d - lam * (a2h - a1d) - lam_i * ez - (c1 + c2 * dsw) * sdot))
+        z2 = pL - alpha2
+        # inner loop (33): f1, f2 from the model's volumes (x1 clamped to the stroke)
+        L = self.L
+        x = 0.0 if x1 < 0.0 else (L if x1 > L else x1)
+        beta = self.beta
+        h1 = beta / (self.V01 + A1 * x)
+        h2 = beta / (self.V02 + A2 * (L - x))
+        f1 = A1 * A1 * h1 + A2 * A2 * h2
+        num = f1 * x2 + alpha2_dot - self.c3 * z2 - self.k31 * s / (self.k2 * m)
+        dpf = self.dp_floor
+        if num >= 0.0:
+            d3 = self.ps - p1
+            d4 = p2 - self.pt
+        else:
+            d3 = p1 - self.pt
+            d4 = self.ps - p2
+        g3 = _sqrt(d3 if d3 > dpf else dpf)
+        g4 = _sqrt(d4 if d4 > dpf else dpf)
+        u = num / (self.kqv * (A1 * h1 * g3 + A2 * h2 * g4))
+        # integrate the states (forward Euler), projection by clamping after the update
+        self.x2h += dt * (a2h + self.w1 * xt / m)
+        bh += dt * bdot
+        self.bh = self.bmin if bh < self.bmin else (self.bmax if bh > self.bmax else bh)
+        dh += dt * ddot
+        self.dh = self.dmin if dh < self.dmin else (self.dmax if dh > self.dmax else dh)
+        # conditional integration: do not wind the integral further into a saturated command
+        um = self.u_max
+        if not ((u >= um and z1 < 0.0) or (u <= -um and z1 > 0.0)):
+            self.iz += dt * z1
+        diag = self.diag
+        diag[0] = self.x2h
+        diag[1] = self.bh
+        diag[2] = self.dh
+        diag[3] = s
+        diag[4] = z2
+        diag[5] = alpha2
+        diag[6] = alpha2_dot
+        diag[7] = self.iz
+        return u
+
+
+def alpha2_terms(ctrl: EdoController, x1, x2, p1, p2, x1d, v1d, a1d, j1d):
+    """(alpha2, alpha2_dot_c) for the controller's present states, without changing them (for tests and tuning:
+    the same expressions as in the update)."""
+    m = ctrl.m
+    pL = ctrl.A1 * p1 - ctrl.A2 * p2
+    z1 = x1 - x1d
+    ez = x2 - v1d
+    s = ez + ctrl.lam * z1 + ctrl.lam_i * ctrl.iz
+    xt = x2 - ctrl.x2h
+    bdot = -(ctrl.k11 / m) * x2 * (xt + s / ctrl.k2)
+    if (ctrl.bh >= ctrl.bmax and bdot > 0.0) or (ctrl.bh <= ctrl.bmin and bdot < 0.0):
+        bdot = 0.0
+    ddot = -(ctrl.k12 / m) * xt
+    if (ctrl.dh >= ctrl.dmax and ddot > 0.0) or (ctrl.dh <= ctrl.dmin and ddot < 0.0):
+        ddot = 0.0
+    a2h = (pL + ctrl.G - ctrl.Fc * _tanh(x2 / ctrl.vs) - ctrl.bh * x2 - ctrl.dh) / m
+    th = _tanh(v1d / ctrl.vs)
+    if ctrl.phi > 0.0:
+        ts = _tanh(s / ctrl.phi)
+        dsw = (1.0 - ts * ts) / ctrl.phi
+    else:
+        ts = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+        dsw = 0.0
+    alpha2 = -ctrl.G + ctrl.Fc * th + ctrl.bh * x2 + ctrl.dh + m * (
+        a1d - ctrl.lam * ez - ctrl.lam_i * z1 - ctrl.c1 * s - ctrl.c2 * ts)
+    sdot = a2h - a1d + ctrl.lam * ez + ctrl.lam_i * z1
+    alpha2_dot = (ctrl.Fc * (1.0 - th * th) * a1d / ctrl.vs + bdot * x2 + ctrl.bh * a2h + ddot
+                  + m * (j1d - ctrl.lam * (a2h - a1d) - ctrl.lam_i * ez - (ctrl.c1 + ctrl.c2 * dsw) * sdot))
+    return alpha2, alpha2_dot
+
+
+__all__ = ["EdoController", "EdoGains", "EDO_PAPER", "alpha2_terms"]

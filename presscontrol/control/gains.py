@@ -1,0 +1,80 @@
+"""The ``control:`` section of the press configuration: the estimator, the floors, and the named gain sets.
+
+Each controller name (``edo``, ``edo_paper``, ``arc``, ``arc_soft``, ``pid``, ``pid_e``, ``pid_ff``) has
+its own gain record here, so the paper's Table 2 runs beside the tuned defaults from the same file. The gain
+records themselves are declared beside the code that uses them (:mod:`edo`, :mod:`arc`, :mod:`pid`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from presscontrol.control.edo import EDO_PAPER, EdoGains
+from presscontrol.params import param, section
+
+try:  # the baselines live in their own modules
+    from presscontrol.control.arc import ARC_SOFT, ARC_TUNED, ArcGains
+except ImportError:  # pragma: no cover - only while arc.py is being written
+    ArcGains = ARC_TUNED = ARC_SOFT = None
+try:
+    from presscontrol.control.pid import PID_39, PID_40, PID_FF, PidGains
+except ImportError:  # pragma: no cover - only while pid.py is being written
+    PidGains = PID_39 = PID_40 = PID_FF = None
+
+
+def _gain_set(value, doc: str):
+    """A nested record whose default is a particular instance (e.g. Table 2 instead of the tuned gains)."""
+    return field(default_factory=lambda: value, metadata=dict(unit="", doc=doc, section=True))
+
+
+#: controller names and what they are (``make_controller`` builds them)
+CONTROLLERS = {
+    "edo": "EDO, corrected and tuned (control-law.md): observer 100 rad/s, tanh layer, integral term",
+    "edo_paper": "EDO with the paper's Table 2 gains, literal sgn(s)",
+    "arc": "adaptive robust control (Yao et al. 2000) with the same loop gains as the EDO",
+    "arc_soft": "ARC with softer loop gains (robust to a 25 Hz valve)",
+    "pid": "PID (39), the paper's simulation gains",
+    "pid_e": "PID (40), the paper's experiment gains",
+    "pid_ff": "PID (39) plus velocity feed-forward (the fair baseline)",
+}
+
+_fields = [
+    ("velocity_filter_hz", float, param(100.0, "Hz", "cutoff of the 2nd-order Butterworth low-pass on the backward-differenced position (the velocity x2 every controller uses)", 1.0, 5000.0)),
+    ("dp_floor_pa", float, param(2e5, "Pa", "floor of the square-root arguments of g3/g4 in the EDO's inner loop (keeps f2 away from 0)", 1.0, 1e7)),
+    ("default_controller", str, param("edo", "-", "controller used when none is named", choices=tuple(CONTROLLERS))),
+    ("edo", EdoGains, section(EdoGains, "EDO, tuned: w1 = 2 m w_o, k12 = m^2 w_o^2 (w_o = 100 rad/s), lambda 150, lambda_i 3000, c3 300, tanh layer phi = 0.026 m/s")),
+    ("edo_paper", EdoGains, _gain_set(EDO_PAPER, "EDO, the paper's Table 2 literally (w1 6000, k12 8, lambda 60, c3 150), sgn(s) (phi = 0), no integral term")),
+]
+if ArcGains is not None:
+    _fields += [
+        ("arc", ArcGains, _gain_set(ARC_TUNED, "ARC, the same loop gains as the tuned EDO (k1 150, k2 400, k3 300)")),
+        ("arc_soft", ArcGains, _gain_set(ARC_SOFT, "ARC, softer loop gains (k1 100, k2 300, k3 200)")),
+    ]
+if PidGains is not None:
+    _fields += [
+        ("pid", PidGains, _gain_set(PID_39, "PID (39): 2300 V/m, 100 V/(m s), 10 V s/m")),
+        ("pid_e", PidGains, _gain_set(PID_40, "PID (40): 1800 V/m, 300 V/(m s), 10 V s/m")),
+        ("pid_ff", PidGains, _gain_set(PID_FF, "PID (39) plus velocity feed-forward v1d/Kv")),
+    ]
+
+
+def _make_record():
+    import dataclasses
+
+    cls = dataclasses.make_dataclass("ControlParams", [(n, t, f) for n, t, f in _fields], frozen=True,
+                                     namespace={"__doc__": "Controllers: the velocity estimator, floors, and one gain set per controller name.",
+                                                "__module__": __name__})
+    return cls
+
+
+ControlParams = _make_record()
+
+
+def gains_for(control_params, name: str):
+    """The gain record of controller ``name`` in a ControlParams record."""
+    if name not in CONTROLLERS:
+        raise KeyError(name)
+    return getattr(control_params, name)
+
+
+__all__ = ["ControlParams", "CONTROLLERS", "EdoGains", "EDO_PAPER", "gains_for"]

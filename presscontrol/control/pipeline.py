@@ -1,0 +1,209 @@
+"""The non-I/O stages of one control cycle: estimate -> reference -> control -> limit.
+
+Both the offline runner (:mod:`presscontrol.sim.runner`) and the real-time loop (:mod:`presscontrol.rt`)
+call the same :class:`Pipeline`, so what is tuned offline is what runs on the press. Pure numbers: no clock,
+no I/O; times and periods come from the caller (the measured period is what is integrated with).
+
+Per cycle, ``step(t_s, dt_s, x1_m, p1_pa, p2_pa) -> u_v`` runs
+
+* ``estimate``: velocity x2 from the displacement (backward difference over the measured dt + 2nd-order
+  Butterworth, cutoff ``control.velocity_filter_hz``);
+* ``reference``: the trajectory at t - t_reset (x1d, v1d, a1d, j1d);
+* ``control``: the controller's update (bumpless reset from the measurement on enable and on a switch);
+* ``limit``: clamp to +-``u_limit_v`` (the valve range unless the caller lowers it), non-finite -> 0 V.
+
+``columns``/``values`` name and hold every signal of the cycle (values updated in place, no allocation):
+the reference, the estimate, the error, the commands, the hold flag, the controller index and the union of
+all controllers' diagnostics (a column the active controller does not have is NaN), so that the columns stay
+the same across a controller switch.
+"""
+
+from __future__ import annotations
+
+import math
+
+from presscontrol.control import make_controller
+from presscontrol.control.estimators import VelocityEstimator
+from presscontrol.hydraulics import HydraulicModel
+from presscontrol.trajectory import HoldTrajectory, Trajectory, make_trajectory
+
+BASE_COLUMNS = ("x1d_m", "v1d_mps", "a1d_mps2", "j1d_mps3", "x2_est_mps", "e_m", "u_ctrl_v", "u_v", "hold",
+                "controller")
+_NAN = math.nan
+
+
+def _diag_names_of_all() -> tuple[str, ...]:
+    from presscontrol.control.edo import EdoController
+
+    classes = [EdoController]
+    try:
+        from presscontrol.control.arc import ArcController
+
+        classes.append(ArcController)
+    except ImportError:  # pragma: no cover
+        pass
+    try:
+        from presscontrol.control.pid import PidController
+
+        classes.append(PidController)
+    except ImportError:  # pragma: no cover
+        pass
+    names: list[str] = []
+    for cls in classes:
+        for n in cls.diag_names:
+            if n not in names and n not in BASE_COLUMNS:
+                names.append(n)
+    return tuple(names)
+
+
+class Pipeline:
+    """One controller, its velocity estimator and its reference; see the module docstring."""
+
+    __slots__ = ("model", "control_params", "controller", "controller_names", "estimator", "trajectory",
+                 "columns", "values", "u_limit_v", "t0", "x1", "x2", "p1", "p2", "x1d", "v1d", "a1d", "j1d",
+                 "u", "holding", "_dmap", "_dslice", "_ndiag_cols", "_diag_start", "_ctrl_index")
+
+    def __init__(self, model: HydraulicModel, control_params, controller_name: str, trajectory: Trajectory):
+        self.model = model
+        self.control_params = control_params
+        from presscontrol.control.gains import CONTROLLERS
+
+        self.controller_names = tuple(CONTROLLERS)
+        self.estimator = VelocityEstimator(control_params.velocity_filter_hz)
+        self.trajectory = trajectory
+        diag_cols = _diag_names_of_all()
+        self.columns = BASE_COLUMNS + diag_cols
+        self._diag_start = len(BASE_COLUMNS)
+        self._ndiag_cols = len(diag_cols)
+        self.values = [0.0] * len(self.columns)
+        self.u_limit_v = float(model.u_max)
+        self.t0 = 0.0
+        self.x1 = self.x2 = self.p1 = self.p2 = 0.0
+        x1d, v1d, a1d, j1d = trajectory.eval(0.0)
+        self.x1d, self.v1d, self.a1d, self.j1d = x1d, v1d, a1d, j1d
+        self.u = 0.0
+        self.holding = False
+        self.controller = None
+        self._use(make_controller(controller_name, model, control_params))
+
+    # ---- set-up (not per cycle)
+    def _use(self, ctrl) -> None:
+        self.controller = ctrl
+        self._ctrl_index = float(self.controller_names.index(ctrl.name)) if ctrl.name in self.controller_names else -1.0
+        cols = self.columns
+        dmap = []
+        for n in ctrl.diag_names:
+            dmap.append(cols.index(n) if n in cols and cols.index(n) >= self._diag_start else -1)
+        self._dmap = tuple(dmap)
+        k = dmap[0] if dmap else -1
+        contiguous = k >= 0 and all(d == k + i for i, d in enumerate(dmap))
+        self._dslice = (k, k + len(dmap)) if contiguous else None
+        vals = self.values
+        for i in range(self._diag_start, len(vals)):
+            vals[i] = _NAN
+
+    def reset(self, t_s: float, x1_m: float, p1_pa: float, p2_pa: float) -> None:
+        """Enable: the reference time starts at ``t_s``; estimator and controller start from the measurement
+        (velocity 0: at rest) so that the first command does not jump."""
+        self.t0 = t_s
+        self.holding = False
+        self.estimator.reset(x1_m, 0.0)
+        self.x1, self.x2, self.p1, self.p2 = x1_m, 0.0, p1_pa, p2_pa
+        self.reference(t_s)
+        self.controller.reset(x1_m, 0.0, p1_pa, p2_pa, self.x1d, self.v1d, self.a1d, self.j1d)
+        self.u = 0.0
+        self._write(0.0, 0.0)
+
+    def switch_controller(self, name: str) -> None:
+        """Bumpless switch: the new controller starts from the present measurement and reference."""
+        ctrl = make_controller(name, self.model, self.control_params)
+        ctrl.reset(self.x1, self.x2, self.p1, self.p2, self.x1d, self.v1d, self.a1d, self.j1d)
+        self._use(ctrl)
+
+    def hold(self) -> None:
+        """Hold the present (measured) position from now on; the controller keeps its states (its load
+        estimate), so the command does not jump beyond what the reference change asks for."""
+        self.trajectory = HoldTrajectory(self.x1)
+        self.holding = True
+
+    def set_trajectory(self, trajectory, t_s: float) -> None:
+        """Follow a new reference (a Trajectory or TrajectoryParams) whose time 0 is ``t_s``, keeping the
+        controller's states (no reset)."""
+        if not isinstance(trajectory, Trajectory):
+            trajectory = make_trajectory(trajectory)
+        self.trajectory = trajectory
+        self.t0 = t_s
+        self.holding = False
+
+    # ---- the stages (per cycle)
+    def estimate(self, t_s: float, dt_s: float, x1_m: float, p1_pa: float, p2_pa: float) -> float:
+        self.x1 = x1_m
+        self.p1 = p1_pa
+        self.p2 = p2_pa
+        v = self.estimator.update(x1_m, dt_s)
+        self.x2 = v
+        return v
+
+    def reference(self, t_s: float) -> float:
+        self.x1d, self.v1d, self.a1d, self.j1d = self.trajectory.eval(t_s - self.t0)
+        return self.x1d
+
+    def control(self, dt_s: float) -> float:
+        u = self.controller.update(self.x1, self.x2, self.p1, self.p2, self.x1d, self.v1d, self.a1d, self.j1d, dt_s)
+        self.u = u
+        return u
+
+    def limit(self, u: float) -> float:
+        lim = self.u_limit_v
+        if u - u != 0.0:
+            return 0.0
+        if u > lim:
+            return lim
+        if u < -lim:
+            return -lim
+        return u
+
+    def step(self, t_s: float, dt_s: float, x1_m: float, p1_pa: float, p2_pa: float) -> float:
+        self.estimate(t_s, dt_s, x1_m, p1_pa, p2_pa)
+        self.reference(t_s)
+        u = self.control(dt_s)
+        uv = self.limit(u)
+        self._write(u, uv)
+        return uv
+
+    def _write(self, u, uv) -> None:
+        v = self.values
+        v[0] = self.x1d
+        v[1] = self.v1d
+        v[2] = self.a1d
+        v[3] = self.j1d
+        v[4] = self.x2
+        v[5] = self.x1 - self.x1d
+        v[6] = u
+        v[7] = uv
+        v[8] = 1.0 if self.holding else 0.0
+        v[9] = self._ctrl_index
+        diag = self.controller.diag
+        sl = self._dslice
+        if sl is not None:
+            v[sl[0]:sl[1]] = diag
+        else:
+            i = 0
+            for k in self._dmap:
+                if k >= 0:
+                    v[k] = diag[i]
+                i += 1
+
+
+def make_pipeline(press_config, controller_name: str | None, trajectory_params) -> Pipeline:
+    """The cycle's non-I/O stages for ``press_config`` (a PressConfig), the controller ``controller_name``
+    (None: ``control.default_controller``) and the reference ``trajectory_params`` (TrajectoryParams, or an
+    already-built Trajectory)."""
+    model = HydraulicModel(press_config.press)
+    cp = press_config.control
+    name = controller_name or cp.default_controller
+    traj = trajectory_params if isinstance(trajectory_params, Trajectory) else make_trajectory(trajectory_params)
+    return Pipeline(model, cp, name, traj)
+
+
+__all__ = ["Pipeline", "make_pipeline", "BASE_COLUMNS"]
