@@ -30,6 +30,7 @@ class LoopParams:
     overrun_fault_slots: int = param(0, "cycles", "latch LOOP_OVERRUN when one overrun skips at least this many slots (0 = never: overruns are only counted)", 0, 1_000_000)
     feedback_timeout_cycles: int = param(3, "cycles", "consecutive cycles without a fresh sensor sample that latch FEEDBACK_LOST (the silent-plant detection)", 1, 5)
     command_fail_cycles: int = param(3, "cycles", "consecutive failed sends of the valve command that latch COMMAND_LOST", 1, 100)
+    startup_timeout_s: float = param(2.0, "s", "the first complete sensor sample must arrive within this after start, else FEEDBACK_LOST latches", 0.01, 600.0)
     settle_cycles: int = param(50, "cycles", "pressctl run: cycles of valid, fresh feedback with outputs safe before the loop enables itself", 0, 1_000_000)
 
 

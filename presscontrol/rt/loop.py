@@ -1,0 +1,590 @@
+"""The real-time cycle: one thread, absolute deadlines, the fixed stage order, fail-safe outputs.
+
+Every cycle runs, in this order (ARCHITECTURE section 3)::
+
+    read -> estimate -> supervise -> reference -> control -> limit -> write -> record
+
+and each stage is timed (``t_<stage>_us`` columns, :class:`~presscontrol.rt.stats.TimingStat` per stage).
+
+Pacing
+    ``timer``: the cycle starts at the absolute deadline ``t_start + k T`` (the CAN backend sends SYNC in
+    ``write``). ``bus``: the cycle starts when ``backend.wait_feedback(bus_timeout_s)`` returns (the sensor
+    frame arrived); a timeout is counted (``bus_timeouts``) and the cycle runs on the old sample, which the
+    supervise stage sees as not fresh.
+
+Overruns (the ros2_control policy)
+    A cycle is an overrun when it ends later than its deadline + ``overrun_threshold_us`` (default: one
+    period, i.e. it spilled into the next slot). The slots it missed are skipped: the next deadline is
+    advanced by whole periods to the first one still ahead (``missed_slots`` counts them), so the loop never
+    bursts to catch up. The controller always integrates with the MEASURED period (wake-up to wake-up).
+
+Fail safe
+    The loop comes up disabled: valve null, holding valve closed (``write(0.0, False)``) every cycle. Once the
+    feedback is armed (the first valid, fresh sample) and has been valid and fresh for ``settle_cycles``,
+    an enable (``enable()`` or ``auto_enable``) resets the pipeline from the measured sample (bumpless) and
+    opens the holding valve. The supervise stage checks, every cycle: feedback freshness
+    (``feedback_timeout_cycles`` consecutive cycles without a fresh sample, or the backend's ST_STALE ->
+    FEEDBACK_LOST), the measurement (not valid, non-finite or outside the transducer range ->
+    MEASUREMENT_INVALID), the backend's status bits and health (bus-off, device fault, closed), failed sends
+    (COMMAND_LOST), a non-finite command (CONTROL_INVALID) and any extra ``monitors``. Every fault LATCHES:
+    the limit stage then forces ``write(0.0, False)`` and the loop keeps running and writing safe outputs
+    (so that devices do not time out into unknown states) until stopped; :meth:`RtLoop.reset_faults` clears
+    only faults whose cause is gone, and the loop must then be enabled again.
+    Any exception inside a cycle: ``safe_output()``, the loop stops, ``error`` tells what and where.
+    ``stop()`` (safe from a signal handler) finishes the current cycle, then ``safe_output()`` and close.
+
+Nothing in the cycle logs, blocks (beyond the pacing wait) or keeps allocating: the row written into the
+preallocated :class:`~presscontrol.record.RingBuffer` is one preallocated list, the statistics are
+preallocated histograms.
+
+The pipeline (``presscontrol.control.pipeline``) is anything with ``columns``, ``values`` (a list updated in
+place), ``reset(t_s, x1_m, p1_pa, p2_pa)``, ``estimate(t_s, dt_s, x1_m, p1_pa, p2_pa)``, ``reference(t_s)``,
+``control(dt_s) -> u_v`` and ``limit(u_v) -> u_v``. ``t_s`` is the loop's time since :meth:`RtLoop.run`
+started; the pipeline's reference starts at the ``t_s`` given to ``reset`` (the enable cycle).
+
+A backend may offer extra recorded signals (``extra_columns`` and an in-place ``extra_values`` list), e.g.
+the in-process simulator's true state.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import signal
+import traceback
+from typing import Callable, Sequence
+
+from presscontrol.io.base import (
+    ST_CLOSED,
+    ST_DEVICE_FAULT,
+    ST_NO_NEW_DATA,
+    ST_STALE,
+    ST_TX_FAILED,
+    Feedback,
+    Health,
+)
+from presscontrol.record import RingBuffer
+from presscontrol.rt.clock import MonotonicClock
+from presscontrol.rt.params import LoopParams
+from presscontrol.rt.stats import TimingStat
+
+STAGES = ("read", "estimate", "supervise", "reference", "control", "limit", "write", "record")
+
+# ---- fault bits (latched; ``fault_bits`` column). Bits 16 and up are for external monitors.
+FEEDBACK_LOST = 1 << 0        # no fresh sensor sample for feedback_timeout_cycles (or ST_STALE, or none at start-up)
+MEASUREMENT_INVALID = 1 << 1  # sample not valid, non-finite, or outside the transducer range
+BUS_OFF = 1 << 2              # the CAN controller is bus-off
+DEVICE_FAULT = 1 << 3         # EMCY / device not operational (ST_DEVICE_FAULT)
+IO_CLOSED = 1 << 4            # the backend reports it is not open
+COMMAND_LOST = 1 << 5         # command_fail_cycles consecutive failed sends
+CONTROL_INVALID = 1 << 6      # the pipeline produced a non-finite command
+LOOP_OVERRUN = 1 << 7         # one overrun skipped >= overrun_fault_slots slots
+EXCEPTION = 1 << 8            # an exception inside a cycle (the loop stopped)
+MONITOR_BASE = 1 << 16
+
+FAULT_NAMES = {
+    FEEDBACK_LOST: "FEEDBACK_LOST",
+    MEASUREMENT_INVALID: "MEASUREMENT_INVALID",
+    BUS_OFF: "BUS_OFF",
+    DEVICE_FAULT: "DEVICE_FAULT",
+    IO_CLOSED: "IO_CLOSED",
+    COMMAND_LOST: "COMMAND_LOST",
+    CONTROL_INVALID: "CONTROL_INVALID",
+    LOOP_OVERRUN: "LOOP_OVERRUN",
+    EXCEPTION: "EXCEPTION",
+}
+
+
+def fault_names(bits: int) -> list[str]:
+    """Names of the set fault bits (``MONITOR_<n>`` for external monitors' bits)."""
+    bits = int(bits)
+    out = []
+    for i in range(32):
+        b = 1 << i
+        if bits & b:
+            out.append(FAULT_NAMES.get(b, f"MONITOR_{i - 16}" if b >= MONITOR_BASE else f"BIT_{i}"))
+    return out
+
+
+# the loop's own leading columns, and the diagnostics after the pipeline's columns
+LEAD_COLUMNS = ("t_s", "x1_m", "p1_pa", "p2_pa", "u_v")
+STAGE_COLUMNS = tuple(f"t_{s}_us" for s in STAGES)
+DIAG_COLUMNS = (
+    ("period_us", "lateness_us", "compute_us")
+    + STAGE_COLUMNS
+    + ("overruns", "missed_slots", "bus_timeouts", "fb_age_s", "fb_fresh", "fault_bits", "active_bits", "enabled", "hold_open")
+)
+IO_COLUMNS = tuple("io_" + n for n in Health.NAMES)
+
+Monitor = Callable[["RtLoop"], int]
+
+
+class RtLoop:
+    """The cycle. Build it, then :meth:`run` it in the one thread of the RT process.
+
+    ``monitors``: callables ``monitor(loop) -> fault bits`` (0 = fine) run in the supervise stage after the
+    loop's own checks; they read ``loop.fb``, ``loop.t_s``, ``loop.dt_s``, ``loop.u_v``, ... and must follow
+    the cycle's rules (no allocation, no I/O). ``x1_range_m``/``p_range_pa``: what a valid reading may be.
+    ``recorder``: a RingBuffer with :meth:`columns` (or None: one with ``ring_capacity_cycles`` rows).
+    """
+
+    def __init__(
+        self,
+        backend,
+        pipeline,
+        params: LoopParams | None = None,
+        *,
+        clock=None,
+        recorder: RingBuffer | None = None,
+        ring_capacity: int | None = None,
+        monitors: Sequence[Monitor] = (),
+        auto_enable: bool = False,
+        x1_range_m: tuple[float, float] = (-math.inf, math.inf),
+        p_range_pa: tuple[float, float] = (-math.inf, math.inf),
+        close_backend: bool = True,
+    ):
+        p = params or LoopParams()
+        self.params = p
+        self.backend = backend
+        self.pipeline = pipeline
+        self.clock = clock if clock is not None else MonotonicClock(spin_s=p.spin_us * 1e-6)
+        self.monitors = tuple(monitors)
+        self.auto_enable = bool(auto_enable)
+        self.close_backend = bool(close_backend)
+        # plain copies of the settings (never the record inside the cycle)
+        self.period_s = 1.0 / p.rate_hz
+        self.bus_pacing = p.pacing == "bus"
+        self.bus_timeout_s = float(p.bus_timeout_s)
+        self.overrun_after_s = (p.overrun_threshold_us * 1e-6) if p.overrun_threshold_us > 0.0 else self.period_s
+        self.overrun_fault_slots = int(p.overrun_fault_slots)
+        self.feedback_timeout_cycles = int(p.feedback_timeout_cycles)
+        self.command_fail_cycles = int(p.command_fail_cycles)
+        self.settle_cycles = int(p.settle_cycles)
+        self.startup_timeout_s = float(p.startup_timeout_s)
+        self.x1_lo, self.x1_hi = float(x1_range_m[0]), float(x1_range_m[1])
+        self.p_lo, self.p_hi = float(p_range_pa[0]), float(p_range_pa[1])
+
+        # columns: ours, the pipeline's (ours win a name clash), the backend's extras, diagnostics, io health
+        taken = set(LEAD_COLUMNS) | set(DIAG_COLUMNS) | set(IO_COLUMNS)
+        pcols = tuple(getattr(pipeline, "columns", ()))
+        self._pipe_idx = tuple(i for i, c in enumerate(pcols) if c not in taken)
+        self._pipe_cols = tuple(pcols[i] for i in self._pipe_idx)
+        self._pipe_slice = len(self._pipe_idx) == len(pcols)
+        taken |= set(self._pipe_cols)
+        ecols = tuple(getattr(backend, "extra_columns", ()) or ())
+        clash = [c for c in ecols if c in taken]
+        if clash:
+            raise ValueError(f"backend extra_columns clash with the loop's columns: {clash}")
+        self._extra_cols = ecols
+        self.columns = LEAD_COLUMNS + self._pipe_cols + ecols + DIAG_COLUMNS + IO_COLUMNS
+        self._i_pipe = len(LEAD_COLUMNS)
+        self._i_extra = self._i_pipe + len(self._pipe_cols)
+        self._i_diag = self._i_extra + len(ecols)
+        self._i_io = self._i_diag + len(DIAG_COLUMNS)
+        if recorder is None:
+            recorder = RingBuffer(self.columns, int(ring_capacity or p.ring_capacity_cycles))
+        elif tuple(recorder.columns) != self.columns:
+            raise ValueError("recorder columns differ from RtLoop.columns")
+        self.ring = recorder
+        self._row = [0.0] * len(self.columns)
+        self._health_get = operator.attrgetter(*Health.NAMES)
+
+        self.stats = {s: TimingStat(s) for s in STAGES}
+        self.lateness = TimingStat("lateness")
+        self.compute = TimingStat("compute")
+        self.period = TimingStat("period")
+        self.fb = Feedback()
+        self._reset_state()
+
+    # ------------------------------------------------------------------ state
+    def _reset_state(self) -> None:
+        self.cycle = 0
+        self.t_s = 0.0
+        self.dt_s = self.period_s
+        self.u_v = 0.0
+        self.hold_open = False
+        self.enabled = False
+        self.armed = False            # the first valid, fresh sample has arrived
+        self.fault_bits = 0           # latched
+        self.active_bits = 0          # conditions present this cycle
+        self.first_fault_cycle = -1
+        self.first_fault_t_s = math.nan
+        self.settle_count = 0
+        self.stale_cycles = 0
+        self.tx_fail_cycles = 0
+        self.overruns = 0
+        self.missed_slots = 0
+        self.max_missed_in_one = 0
+        self.bus_timeouts = 0
+        self.enable_t_s = math.nan
+        self.enable_cycle = -1
+        self.error: BaseException | None = None
+        self.error_text = ""
+        self.error_stage = ""
+        self.stage = ""
+        self._enable_request = self.auto_enable
+        self._stop = False
+        self._t_record_prev_us = 0.0
+
+    @property
+    def active(self) -> bool:
+        """Closed loop: enabled and no latched fault."""
+        return self.enabled and not self.fault_bits
+
+    # ------------------------------------------------------------------ operator-side calls (outside the cycle)
+    def stop(self) -> None:
+        """Ask the loop to stop after the current cycle (safe to call from a signal handler)."""
+        self._stop = True
+
+    def enable(self) -> None:
+        """Request closed loop: taken at the first cycle where the feedback is armed, settled and no fault is
+        latched (the pipeline is reset from that cycle's sample; the holding valve opens)."""
+        self._enable_request = True
+
+    def disable(self) -> None:
+        self._enable_request = False
+        self.enabled = False
+
+    def reset_faults(self) -> int:
+        """Clear the latched faults whose cause is gone (``active_bits`` of the last cycle). Returns the bits
+        still latched. The loop stays disabled until enabled again."""
+        self.fault_bits &= self.active_bits
+        if not self.fault_bits:
+            self.first_fault_cycle = -1
+            self.first_fault_t_s = math.nan
+        return self.fault_bits
+
+    def _latch(self, bits: int) -> None:
+        if bits & ~self.fault_bits:
+            if not self.fault_bits:
+                self.first_fault_cycle = self.cycle
+                self.first_fault_t_s = self.t_s
+            self.fault_bits |= bits
+            self.enabled = False
+            self._enable_request = False
+
+    # ------------------------------------------------------------------ the cycle
+    def run(self, duration_s: float | None = None, max_cycles: int | None = None) -> dict:
+        """Run cycles until ``stop()``, ``max_cycles`` cycles, or ``duration_s`` of closed loop (counted from
+        the enable; a loop that never enables stops after startup_timeout_s + settle + duration_s). Then
+        ``safe_output()`` and (``close_backend``) ``close()``. Returns :meth:`summary`."""
+        self._reset_state()
+        clock = self.clock
+        now = clock.now
+        backend = self.backend
+        T = self.period_s
+        bus = self.bus_pacing
+        overrun_after = self.overrun_after_s
+        limit_cycles = max_cycles if max_cycles is not None else -1
+        give_up_s = math.inf
+        if duration_s is not None:
+            give_up_s = self.startup_timeout_s + self.settle_cycles * T + duration_s
+        t_start = now()
+        deadline = t_start
+        prev_wake = t_start - T
+        step = self.step_cycle
+        try:
+            while not self._stop:
+                if bus:
+                    if not backend.wait_feedback(self.bus_timeout_s):
+                        self.bus_timeouts += 1
+                    wake = now()
+                    late = 0.0
+                    dt = wake - prev_wake
+                    if dt > T + overrun_after:
+                        self.overruns += 1
+                        n = int(dt / T + 0.5) - 1
+                        self.missed_slots += n
+                        if n > self.max_missed_in_one:
+                            self.max_missed_in_one = n
+                        if self.overrun_fault_slots and n >= self.overrun_fault_slots:
+                            self._latch(LOOP_OVERRUN)
+                else:
+                    wake = clock.sleep_until(deadline)
+                    late = wake - deadline
+                    dt = wake - prev_wake
+                prev_wake = wake
+                step(wake - t_start, wake, dt, late)
+                if not bus:
+                    end = now()
+                    nxt = deadline + T
+                    if end > deadline + overrun_after:
+                        self.overruns += 1
+                    if end > nxt:
+                        n = int(math.ceil((end - nxt) / T))
+                        nxt += n * T
+                        self.missed_slots += n
+                        if n > self.max_missed_in_one:
+                            self.max_missed_in_one = n
+                        if self.overrun_fault_slots and n >= self.overrun_fault_slots:
+                            self._latch(LOOP_OVERRUN)
+                    deadline = nxt
+                if self.cycle == limit_cycles:
+                    break
+                if duration_s is not None:
+                    if self.enabled or self.fault_bits:
+                        if self.enable_cycle >= 0 and self.t_s - self.enable_t_s >= duration_s - 0.5 * T:
+                            break
+                    if self.t_s >= give_up_s:
+                        break
+        except BaseException as exc:  # noqa: BLE001 - never leave a valve command standing
+            self.error = exc
+            self.error_stage = self.stage
+            self.error_text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+            self._latch(EXCEPTION)
+            if not isinstance(exc, Exception):
+                self._finish()
+                raise
+        self._finish()
+        return self.summary()
+
+    def _finish(self) -> None:
+        self.u_v = 0.0
+        self.hold_open = False
+        try:
+            self.backend.safe_output()
+        except Exception:  # noqa: BLE001 - a shutdown path must not fail
+            pass
+        if self.close_backend:
+            try:
+                self.backend.close()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def step_cycle(self, t_s: float, t_now: float, dt_s: float, lateness_s: float) -> None:
+        """One cycle at loop time ``t_s`` [s] (``t_now``: the clock's absolute time, passed to
+        ``backend.read``), measured period ``dt_s`` and wake-up lateness ``lateness_s``."""
+        now = self.clock.now
+        backend = self.backend
+        pipe = self.pipeline
+        fb = self.fb
+        self.t_s = t_s
+        self.dt_s = dt_s
+        t0 = now()
+
+        # ---- read
+        self.stage = "read"
+        st = backend.read(t_now, fb)
+        t1 = now()
+
+        # ---- estimate
+        self.stage = "estimate"
+        x1 = fb.x1_m
+        p1 = fb.p1_pa
+        p2 = fb.p2_pa
+        if self.enabled and not self.fault_bits:
+            pipe.estimate(t_s, dt_s, x1, p1, p2)
+        t2 = now()
+
+        # ---- supervise
+        self.stage = "supervise"
+        cond = 0
+        fresh = fb.fresh and not (st & ST_NO_NEW_DATA)
+        if fresh:
+            self.stale_cycles = 0
+        else:
+            self.stale_cycles += 1
+            if self.stale_cycles >= self.feedback_timeout_cycles:
+                cond |= FEEDBACK_LOST
+        if st & ST_STALE:
+            cond |= FEEDBACK_LOST
+        s = x1 + p1 + p2
+        valid = fb.valid and s - s == 0.0 and self.x1_lo <= x1 <= self.x1_hi and self.p_lo <= p1 <= self.p_hi and self.p_lo <= p2 <= self.p_hi
+        if not valid:
+            cond |= MEASUREMENT_INVALID
+        if st & ST_DEVICE_FAULT:
+            cond |= DEVICE_FAULT
+        if st & ST_CLOSED:
+            cond |= IO_CLOSED
+        if backend.health.bus_off:
+            cond |= BUS_OFF
+        if self.tx_fail_cycles >= self.command_fail_cycles:
+            cond |= COMMAND_LOST
+        for mon in self.monitors:
+            cond |= mon(self)
+        self.active_bits = cond
+        if not self.armed:
+            if fresh and valid:
+                self.armed = True
+            elif t_s >= self.startup_timeout_s:
+                self._latch(FEEDBACK_LOST | (cond & ~MEASUREMENT_INVALID))
+        if self.armed and cond:
+            self._latch(cond)
+        # settle and enable
+        if fresh and valid and not cond:
+            self.settle_count += 1
+        else:
+            self.settle_count = 0
+        if (
+            not self.enabled
+            and self._enable_request
+            and self.armed
+            and not self.fault_bits
+            and self.settle_count > self.settle_cycles
+        ):
+            pipe.reset(t_s, x1, p1, p2)
+            self.enabled = True
+            self.enable_t_s = t_s
+            self.enable_cycle = self.cycle
+        t3 = now()
+
+        # ---- reference, control
+        run = self.enabled and not self.fault_bits
+        self.stage = "reference"
+        if run:
+            pipe.reference(t_s)
+        t4 = now()
+        self.stage = "control"
+        u = pipe.control(dt_s) if run else 0.0
+        t5 = now()
+
+        # ---- limit: a latched fault (or not enabled) overrides the command: valve null, holding valve closed
+        self.stage = "limit"
+        if run:
+            u = pipe.limit(u)
+            if u - u != 0.0:
+                self._latch(CONTROL_INVALID)
+                u = 0.0
+                hold = False
+            else:
+                hold = True
+        else:
+            u = 0.0
+            hold = False
+        self.u_v = u
+        self.hold_open = hold
+        t6 = now()
+
+        # ---- write
+        self.stage = "write"
+        wst = backend.write(u, hold)
+        if wst & ST_TX_FAILED:
+            self.tx_fail_cycles += 1
+        else:
+            self.tx_fail_cycles = 0
+        t7 = now()
+
+        # ---- record
+        self.stage = "record"
+        row = self._row
+        row[0] = t_s
+        row[1] = x1
+        row[2] = p1
+        row[3] = p2
+        row[4] = u
+        i = self._i_pipe
+        if self._pipe_cols:
+            vals = pipe.values
+            if self._pipe_slice:
+                row[i : self._i_extra] = vals
+            else:
+                for k in self._pipe_idx:
+                    row[i] = vals[k]
+                    i += 1
+        if self._extra_cols:
+            row[self._i_extra : self._i_diag] = backend.extra_values
+        j = self._i_diag
+        row[j] = dt_s * 1e6
+        row[j + 1] = lateness_s * 1e6
+        c_us = (t7 - t0) * 1e6
+        row[j + 2] = c_us
+        tr = (t1 - t0) * 1e6
+        te = (t2 - t1) * 1e6
+        ts = (t3 - t2) * 1e6
+        tf = (t4 - t3) * 1e6
+        tc = (t5 - t4) * 1e6
+        tl = (t6 - t5) * 1e6
+        tw = (t7 - t6) * 1e6
+        row[j + 3] = tr
+        row[j + 4] = te
+        row[j + 5] = ts
+        row[j + 6] = tf
+        row[j + 7] = tc
+        row[j + 8] = tl
+        row[j + 9] = tw
+        row[j + 10] = self._t_record_prev_us  # the record stage of the previous cycle
+        row[j + 11] = self.overruns
+        row[j + 12] = self.missed_slots
+        row[j + 13] = self.bus_timeouts
+        row[j + 14] = fb.age_s
+        row[j + 15] = 1.0 if fresh else 0.0
+        row[j + 16] = self.fault_bits
+        row[j + 17] = cond
+        row[j + 18] = 1.0 if run else 0.0
+        row[j + 19] = 1.0 if hold else 0.0
+        row[self._i_io :] = self._health_get(backend.health)
+        self.ring.push(row)
+        stats = self.stats
+        stats["read"].add(tr)
+        stats["estimate"].add(te)
+        stats["supervise"].add(ts)
+        stats["reference"].add(tf)
+        stats["control"].add(tc)
+        stats["limit"].add(tl)
+        stats["write"].add(tw)
+        self.compute.add(c_us)
+        self.lateness.add(lateness_s * 1e6)
+        self.period.add(dt_s * 1e6)
+        self.cycle += 1
+        t8 = now()
+        self._t_record_prev_us = (t8 - t7) * 1e6
+        stats["record"].add(self._t_record_prev_us)
+        self.stage = ""
+
+    # ------------------------------------------------------------------ results (off the hot path)
+    def summary(self) -> dict:
+        return {
+            "cycles": self.cycle,
+            "enabled_at_s": None if self.enable_cycle < 0 else self.enable_t_s,
+            "overruns": self.overruns,
+            "missed_slots": self.missed_slots,
+            "max_missed_in_one": self.max_missed_in_one,
+            "bus_timeouts": self.bus_timeouts,
+            "fault_bits": self.fault_bits,
+            "faults": fault_names(self.fault_bits),
+            "first_fault_cycle": self.first_fault_cycle,
+            "first_fault_t_s": None if self.first_fault_cycle < 0 else self.first_fault_t_s,
+            "error": None if self.error is None else f"{type(self.error).__name__}: {self.error} (in stage {self.error_stage or '?'})",
+            "lateness_us": self.lateness.summary(),
+            "compute_us": self.compute.summary(),
+            "period_us": self.period.summary(),
+            "stages": {s: st.summary() for s, st in self.stats.items()},
+            "ring_dropped": self.ring.dropped,
+        }
+
+
+def install_stop_handlers(loop: RtLoop, signals=(signal.SIGINT, signal.SIGTERM)) -> Callable[[], None]:
+    """SIGINT/SIGTERM -> ``loop.stop()`` (the cycle finishes, then safe outputs). Returns a function that
+    restores the previous handlers. Main thread only."""
+    old = {}
+
+    def handler(signum, frame):  # noqa: ARG001
+        loop.stop()
+
+    for s in signals:
+        old[s] = signal.signal(s, handler)
+
+    def restore():
+        for s, h in old.items():
+            signal.signal(s, h)
+
+    return restore
+
+
+__all__ = [
+    "RtLoop",
+    "STAGES",
+    "FAULT_NAMES",
+    "fault_names",
+    "install_stop_handlers",
+    "FEEDBACK_LOST",
+    "MEASUREMENT_INVALID",
+    "BUS_OFF",
+    "DEVICE_FAULT",
+    "IO_CLOSED",
+    "COMMAND_LOST",
+    "CONTROL_INVALID",
+    "LOOP_OVERRUN",
+    "EXCEPTION",
+    "MONITOR_BASE",
+]
