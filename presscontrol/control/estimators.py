@@ -2,7 +2,9 @@
 
 The paper's rig differentiates the position signal; so do we: a backward difference of the (quantised)
 position over the *measured* period, through a 2nd-order Butterworth low-pass (bilinear transform with
-pre-warping, coefficients recomputed whenever the period changes). At 100 Hz the group delay is about 2 ms and
+pre-warping). The filter coefficients are designed for the period in use and kept through ordinary jitter
+(changing them every sample would itself inject noise: 2 % on a ramp with 5 % jitter); they are redesigned
+only when the period moves by more than 25 % (a different loop rate). At 100 Hz the group delay is about 2 ms and
 the noise of a 1 um quantised signal differentiated at 1 kHz drops to ~7e-5 m/s rms (control-law.md section 9).
 Pure numbers: no clock, no I/O.
 """
@@ -60,7 +62,8 @@ class VelocityEstimator:
             self.fault = 1.0
             return self.v
         self.fault = 0.0
-        if dt_s != self._dt:
+        d = dt_s - self._dt
+        if d > 0.25 * self._dt or d < -0.25 * self._dt:
             self._set_dt(dt_s)
         raw = (x1_m - self._x) / dt_s
         self._x = x1_m
