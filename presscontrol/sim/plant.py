@@ -432,6 +432,20 @@ class Plant:
     def chamber_volumes(self) -> tuple[float, float]:
         return self.model.volumes(self.x1_m)
 
+    def net_flows(self, hold_open: bool | None = None) -> tuple[float, float]:
+        """Total oil flows INTO chambers 1 and 2 [m^3/s] at the present state and spool position: valve
+        edges, null leakage and relief (what the pressure equations integrate besides A x2)."""
+        hold = self.hold_open if hold_open is None else hold_open
+        m = self.model
+        xv, ov = self.spool_v, self._ov
+        ue = xv - ov if xv > ov else (xv + ov if xv < -ov else 0.0) if ov else xv
+        q1v, q2v = m.flows(ue, self.p1_pa, self.p2_pa, self._ga, self._gb if hold else 0.0)
+        l1, l2 = self.leakage_flows(hold)
+        p1, p2, pr = self.p1_pa, self.p2_pa, self._pr
+        r1 = -self._kr * (p1 - pr) if self._rel1 and p1 > pr else 0.0
+        r2 = -self._kr * (p2 - pr) if self._rel2 and p2 > pr else 0.0
+        return q1v + l1 + r1, -q2v + l2 + r2
+
     def leakage_flows(self, hold_open: bool = True) -> tuple[float, float]:
         """Null-leakage flows into chambers 1 and 2 at the present pressures [m^3/s]."""
         kl = self._kl

@@ -104,12 +104,11 @@ class PController:
 def controller_names() -> tuple[str, ...]:
     """Controllers ``pressctl sim --controller`` accepts: the control package's, and ``p`` always."""
     try:
-        from presscontrol.control import pipeline as pl
+        import presscontrol.control.pipeline  # noqa: F401
+        from presscontrol.control import controller_names as names
     except ImportError:
         return ("p",)
-    names = getattr(pl, "CONTROLLERS", None) or getattr(pl, "controller_names", lambda: ())()
-    names = tuple(names) if names else ()
-    return tuple(dict.fromkeys(names + ("p",)))
+    return tuple(dict.fromkeys(tuple(names()) + ("p",)))
 
 
 def default_controller() -> str:

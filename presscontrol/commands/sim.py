@@ -1,0 +1,110 @@
+"""``pressctl sim``: run a scenario offline on the simulated press and record every signal of every cycle.
+
+    pressctl sim --scenario FILE [--controller NAME] [--valve-file CSV] [--duration S] --out FILE [--json]
+
+Closed loop with a controller (default ``edo`` when the control package is present, ``p`` the plain
+proportional stand-in otherwise), or open loop with ``--valve-file`` (a recorded ``t_s,u_v`` command file;
+with an ``x1_m`` column the errors are the model minus the recording). The per-cycle CSV's columns carry
+their units (``t_s, x1_m, x2_mps, p1_pa, p2_pa, u_v, x1_meas_m, ...``). Bad input exits 2 and writes nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("sim", help="run a scenario offline on the simulated press, write every signal as CSV",
+                       description=__doc__.split("\n\n", 1)[1].strip() if __doc__ else None)
+    p.add_argument("--scenario", required=True, metavar="FILE", help="scenario YAML (config/scenarios/*.yaml)")
+    p.add_argument("--controller", metavar="NAME", default=None,
+                   help="controller: edo (default when available), edo_paper, arc, pid, pid_ff, ..., or p (stand-in)")
+    p.add_argument("--valve-file", metavar="CSV", default=None,
+                   help="drive the plant open loop from a recorded command file (columns t_s,u_v)")
+    p.add_argument("--duration", metavar="S", type=_duration, default=None,
+                   help="simulated time in s (default: the scenario's duration_s)")
+    p.add_argument("--out", required=True, metavar="FILE", help="per-cycle CSV to write")
+    p.add_argument("--json", action="store_true", help="print the summary as a JSON object instead of text")
+    p.set_defaults(func=run)
+
+
+def _duration(text: str) -> float:
+    import argparse
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"got {text!r}, expected a positive number of seconds") from None
+    if not (math.isfinite(v) and v > 0.0):
+        raise argparse.ArgumentTypeError(f"got {text!r}, expected a positive, finite number of seconds")
+    return v
+
+
+def run(args) -> int:
+    from presscontrol.config import load_scenario
+    from presscontrol.errors import ConfigError
+    from presscontrol.sim import runner
+
+    out = Path(args.out)
+    if out.is_dir():
+        raise ConfigError([("--out", str(out), "a file name (this is a directory)")])
+    if not out.parent.exists():
+        raise ConfigError([("--out", str(out), f"a file in an existing directory ({out.parent} does not exist)")])
+    if not Path(args.scenario).is_file():
+        raise ConfigError([("--scenario", args.scenario, "an existing scenario YAML file")])
+    if args.valve_file is not None and args.controller is not None:
+        raise ConfigError([("--controller", args.controller, "no controller with --valve-file (the recorded command drives the plant open loop)")])
+    loaded = load_scenario(args.scenario)
+    if args.valve_file is not None:
+        result = runner.open_loop(loaded, args.valve_file, duration_s=args.duration)
+    else:
+        name = args.controller or runner.default_controller()
+        names = runner.controller_names()
+        if name not in names:
+            raise ConfigError([("--controller", name, "one of " + ", ".join(names))])
+        pipeline = runner.make_controller(loaded, name)
+        result = runner.simulate(loaded, pipeline, duration_s=args.duration, controller=name)
+    result.write_csv(out)
+    summary = result.summary()
+    summary["description"] = loaded.scenario.description
+    summary["out"] = str(out)
+    finite = bool(_all_finite(result.data))
+    summary["finite"] = finite
+    if args.json:
+        print(json.dumps(summary, indent=2, default=_plain))
+    else:
+        print(format_summary(summary))
+    if not finite:
+        print(f"pressctl sim: the run produced non-finite signals (see {out})", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _all_finite(data) -> bool:
+    import numpy as np
+
+    return bool(np.isfinite(data[:, :11]).all())
+
+
+def _plain(v):
+    return float(v) if hasattr(v, "__float__") else str(v)
+
+
+def _um(v) -> str:
+    return "n/a" if v is None else f"{v * 1e6:.2f} um"
+
+
+def format_summary(s: dict) -> str:
+    lines = [f"scenario {s['scenario']} ({s.get('description') or ''}), controller {s['controller']}"]
+    ref = "recorded x1" if s.get("open_loop_file") else "x1d"
+    lines.append(f"  error vs {ref}, t >= {s['metric_start_s']:g} s:  max |e| {_um(s['max_abs_error_m'])}   "
+                 f"RMS e {_um(s['rms_error_m'])}   max |e| outside load steps {_um(s['max_abs_error_outside_steps_m'])}")
+    lines.append(f"  valve: peak |u| {s['peak_abs_u_v']:.3f} V   RMS du {s['rms_du_v'] * 1e3:.2f} mV per cycle")
+    rtf = s.get("realtime_factor")
+    lines.append(f"  {s['duration_s']:g} s simulated ({s['samples']} cycles) in {s['wall_s']:.2f} s wall"
+                 + (f", {rtf:.1f}x real time" if rtf else ""))
+    lines.append(f"  signals: {s['out']}")
+    return "\n".join(lines)
