@@ -5,5 +5,5 @@ the parsed ``argparse.Namespace`` and returning the exit status). Modules import
 ``func`` so that ``pressctl --help`` stays fast.
 """
 
-# order shown in `pressctl --help`
-COMMANDS = ("config", "sim", "compare", "run", "latency", "plant", "dbc")
+# order shown in `pressctl --help`; "operator" adds the daemon commands (status, enable, disable, start, stop, jog, reset)
+COMMANDS = ("config", "sim", "compare", "run", "latency", "plant", "dbc", "operator")
