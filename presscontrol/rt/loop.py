@@ -39,7 +39,8 @@ preallocated histograms.
 
 The pipeline (``presscontrol.control.pipeline``) is anything with ``columns``, ``values`` (a list updated in
 place), ``reset(t_s, x1_m, p1_pa, p2_pa)``, ``estimate(t_s, dt_s, x1_m, p1_pa, p2_pa)``, ``reference(t_s)``,
-``control(dt_s) -> u_v`` and ``limit(u_v) -> u_v``. ``t_s`` is the loop's time since :meth:`RtLoop.run`
+``control(dt_s) -> u_v``, ``limit(u_v) -> u_v`` and optionally ``publish(u_ctrl_v, u_v)`` (or ``_write``) which
+refreshes ``values`` after limit. ``t_s`` is the loop's time since :meth:`RtLoop.run`
 started; the pipeline's reference starts at the ``t_s`` given to ``reset`` (the enable cycle).
 
 A backend may offer extra recorded signals (``extra_columns`` and an in-place ``extra_values`` list), e.g.
@@ -188,6 +189,9 @@ class RtLoop:
         self.ring = recorder
         self._row = [0.0] * len(self.columns)
         self._health_get = operator.attrgetter(*Health.NAMES)
+        # the pipeline updates ``values`` in its step(); calling the stages one by one, the loop asks it to
+        # publish them after limit (``publish(u_ctrl, u_v)``; the present Pipeline names it ``_write``)
+        self._publish = getattr(pipeline, "publish", None) or getattr(pipeline, "_write", None)
 
         self.stats = {s: TimingStat(s) for s in STAGES}
         self.lateness = TimingStat("lateness")
@@ -441,6 +445,7 @@ class RtLoop:
         # ---- limit: a latched fault (or not enabled) overrides the command: valve null, holding valve closed
         self.stage = "limit"
         if run:
+            u_ctrl = u
             u = pipe.limit(u)
             if u - u != 0.0:
                 self._latch(CONTROL_INVALID)
@@ -448,6 +453,8 @@ class RtLoop:
                 hold = False
             else:
                 hold = True
+            if self._publish is not None:
+                self._publish(u_ctrl, u)
         else:
             u = 0.0
             hold = False
