@@ -78,6 +78,15 @@ class Health:
         "emcy_count",         # EMCY frames received [count]
         "emcy_code",          # error code of the last EMCY (0 = none / reset) [code]
         "alive_errors",       # alive counter jumps seen in device frames [count]
+        # added by the CAN backend (presscontrol/io/can.py); other backends leave them 0
+        "rx_fail",            # receive calls that failed (interface down) [count]
+        "ack_errors",         # error frames reporting no ACK (nobody else on the bus) [count]
+        "tx_overflow",        # controller transmit overflows reported [count]
+        "bus_restarts",       # controller restarts after bus-off reported [count]
+        "tx_error_counter",   # the CAN controller's transmit error counter, last reported (0..255) [count]
+        "rx_error_counter",   # the CAN controller's receive error counter, last reported (0..255) [count]
+        "heartbeat_age_s",    # age of the I/O node's newest heartbeat (inf before the first) [s]
+        "device_status",      # the I/O node's status byte (dev_status signal, if the frame map has one) [bits]
     )
     __slots__ = NAMES
 
@@ -85,6 +94,7 @@ class Health:
         for n in self.NAMES:
             setattr(self, n, 0.0)
         self.device_state = -1.0
+        self.heartbeat_age_s = float("inf")
 
     def as_dict(self) -> dict[str, float]:
         return {n: float(getattr(self, n)) for n in self.NAMES}
