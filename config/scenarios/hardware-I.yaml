@@ -2,7 +2,7 @@
 # real rig adds: Stribeck and seal friction, spool overlap, a slower (60 Hz) valve, one sample of computation
 # delay and noisier transducers. 48 s (4 periods).
 # Units are SI and end each key's name; every key and its range: docs/configuration.md.
-description: "trajectory I, hardware-like: mismatch, Stribeck + seal friction, overlap, 60 Hz valve, 1-sample delay"
+description: "trajectory I, hardware-like: mismatch, Stribeck + seal friction, overlap, 60 Hz valve, 1-sample delay"  # -, shown in reports
 press_config: ../press.yaml       # the nominal press (what the controllers know), relative to this file
 duration_s: 48.0                  # s, simulated time
 seed: 5                           # -, random seed of the sensor noise
@@ -46,7 +46,7 @@ sensors:
     offset_p2_pa: -20000.0        # Pa
 
 loads:                            # positive force opposes +x
-  - type: sine
+  - type: sine                    # a sinusoidal force
     amplitude_n: 1000.0           # N
     frequency_hz: 0.05            # Hz
 computation_delay_samples: 1      # samples: the command computed from sample k reaches the valve at k+1

@@ -2,7 +2,7 @@
 # plant mass +30 %, viscous damping -25 %, bulk modulus -30 %, Coulomb friction +25 %, pressure-transducer
 # zero offsets, a 5 kN load step (on at 9 s, off at 15 s) and a 1 kN 0.05 Hz sinusoidal load.
 # Units are SI and end each key's name; every key and its range: docs/configuration.md.
-description: "trajectory I, plant/model mismatch, 5 kN step 9-15 s + 1 kN 0.05 Hz sine"
+description: "trajectory I, plant/model mismatch, 5 kN step 9-15 s + 1 kN 0.05 Hz sine"  # -, shown in reports
 press_config: ../press.yaml       # the nominal press (what the controllers know), relative to this file
 duration_s: 120.0                 # s, simulated time
 seed: 3                           # -, random seed of the sensor noise
@@ -42,11 +42,11 @@ sensors:
     offset_p2_pa: -20000.0        # Pa, rod-side transducer zero offset (-20 kPa)
 
 loads:                            # positive force opposes +x (resists the downstroke)
-  - type: step
+  - type: step                    # a force step
     force_n: 5000.0               # N
     on_s: 9.0                     # s
     off_s: 15.0                   # s
-  - type: sine
+  - type: sine                    # a sinusoidal force
     amplitude_n: 1000.0           # N
     frequency_hz: 0.05            # Hz
     phase_rad: 0.0                # rad

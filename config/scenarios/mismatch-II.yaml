@@ -2,7 +2,7 @@
 # plant mass +30 %, viscous damping -25 %, bulk modulus -30 %, Coulomb friction +25 %, pressure-transducer
 # zero offsets, a 5 kN load step (on at 2 s, stays on) and a 1 kN 0.05 Hz sinusoidal load.
 # Units are SI and end each key's name; every key and its range: docs/configuration.md.
-description: "trajectory II, plant/model mismatch, 5 kN step on at 2 s + 1 kN 0.05 Hz sine"
+description: "trajectory II, plant/model mismatch, 5 kN step on at 2 s + 1 kN 0.05 Hz sine"  # -, shown in reports
 press_config: ../press.yaml       # the nominal press (what the controllers know), relative to this file
 duration_s: 6.0                   # s, simulated time (trajectory II: 120 -> 0 mm)
 seed: 3                           # -, random seed of the sensor noise
@@ -42,10 +42,10 @@ sensors:
     offset_p2_pa: -20000.0        # Pa, rod-side transducer zero offset (-20 kPa)
 
 loads:                            # positive force opposes +x (resists the downstroke)
-  - type: step
+  - type: step                    # a force step
     force_n: 5000.0               # N
     on_s: 2.0                     # s
-  - type: sine
+  - type: sine                    # a sinusoidal force
     amplitude_n: 1000.0           # N
     frequency_hz: 0.05            # Hz
     phase_rad: 0.0                # rad

@@ -1,7 +1,7 @@
 # Trajectory I of the paper (eq 37) on the nominal press: the plant's parameters equal the controllers' model.
 # Units are SI and end each key's name; every key and its range: docs/configuration.md.
 # Run it: pressctl sim --scenario config/scenarios/paper-I.yaml --out paper-I.csv
-description: "paper trajectory I (37), nominal press, realistic sensors"
+description: "paper trajectory I (37), nominal press, realistic sensors"  # -, shown in reports
 press_config: ../press.yaml       # the nominal press and the controllers' gains, relative to this file
 duration_s: 120.0                 # s, simulated time (10 periods of 12 s)
 seed: 1                           # -, random seed of the sensor noise

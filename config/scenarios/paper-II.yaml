@@ -1,7 +1,7 @@
 # Trajectory II of the paper (eq 38) on the nominal press: the plant's parameters equal the controllers' model.
 # Units are SI and end each key's name; every key and its range: docs/configuration.md.
 # Run it: pressctl sim --scenario config/scenarios/paper-II.yaml --out paper-II.csv
-description: "paper trajectory II (38), nominal press, realistic sensors"
+description: "paper trajectory II (38), nominal press, realistic sensors"  # -, shown in reports
 press_config: ../press.yaml       # the nominal press and the controllers' gains, relative to this file
 duration_s: 6.0                   # s, simulated time: trajectory II is the first half period (120 -> 0 mm, upstroke)
 seed: 1                           # -, random seed of the sensor noise

@@ -1,7 +1,7 @@
 # A pressing cycle against a workpiece: jerk-limited moves down onto a part modelled as a contact spring that
 # pushes back once the ram passes onset_m, a dwell under load, and the return stroke.
 # Units are SI and end each key's name; every key and its range: docs/configuration.md.
-description: "press onto a 2e7 N/m workpiece at 120 mm: 2.5 mm into it (about 50 kN), dwell, return"
+description: "press onto a 2e7 N/m workpiece at 120 mm: 2.5 mm into it (about 50 kN), dwell, return"  # -, shown in reports
 press_config: ../press.yaml       # relative to this file
 duration_s: 12.0                  # s, simulated time
 seed: 7                           # -, random seed of the sensor noise
@@ -34,7 +34,7 @@ plant:
     chamber: cap                  # cap | rod | both | none
 
 loads:                            # positive force opposes +x
-  - type: contact
+  - type: contact                 # a workpiece: contact spring + damper
     onset_m: 0.12                 # m, where the tool touches the part
     stiffness_npm: 2.0e+7         # N/m, part stiffness (20 kN per mm)
     damping_nspm: 2.0e+4          # N s/m, acts only while compressing
