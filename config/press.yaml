@@ -63,6 +63,7 @@ loop:
 control:
   velocity_filter_hz: 100.0       # Hz, Butterworth low-pass on the differentiated position
   dp_floor_pa: 2.0e+5             # Pa, floor of the sqrt arguments in the EDO's f2
+  hold_decel_mps2: 1.0            # m/s^2, smooth stop when told to hold in motion
   default_controller: edo
   edo:                            # tuned (notes/control-law.md section 5)
     observer_bandwidth_radps: 100.0   # rad/s, w1 = 2 m w_o, k12 = m^2 w_o^2 (overrides w1_nspm, k12)

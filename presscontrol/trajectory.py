@@ -11,6 +11,7 @@ after ``duration_s`` the end position at rest (the paper's sine never ends: ``du
   respects the move's |v| <= v_max, |a| <= a_max, |j| <= j_max, ends exactly at ``to_m`` with v = a = 0, then
   dwells. Short moves lower the peak velocity (and, if needed, the peak acceleration) so that the limits hold.
 * ``hold``: ``start_m`` at rest.
+* :func:`stop_trajectory`: a smooth stop from a moving state (the cycle's "hold here" when in motion).
 """
 
 from __future__ import annotations
@@ -170,6 +171,43 @@ class MovesTrajectory(Trajectory):
         return x, v, a, j
 
 
+class StopTrajectory(Trajectory):
+    """A smooth stop from (x0, v0, a0) to rest: v(s) = (1 - s)^3 (v0 + (3 v0 + a0 T) s), s = t/T, so that
+    v, a and jerk are 0 at t = T; it then holds the end position ``end_m`` (= x0 + 0.4 v0 T + a0 T^2/20).
+    ``stop_trajectory`` picks T from a deceleration limit (peak |a| = 16/9 |v0|/T for a0 = 0)."""
+
+    __slots__ = ("_x0", "_T", "_k")
+
+    def __init__(self, x0: float, v0: float, a0: float, T: float):
+        self._x0 = float(x0)
+        self._T = float(T)
+        c0 = float(v0)
+        c1 = a0 * T + 3.0 * v0
+        self._k = (c0, c1 - 3.0 * c0, 3.0 * c0 - 3.0 * c1, 3.0 * c1 - c0, -c1)
+        self.start_m = self._x0
+        self.end_m = self._x0 + self._T * sum(k / (i + 1) for i, k in enumerate(self._k))
+        self.duration_s = self._T
+
+    def eval(self, t_s):
+        if t_s >= self._T:
+            return self.end_m, 0.0, 0.0, 0.0
+        T = self._T
+        s = t_s / T if t_s > 0.0 else 0.0
+        k0, k1, k2, k3, k4 = self._k
+        v = k0 + s * (k1 + s * (k2 + s * (k3 + s * k4)))
+        x = self._x0 + T * s * (k0 + s * (k1 / 2.0 + s * (k2 / 3.0 + s * (k3 / 4.0 + s * k4 / 5.0))))
+        a = (k1 + s * (2.0 * k2 + s * (3.0 * k3 + s * 4.0 * k4))) / T
+        j = (2.0 * k2 + s * (6.0 * k3 + s * 12.0 * k4)) / (T * T)
+        return x, v, a, j
+
+
+def stop_trajectory(x0: float, v0: float, a_max: float, t_min: float = 0.02, a0: float = 0.0) -> Trajectory:
+    """Bring a reference at (x0, v0, a0) to rest with peak deceleration about ``a_max`` (for a0 = 0; the stop
+    lasts at least ``t_min``)."""
+    T = max(t_min, 16.0 / 9.0 * abs(v0) / a_max, 3.0 * abs(a0) / a_max)
+    return StopTrajectory(x0, v0, a0, T)
+
+
 def _integrate(x, v, a, j, dt):
     return (x + v * dt + 0.5 * a * dt * dt + j * dt ** 3 / 6.0,
             v + a * dt + 0.5 * j * dt * dt,
@@ -187,5 +225,5 @@ def make_trajectory(tp: TrajectoryParams) -> Trajectory:
     raise ValueError(f"unknown trajectory kind {tp.kind!r}")
 
 
-__all__ = ["Trajectory", "HoldTrajectory", "SineTrajectory", "MovesTrajectory", "make_trajectory", "s_curve_times",
+__all__ = ["Trajectory", "HoldTrajectory", "StopTrajectory", "stop_trajectory", "SineTrajectory", "MovesTrajectory", "make_trajectory", "s_curve_times",
            "Move", "TrajectoryParams"]

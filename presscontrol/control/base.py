@@ -3,8 +3,10 @@
 A controller is a pure function of numbers with state: no I/O, no clock, no logging, no allocation in
 ``update``. Its contract, enforced here once for all of them:
 
-* ``reset(x1, x2, p1, p2, x1d, v1d, a1d, j1d)`` starts the states from the measurement (and the reference at
-  that instant) so that enabling or switching does not jump the command (bumpless).
+* ``reset(x1, x2, p1, p2, x1d, v1d, a1d, j1d, u0=0.0)`` starts the states from the measurement (and the
+  reference at that instant) so that enabling or switching does not jump the command (bumpless). ``u0`` is
+  the command in force at that instant (0 V at enable, the previous controller's command at a switch); it is
+  in ``self.last_u`` when ``_reset`` runs, for controllers that preset an integral state to meet it.
 * ``update(x1, x2, p1, p2, x1d, v1d, a1d, j1d, dt) -> u_v``: x1 [m], x2 [m/s] (estimated velocity), p1, p2 [Pa],
   the reference and its derivatives up to jerk [m, m/s, m/s^2, m/s^3], the measured period dt [s]. Returns the
   valve command in V, saturated to +-u_max, always finite:
@@ -46,7 +48,7 @@ class Controller:
         self.last_u = 0.0
 
     # ---- the contract
-    def reset(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d) -> None:
+    def reset(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d, u0: float = 0.0) -> None:
         """Start every state from the measurement (bumpless). Non-finite inputs are replaced by safe values
         (0 velocity, the reference position) so that the states stay finite; ``input_fault`` reports it."""
         fault = 0.0
@@ -61,7 +63,7 @@ class Controller:
         diag = self.diag
         for i in range(len(diag)):
             diag[i] = 0.0
-        self.last_u = 0.0
+        self.last_u = u0 if u0 - u0 == 0.0 else 0.0
         self._reset(x1, x2, p1, p2, x1d, v1d, a1d, j1d)
         diag[self._i_fault] = fault
 

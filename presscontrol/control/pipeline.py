@@ -25,11 +25,13 @@ import math
 from presscontrol.control import make_controller
 from presscontrol.control.estimators import VelocityEstimator
 from presscontrol.hydraulics import HydraulicModel
-from presscontrol.trajectory import HoldTrajectory, Trajectory, make_trajectory
+from presscontrol.trajectory import Trajectory, make_trajectory, stop_trajectory
 
 BASE_COLUMNS = ("x1d_m", "v1d_mps", "a1d_mps2", "j1d_mps3", "x2_est_mps", "e_m", "u_ctrl_v", "u_v", "hold",
                 "controller")
 _NAN = math.nan
+#: hold() stops the reference from its own state when the ram is within this of it, else from the measurement
+HOLD_FROM_REFERENCE_M = 2e-4
 
 
 def _diag_names_of_all() -> tuple[str, ...]:
@@ -61,7 +63,7 @@ class Pipeline:
 
     __slots__ = ("model", "control_params", "controller", "controller_names", "estimator", "trajectory",
                  "columns", "values", "u_limit_v", "t0", "x1", "x2", "p1", "p2", "x1d", "v1d", "a1d", "j1d",
-                 "u", "holding", "_dmap", "_dslice", "_ndiag_cols", "_diag_start", "_ctrl_index")
+                 "u", "holding", "_t_last", "_dmap", "_dslice", "_ndiag_cols", "_diag_start", "_ctrl_index")
 
     def __init__(self, model: HydraulicModel, control_params, controller_name: str, trajectory: Trajectory):
         self.model = model
@@ -83,6 +85,7 @@ class Pipeline:
         self.x1d, self.v1d, self.a1d, self.j1d = x1d, v1d, a1d, j1d
         self.u = 0.0
         self.holding = False
+        self._t_last = 0.0
         self.controller = None
         self._use(make_controller(controller_name, model, control_params))
 
@@ -117,13 +120,21 @@ class Pipeline:
     def switch_controller(self, name: str) -> None:
         """Bumpless switch: the new controller starts from the present measurement and reference."""
         ctrl = make_controller(name, self.model, self.control_params)
-        ctrl.reset(self.x1, self.x2, self.p1, self.p2, self.x1d, self.v1d, self.a1d, self.j1d)
+        ctrl.reset(self.x1, self.x2, self.p1, self.p2, self.x1d, self.v1d, self.a1d, self.j1d, self.u)
         self._use(ctrl)
 
     def hold(self) -> None:
-        """Hold the present (measured) position from now on; the controller keeps its states (its load
-        estimate), so the command does not jump beyond what the reference change asks for."""
-        self.trajectory = HoldTrajectory(self.x1)
+        """Hold the present position: the reference comes to rest smoothly from its present state (x, v, a
+        continuous: bumpless) when the ram follows it within HOLD_FROM_REFERENCE_M, otherwise (a large following
+        error, e.g. PID's 0.6 mm) from the measured position and estimated velocity; it comes to rest (velocity, acceleration and jerk continuous at the end, peak deceleration
+        ``control.hold_decel_mps2``), then holds there. At rest that is the measured position itself; in motion
+        the ram travels the shortest smooth stopping distance (0.4 v T, ~0.7 mm from 31 mm/s at 1 m/s^2)
+        instead of overshooting a frozen reference. The controller keeps its states (its load estimate)."""
+        if abs(self.x1 - self.x1d) <= HOLD_FROM_REFERENCE_M:
+            self.trajectory = stop_trajectory(self.x1d, self.v1d, self.control_params.hold_decel_mps2, a0=self.a1d)
+        else:
+            self.trajectory = stop_trajectory(self.x1, self.x2, self.control_params.hold_decel_mps2)
+        self.t0 = self._t_last
         self.holding = True
 
     def set_trajectory(self, trajectory, t_s: float) -> None:
@@ -145,6 +156,7 @@ class Pipeline:
         return v
 
     def reference(self, t_s: float) -> float:
+        self._t_last = t_s
         self.x1d, self.v1d, self.a1d, self.j1d = self.trajectory.eval(t_s - self.t0)
         return self.x1d
 

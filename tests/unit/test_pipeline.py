@@ -103,16 +103,43 @@ def test_enable_at_rest_with_a_hold_reference(name):
         assert abs(u) < 0.05
 
 
-def test_hold_and_switch_keep_the_columns():
+def test_hold_from_the_reference_when_tracking():
+    p = make_pipeline(CONFIG, "edo", PAPER)
+    tr = make_trajectory(PAPER)
+    p.reset(0.0, 0.125, 3e6, 6e6)
+    for k in range(1, 3001):
+        p.step(k * 1e-3, 1e-3, tr.eval(k * 1e-3)[0], 3e6, 6e6)  # the ram on the reference
+    x0, v0, a0 = p.x1d, p.v1d, p.a1d
+    p.hold()
+    p.step(3.001, 1e-3, p.x1, 3e6, 6e6)
+    vals = dict(zip(p.columns, p.values))
+    assert vals["hold"] == 1.0
+    # continuous: the stop starts from the reference's own state
+    assert vals["x1d_m"] == pytest.approx(x0 + v0 * 1e-3, abs=5e-8)
+    assert vals["v1d_mps"] == pytest.approx(v0 + a0 * 1e-3, abs=2e-4)
+    p.step(10.0, 1e-3, p.x1, 3e6, 6e6)
+    assert p.v1d == 0.0 and p.a1d == 0.0
+    T = 16 / 9 * abs(v0) / CONFIG.control.hold_decel_mps2
+    assert p.x1d == pytest.approx(x0 + 0.4 * v0 * T + a0 * T * T / 20, rel=1e-6)
+
+
+def test_hold_from_the_measurement_when_not_tracking():
+    p = make_pipeline(CONFIG, "pid", PAPER)
+    p.reset(0.0, 0.125, 3e6, 6e6)
+    for k in range(1, 3001):
+        p.step(k * 1e-3, 1e-3, 0.125, 3e6, 6e6)  # the ram stuck at the start: far behind
+    p.hold()
+    p.step(3.001, 1e-3, 0.125, 3e6, 6e6)
+    assert p.x1d == pytest.approx(0.125, abs=1e-9) and abs(p.v1d) < 1e-9
+    assert p.holding
+
+
+def test_switch_keeps_the_columns():
     p = make_pipeline(CONFIG, "edo", PAPER)
     cols = p.columns
     p.reset(0.0, 0.125, 3e6, 6e6)
     for k in range(1, 200):
         p.step(k * 1e-3, 1e-3, 0.125 - 1e-6 * k, 3e6, 6e6)
-    p.hold()
-    p.step(0.2, 1e-3, 0.1248, 3e6, 6e6)
-    vals = dict(zip(p.columns, p.values))
-    assert vals["hold"] == 1.0 and vals["x1d_m"] == pytest.approx(0.125 - 1e-6 * 199) and vals["v1d_mps"] == 0.0
     p.switch_controller("pid_ff")
     assert p.controller.name == "pid_ff" and p.columns == cols
     p.step(0.201, 1e-3, 0.1248, 3e6, 6e6)

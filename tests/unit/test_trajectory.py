@@ -5,7 +5,7 @@ import math
 import pytest
 
 from presscontrol.params import Move, TrajectoryParams
-from presscontrol.trajectory import MovesTrajectory, make_trajectory, s_curve_times
+from presscontrol.trajectory import MovesTrajectory, StopTrajectory, make_trajectory, s_curve_times, stop_trajectory
 
 
 def _fd_check(traj, t0, t1, n=4000, h=1e-6):
@@ -143,3 +143,25 @@ def _move_at(tr, t):
         if t <= t_arrive + mv.dwell_s + 1e-12:
             return mv
     return tp_moves[-1]
+
+
+@pytest.mark.parametrize("v0,a0", [(0.031, 0.0), (-0.02, 0.3), (0.0, 0.0), (0.05, -0.5)])
+def test_stop_trajectory(v0, a0):
+    T = 0.08
+    tr = StopTrajectory(0.1, v0, a0, T)
+    x, v, a, j = tr.eval(0.0)
+    assert (x, v, a) == (pytest.approx(0.1), pytest.approx(v0), pytest.approx(a0))
+    assert _fd_check(tr, 1e-4, T - 1e-4, n=500) < 1e-4
+    # at the end: at rest, continuous in x, v, a and jerk
+    xe, ve, ae, je = tr.eval(T - 1e-9)
+    assert xe == pytest.approx(tr.end_m, abs=1e-12) and abs(ve) < 1e-12 and abs(ae) < 1e-8 and abs(je) < 1e-5
+    assert tr.eval(T + 1.0) == (tr.end_m, 0.0, 0.0, 0.0)
+    assert tr.end_m == pytest.approx(0.1 + 0.4 * v0 * T + a0 * T * T / 20.0)
+
+
+def test_stop_trajectory_respects_the_deceleration():
+    tr = stop_trajectory(0.1, 0.031, 1.0)
+    peak = max(abs(tr.eval(tr.duration_s * i / 1000)[2]) for i in range(1001))
+    assert peak == pytest.approx(1.0, rel=1e-3)
+    xs = [tr.eval(tr.duration_s * i / 1000)[0] for i in range(1001)]
+    assert all(b >= a for a, b in zip(xs, xs[1:]))  # no reversal
