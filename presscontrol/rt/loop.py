@@ -115,6 +115,9 @@ DIAG_COLUMNS = (
     + STAGE_COLUMNS
     + ("overruns", "missed_slots", "bus_timeouts", "fb_age_s", "fb_fresh", "fault_bits", "active_bits", "enabled", "hold_open")
 )
+# one 0/1 column per named fault of the loop (latched), e.g. fault_feedback_lost
+FAULT_BITS = tuple(sorted(FAULT_NAMES))
+FAULT_COLUMNS = tuple("fault_" + FAULT_NAMES[b].lower() for b in FAULT_BITS)
 IO_COLUMNS = tuple("io_" + n for n in Health.NAMES)
 
 Monitor = Callable[["RtLoop"], int]
@@ -127,6 +130,7 @@ class RtLoop:
     loop's own checks; they read ``loop.fb``, ``loop.t_s``, ``loop.dt_s``, ``loop.u_v``, ... and must follow
     the cycle's rules (no allocation, no I/O). ``x1_range_m``/``p_range_pa``: what a valid reading may be.
     ``recorder``: a RingBuffer with :meth:`columns` (or None: one with ``ring_capacity_cycles`` rows).
+    ``on_enable(loop)``: called once in the enable cycle right after ``pipeline.reset`` (e.g. ``hold()``).
     """
 
     def __init__(
@@ -143,6 +147,7 @@ class RtLoop:
         x1_range_m: tuple[float, float] = (-math.inf, math.inf),
         p_range_pa: tuple[float, float] = (-math.inf, math.inf),
         close_backend: bool = True,
+        on_enable: Callable[["RtLoop"], None] | None = None,
     ):
         p = params or LoopParams()
         self.params = p
@@ -152,6 +157,7 @@ class RtLoop:
         self.monitors = tuple(monitors)
         self.auto_enable = bool(auto_enable)
         self.close_backend = bool(close_backend)
+        self.on_enable = on_enable
         # plain copies of the settings (never the record inside the cycle)
         self.period_s = 1.0 / p.rate_hz
         self.bus_pacing = p.pacing == "bus"
@@ -166,7 +172,7 @@ class RtLoop:
         self.p_lo, self.p_hi = float(p_range_pa[0]), float(p_range_pa[1])
 
         # columns: ours, the pipeline's (ours win a name clash), the backend's extras, diagnostics, io health
-        taken = set(LEAD_COLUMNS) | set(DIAG_COLUMNS) | set(IO_COLUMNS)
+        taken = set(LEAD_COLUMNS) | set(DIAG_COLUMNS) | set(FAULT_COLUMNS) | set(IO_COLUMNS)
         pcols = tuple(getattr(pipeline, "columns", ()))
         self._pipe_idx = tuple(i for i, c in enumerate(pcols) if c not in taken)
         self._pipe_cols = tuple(pcols[i] for i in self._pipe_idx)
@@ -177,11 +183,12 @@ class RtLoop:
         if clash:
             raise ValueError(f"backend extra_columns clash with the loop's columns: {clash}")
         self._extra_cols = ecols
-        self.columns = LEAD_COLUMNS + self._pipe_cols + ecols + DIAG_COLUMNS + IO_COLUMNS
+        self.columns = LEAD_COLUMNS + self._pipe_cols + ecols + DIAG_COLUMNS + FAULT_COLUMNS + IO_COLUMNS
         self._i_pipe = len(LEAD_COLUMNS)
         self._i_extra = self._i_pipe + len(self._pipe_cols)
         self._i_diag = self._i_extra + len(ecols)
-        self._i_io = self._i_diag + len(DIAG_COLUMNS)
+        self._i_fault = self._i_diag + len(DIAG_COLUMNS)
+        self._i_io = self._i_fault + len(FAULT_COLUMNS)
         if recorder is None:
             recorder = RingBuffer(self.columns, int(ring_capacity or p.ring_capacity_cycles))
         elif tuple(recorder.columns) != self.columns:
@@ -229,6 +236,7 @@ class RtLoop:
         self._enable_request = self.auto_enable
         self._stop = False
         self._t_record_prev_us = 0.0
+        self._row_fault_bits = -1
 
     @property
     def active(self) -> bool:
@@ -327,7 +335,7 @@ class RtLoop:
                     break
                 if duration_s is not None:
                     if self.enabled or self.fault_bits:
-                        if self.enable_cycle >= 0 and self.t_s - self.enable_t_s >= duration_s - 0.5 * T:
+                        if self.enable_cycle >= 0 and self.t_s - self.enable_t_s + T >= duration_s - 0.5 * T:
                             break
                     if self.t_s >= give_up_s:
                         break
@@ -427,6 +435,8 @@ class RtLoop:
             and self.settle_count > self.settle_cycles
         ):
             pipe.reset(t_s, x1, p1, p2)
+            if self.on_enable is not None:
+                self.on_enable(self)
             self.enabled = True
             self.enable_t_s = t_s
             self.enable_cycle = self.cycle
@@ -519,6 +529,13 @@ class RtLoop:
         row[j + 17] = cond
         row[j + 18] = 1.0 if run else 0.0
         row[j + 19] = 1.0 if hold else 0.0
+        fbits = self.fault_bits
+        if fbits != self._row_fault_bits:  # the row persists: rewrite the fault columns only on a change
+            j = self._i_fault
+            for b in FAULT_BITS:
+                row[j] = 1.0 if fbits & b else 0.0
+                j += 1
+            self._row_fault_bits = fbits
         row[self._i_io :] = self._health_get(backend.health)
         self.ring.push(row)
         stats = self.stats
@@ -543,6 +560,7 @@ class RtLoop:
         return {
             "cycles": self.cycle,
             "enabled_at_s": None if self.enable_cycle < 0 else self.enable_t_s,
+            "enable_cycle": None if self.enable_cycle < 0 else self.enable_cycle,
             "overruns": self.overruns,
             "missed_slots": self.missed_slots,
             "max_missed_in_one": self.max_missed_in_one,

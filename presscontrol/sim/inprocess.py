@@ -8,6 +8,11 @@ a :class:`~presscontrol.rt.clock.FakeClock` a run goes as fast as the CPU allows
 The sample is fresh when the plant has stepped since the previous read (the first read is fresh too). Its
 age is 0 (lock-step: the reading is of "now" in plant time); ``stamp_s`` is the plant time.
 
+``follow_clock=True`` (``pressctl run`` with the real clock): a real press keeps moving while the loop
+stalls, so ``read(now_s)`` first advances the plant, holding the last command, until its time has caught up
+with the loop clock (one sample behind, the one ``write`` will step); ``catch_up_steps`` counts those steps.
+Without a stall it never steps. Lock-step (the default) is what makes results independent of stalls.
+
 ``extra_columns`` (recorded by the loop after the pipeline's columns) are the plant's TRUE state at the
 sample instant, the same quantities ``pressctl sim`` records as ``x1_m, x2_mps, p1_pa, p2_pa, load_n,
 spool_v`` but suffixed ``_true`` where the loop's own columns carry the readings.
@@ -24,9 +29,16 @@ class InProcessIO(PlantIO):
     name = "inprocess"
     extra_columns = ("x1_true_m", "x2_true_mps", "p1_true_pa", "p2_true_pa", "load_n", "spool_v")
 
-    def __init__(self, plant):
+    def __init__(self, plant, follow_clock: bool = False, max_catch_up_steps: int = 10_000):
         super().__init__()
         self.plant = plant
+        self.follow_clock = bool(follow_clock)
+        self.max_catch_up_steps = int(max_catch_up_steps)
+        self.catch_up_steps = 0
+        self._t_origin = None
+        self._steps = 0
+        self._u = 0.0
+        self._hold = False
         self.extra_values = [0.0] * len(self.extra_columns)
         self._open = False
         self._stepped = True          # the first read is fresh
@@ -41,6 +53,17 @@ class InProcessIO(PlantIO):
             fb.fresh = False
             return ST_CLOSED | ST_NO_NEW_DATA
         plant = self.plant
+        if self.follow_clock:
+            if self._t_origin is None:
+                self._t_origin = now_s
+            behind = int((now_s - self._t_origin) / plant.dt_s + 0.5) - self._steps
+            if behind > self.max_catch_up_steps:
+                behind = self.max_catch_up_steps
+            while behind > 0:
+                plant.step(self._u, hold_open=self._hold)
+                self._steps += 1
+                self.catch_up_steps += 1
+                behind -= 1
         x1, p1, p2 = plant.measure()
         fb.x1_m = x1
         fb.p1_pa = p1
@@ -74,6 +97,9 @@ class InProcessIO(PlantIO):
             self.health.tx_fail += 1.0
             return ST_CLOSED
         self.plant.step(u_v, hold_open=hold_open)
+        self._u = u_v
+        self._hold = hold_open
+        self._steps += 1
         self._stepped = True
         self.health.tx_frames += 1.0
         return OK

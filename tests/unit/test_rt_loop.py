@@ -1,0 +1,379 @@
+"""The RT loop with a fake clock and test doubles: stage order, overrun accounting, fail-safe supervise.
+
+No wall-clock timing is asserted anywhere: time is the FakeClock's.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from rt_doubles import RecordingPipeline, ScriptedIO  # noqa: E402
+
+from presscontrol.io.base import ST_DEVICE_FAULT, ST_TX_FAILED  # noqa: E402
+from presscontrol.record import RingBuffer  # noqa: E402
+from presscontrol.rt import loop as rtloop  # noqa: E402
+from presscontrol.rt.clock import FakeClock  # noqa: E402
+from presscontrol.rt.loop import (  # noqa: E402
+    COMMAND_LOST,
+    CONTROL_INVALID,
+    DEVICE_FAULT,
+    EXCEPTION,
+    FEEDBACK_LOST,
+    LOOP_OVERRUN,
+    MEASUREMENT_INVALID,
+    RtLoop,
+    fault_names,
+)
+from presscontrol.rt.params import LoopParams  # noqa: E402
+
+T = 1e-3
+
+
+def make(io=None, pipe=None, settle=0, **kw):
+    io = io or ScriptedIO()
+    pipe = pipe or RecordingPipeline()
+    params = LoopParams(settle_cycles=settle, **{k: v for k, v in kw.items() if k in LoopParams.__dataclass_fields__})
+    extra = {k: v for k, v in kw.items() if k not in LoopParams.__dataclass_fields__}
+    clock = extra.pop("clock", FakeClock())
+    loop = RtLoop(io, pipe, params, clock=clock, auto_enable=extra.pop("auto_enable", True), ring_capacity=extra.pop("ring_capacity", 5000), **extra)
+    return loop, io, pipe
+
+
+def col(loop, name):
+    return loop.ring.column(name)
+
+
+# ------------------------------------------------------------------ stage order
+class OrderPipeline(RecordingPipeline):
+    def __init__(self, log):
+        super().__init__()
+        self.calls = log
+
+
+class OrderIO(ScriptedIO):
+    def __init__(self, log):
+        super().__init__()
+        self.log = log
+
+
+def test_stages_run_in_the_fixed_order():
+    log: list[str] = []
+    pipe = OrderPipeline(log)
+    io = OrderIO(log)
+    mon_calls = []
+
+    def monitor(loop):
+        log.append("supervise")
+        mon_calls.append(loop.cycle)
+        return 0
+
+    loop, _, _ = make(io, pipe, monitors=(monitor,))
+    loop.run(max_cycles=3)
+    # cycle 0: read, (no estimate before the enable), supervise, reset (the enable), reference, control, limit, write
+    assert log[:7] == ["read", "supervise", "reset", "reference", "control", "limit", "write"]
+    # later cycles: read -> estimate -> supervise -> reference -> control -> limit -> write
+    i = log.index("write") + 1
+    assert log[i:i + 7] == ["read", "estimate", "supervise", "reference", "control", "limit", "write"]
+    assert loop.ring.count == 3  # the record stage ran every cycle
+    assert mon_calls == [0, 1, 2]
+
+
+def test_record_columns_and_values():
+    loop, io, pipe = make()
+    loop.run(max_cycles=5)
+    for name in ("t_s", "x1_m", "p1_pa", "p2_pa", "u_v", "x1d_m", "e_m", "period_us", "lateness_us", "compute_us",
+                 "overruns", "fb_age_s", "fault_bits", "io_rx_frames", "fault_feedback_lost") + rtloop.STAGE_COLUMNS:
+        assert name in loop.columns
+    assert list(col(loop, "t_s")) == pytest.approx([0.0, 1e-3, 2e-3, 3e-3, 4e-3])
+    assert list(col(loop, "x1d_m")) == pytest.approx([0.1] * 5)
+    assert list(col(loop, "period_us")) == pytest.approx([1000.0] * 5)
+
+
+# ------------------------------------------------------------------ overruns
+class StallPipeline(RecordingPipeline):
+    def __init__(self, clock, at_cycle, stall_s):
+        super().__init__()
+        self.clock = clock
+        self.at = at_cycle
+        self.stall = stall_s
+        self.n = 0
+
+    def control(self, dt_s):
+        if self.n == self.at:
+            self.clock.advance(self.stall)
+        self.n += 1
+        return super().control(dt_s)
+
+
+def test_stall_of_3_5_periods_counts_one_overrun_skips_3_slots_and_passes_the_measured_period():
+    clock = FakeClock(tick_s=1e-6)
+    pipe = StallPipeline(clock, at_cycle=10, stall_s=3.5 * T)
+    loop, io, _ = make(pipe=pipe, clock=clock)
+    loop.run(max_cycles=20)
+    assert loop.overruns == 1
+    assert loop.missed_slots == 3
+    assert loop.max_missed_in_one == 3
+    # the controller got the nominal period before the stall and the measured 4 T right after it
+    # (dts[k] belongs to cycle k+1: the enable cycle does not call control with a new dt first? it does: cycle 0)
+    dts = pipe.dts
+    assert dts[10] == pytest.approx(T, abs=1e-5)
+    assert dts[11] == pytest.approx(4 * T, abs=1e-5)
+    assert dts[12] == pytest.approx(T, abs=1e-5)
+    # the deadlines stay on the grid: cycle 11 starts at t = 14 T (slots 11, 12, 13 skipped)
+    t = col(loop, "t_s")
+    assert t[11] == pytest.approx(14 * T, abs=1e-5)
+    assert t[12] == pytest.approx(15 * T, abs=1e-5)
+    assert col(loop, "overruns")[12] == 1 and col(loop, "missed_slots")[12] == 3
+    assert col(loop, "period_us")[11] == pytest.approx(4000.0, abs=10.0)
+    # a stall alone is not a fault by default
+    assert loop.fault_bits == 0
+
+
+def test_late_wakeup_counts_and_lateness_is_recorded():
+    clock = FakeClock()
+    clock.stall_at(5 * T, 2.5 * T)  # the sleep to the deadline of cycle 5 wakes 2.5 T late
+    loop, _, pipe = make(clock=clock)
+    loop.run(max_cycles=10)
+    late = col(loop, "lateness_us")
+    assert late[5] == pytest.approx(2500.0)
+    assert loop.overruns == 1 and loop.missed_slots == 2
+    assert col(loop, "t_s")[6] == pytest.approx(8 * T)
+
+
+def test_overrun_fault_when_enabled():
+    clock = FakeClock()
+    pipe = StallPipeline(clock, at_cycle=3, stall_s=10.2 * T)
+    loop, io, _ = make(pipe=pipe, clock=clock, overrun_fault_slots=5)
+    loop.run(max_cycles=8)
+    assert loop.fault_bits & LOOP_OVERRUN
+    assert io.writes[-1] == (0.0, False)
+
+
+def test_overrun_threshold_counts_late_cycles_inside_the_slot():
+    clock = FakeClock()
+    pipe = StallPipeline(clock, at_cycle=2, stall_s=0.6 * T)
+    loop, _, _ = make(pipe=pipe, clock=clock, overrun_threshold_us=500.0)
+    loop.run(max_cycles=6)
+    assert loop.overruns == 1 and loop.missed_slots == 0
+
+
+# ------------------------------------------------------------------ fail safe
+def test_silent_backend_latches_feedback_lost_within_5_cycles_and_forces_safe_outputs():
+    io = ScriptedIO(silent_from=20)
+    loop, _, pipe = make(io)
+    loop.run(max_cycles=40)
+    assert loop.fault_bits == FEEDBACK_LOST
+    assert fault_names(loop.fault_bits) == ["FEEDBACK_LOST"]
+    detected = loop.first_fault_cycle
+    assert 20 < detected <= 20 + 5
+    assert detected - 19 == loop.params.feedback_timeout_cycles  # cycle 19 was the last fresh one
+    # every write from the detection on is valve null + holding valve closed, and the loop kept writing
+    assert all(w == (0.0, False) for w in io.writes[detected:])
+    assert len(io.writes) == 40 + 2  # one per cycle, then safe_output() and close()
+    flag = col(loop, "fault_feedback_lost")
+    assert flag[detected] == 1.0 and flag[detected - 1] == 0.0
+    assert all(col(loop, "u_v")[detected:] == 0.0)
+    # outputs were live before
+    assert io.writes[5][1] is True
+
+
+def test_fault_reset_only_once_the_cause_is_gone():
+    io = ScriptedIO(silent_from=10)
+    loop, _, _ = make(io)
+    loop.run(max_cycles=20)
+    assert loop.reset_faults() == FEEDBACK_LOST  # still silent: stays latched
+
+
+def test_nan_measurement_latches_and_writes_zero():
+    io = ScriptedIO(nan_from=8)
+    loop, _, pipe = make(io)
+    loop.run(max_cycles=15)
+    assert loop.fault_bits & MEASUREMENT_INVALID
+    assert loop.first_fault_cycle == 8
+    assert io.writes[8:15] == [(0.0, False)] * 7
+    assert io.writes[7][1] is True
+
+
+def test_out_of_range_measurement_latches():
+    io = ScriptedIO(x1=0.5)
+    loop, _, _ = make(io, x1_range_m=(-0.01, 0.25), startup_timeout_s=0.005)
+    loop.run(max_cycles=10)
+    assert not loop.armed or loop.fault_bits
+    assert loop.enable_cycle == -1  # never enabled on an implausible reading
+    assert all(w == (0.0, False) for w in io.writes)
+
+
+def test_device_fault_status_latches():
+    io = ScriptedIO(status_from=5, status=ST_DEVICE_FAULT)
+    loop, _, _ = make(io)
+    loop.run(max_cycles=10)
+    assert loop.fault_bits & DEVICE_FAULT and loop.first_fault_cycle == 5
+
+
+def test_bus_off_health_latches():
+    io = ScriptedIO()
+    loop, _, _ = make(io)
+
+    def bus_off_at_4(lp):
+        if lp.cycle == 4:
+            io.health.bus_off = 1.0
+        return 0
+
+    loop.monitors = (bus_off_at_4,)
+    loop.run(max_cycles=8)
+    assert "BUS_OFF" in fault_names(loop.fault_bits)
+
+
+def test_failed_sends_latch_command_lost():
+    class FailIO(ScriptedIO):
+        def write(self, u_v, hold_open):
+            super().write(u_v, hold_open)
+            return ST_TX_FAILED if len(self.writes) > 5 else 0
+
+    io = FailIO()
+    loop, _, _ = make(io)
+    loop.run(max_cycles=15)
+    assert loop.fault_bits & COMMAND_LOST
+
+
+def test_non_finite_command_latches_control_invalid():
+    pipe = RecordingPipeline()
+    pipe.u_override = math.nan
+    io = ScriptedIO()
+    loop, _, _ = make(io, pipe)
+
+    # the double's limit passes NaN through max/min unchanged: the loop must catch it
+    pipe.limit = lambda u: u
+    loop.run(max_cycles=5)
+    assert loop.fault_bits & CONTROL_INVALID
+    assert all(w == (0.0, False) for w in io.writes)
+
+
+def test_exception_in_a_stage_calls_safe_output_and_stops_with_the_error():
+    pipe = RecordingPipeline()
+    io = ScriptedIO()
+    loop, _, _ = make(io, pipe)
+    n = {"k": 0}
+    orig = pipe.control
+
+    def control(dt):
+        n["k"] += 1
+        if n["k"] == 4:
+            raise RuntimeError("boom in control")
+        return orig(dt)
+
+    pipe.control = control
+    res = loop.run(max_cycles=100)
+    assert loop.cycle == 3  # stopped in the 4th cycle
+    assert io.safe_calls >= 1 and io.closed
+    assert io.writes[-1] == (0.0, False)
+    assert loop.fault_bits & EXCEPTION
+    assert "boom in control" in res["error"] and "control" in res["error"]
+    assert "RuntimeError" in loop.error_text
+
+
+def test_stop_finishes_the_cycle_then_safe_output_and_close():
+    io = ScriptedIO()
+    loop, _, _ = make(io)
+    loop.monitors = (lambda lp: (lp.stop() if lp.cycle == 7 else None) or 0,)
+    loop.run()
+    assert loop.cycle == 8
+    assert io.safe_calls == 2 and io.closed  # the loop's safe_output, then close() (which calls it too)
+    assert io.writes[-1] == (0.0, False)
+
+
+def test_comes_up_disabled_and_enables_after_settle_cycles():
+    io = ScriptedIO()
+    loop, _, pipe = make(io, settle=10)
+    loop.run(max_cycles=20)
+    assert all(w == (0.0, False) for w in io.writes[:10])
+    assert io.writes[10][1] is True
+    assert loop.enable_cycle == 10
+    assert pipe.resets == [(pytest.approx(0.010), 0.1, 5e6, 8e6)]
+    assert col(loop, "enabled")[9] == 0.0 and col(loop, "enabled")[10] == 1.0
+
+
+def test_no_auto_enable_stays_safe():
+    io = ScriptedIO()
+    loop, _, _ = make(io, auto_enable=False)
+    loop.run(max_cycles=10)
+    assert all(w == (0.0, False) for w in io.writes)
+    assert loop.fault_bits == 0
+
+
+def test_no_feedback_at_start_latches_after_the_startup_timeout():
+    io = ScriptedIO(silent_from=0)
+    loop, _, _ = make(io, startup_timeout_s=0.01)
+    loop.run(max_cycles=30)
+    assert loop.fault_bits & FEEDBACK_LOST
+    assert 10 <= loop.first_fault_cycle <= 11
+
+
+def test_duration_counts_closed_loop_time():
+    loop, _, _ = make(settle=5)
+    res = loop.run(duration_s=0.02)
+    assert res["enable_cycle"] == 5
+    assert res["cycles"] == 5 + 20  # 5 settle cycles, then 20 closed-loop cycles (t = 0 .. 19 ms after the enable)
+    assert sum(col(loop, "enabled")) == 20
+
+
+def test_bus_pacing_counts_timeouts_and_supervise_sees_them():
+    class BusIO(ScriptedIO):
+        def __init__(self, clock):
+            super().__init__(silent_from=12)
+            self.clock = clock
+
+        def wait_feedback(self, timeout_s):
+            if self.reads >= 12:
+                self.clock.advance(timeout_s)
+                return False
+            self.clock.advance(1e-3)
+            return True
+
+    clock = FakeClock()
+    io = BusIO(clock)
+    loop, _, pipe = make(io, clock=clock, pacing="bus", bus_timeout_s=0.002)
+    loop.run(max_cycles=20)
+    assert loop.bus_timeouts == 8
+    assert loop.fault_bits == FEEDBACK_LOST
+    assert 12 < loop.first_fault_cycle <= 17
+    assert pipe.dts[3] == pytest.approx(1e-3)
+
+
+def test_recorder_must_match_columns():
+    io, pipe = ScriptedIO(), RecordingPipeline()
+    with pytest.raises(ValueError):
+        RtLoop(io, pipe, LoopParams(), clock=FakeClock(), recorder=RingBuffer(("a", "b"), 10))
+
+
+def test_ring_wraps_inside_the_loop():
+    loop, _, _ = make(ring_capacity=16)
+    loop.run(max_cycles=40)
+    t = col(loop, "t_s")
+    assert len(t) == 16 and loop.ring.dropped == 24
+    assert t[0] == pytest.approx(24e-3) and t[-1] == pytest.approx(39e-3)
+
+
+def test_cycle_does_not_keep_allocating():
+    import tracemalloc
+
+    loop, _, _ = make(ring_capacity=100)
+    loop.auto_enable = True
+    loop.run(max_cycles=200)  # warm up
+    tracemalloc.start()
+    loop._reset_state()
+    fb = loop.fb
+    snap0 = tracemalloc.take_snapshot()
+    for k in range(2000):
+        loop.step_cycle(k * 1e-3, k * 1e-3, 1e-3, 0.0)
+    snap1 = tracemalloc.take_snapshot()
+    tracemalloc.stop()
+    diff = sum(s.size_diff for s in snap1.compare_to(snap0, "filename") if "presscontrol" in str(s.traceback))
+    assert diff < 4096, f"the cycle grew memory by {diff} bytes over 2000 cycles"
+    del fb
