@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 
 from presscontrol.control import make_controller
+from presscontrol.control.gains import CONTROLLERS as _CONTROLLERS
 from presscontrol.control.estimators import VelocityEstimator
 from presscontrol.hydraulics import HydraulicModel
 from presscontrol.trajectory import Trajectory, make_trajectory, stop_trajectory
@@ -30,6 +31,8 @@ from presscontrol.trajectory import Trajectory, make_trajectory, stop_trajectory
 BASE_COLUMNS = ("x1d_m", "v1d_mps", "a1d_mps2", "j1d_mps3", "x2_est_mps", "e_m", "u_ctrl_v", "u_v", "hold",
                 "controller")
 _NAN = math.nan
+#: the controller names make_pipeline accepts
+CONTROLLERS = tuple(_CONTROLLERS)
 #: hold() stops the reference from its own state when the ram is within this of it, else from the measurement
 HOLD_FROM_REFERENCE_M = 2e-4
 
@@ -218,4 +221,4 @@ def make_pipeline(press_config, controller_name: str | None, trajectory_params) 
     return Pipeline(model, cp, name, traj)
 
 
-__all__ = ["Pipeline", "make_pipeline", "BASE_COLUMNS"]
+__all__ = ["Pipeline", "make_pipeline", "BASE_COLUMNS", "CONTROLLERS"]
