@@ -1,0 +1,218 @@
+"""Operator commands: talk to ``pressd`` over its UNIX socket (JSON lines; docs/operating.md).
+
+``status``, ``enable``, ``disable``, ``start``, ``stop``, ``jog``, ``reset``. Operators type mm and mm/s;
+the wire protocol is SI (m, m/s). Exit status: 0 done; 1 refused by the daemon (its reason is printed);
+2 bad input; 3 the daemon is not reachable (the socket path is named).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import sys
+import time
+
+DEFAULT_SOCKET = os.environ.get("PRESSD_SOCKET", "/run/presscontrol/pressd.sock")
+EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_UNREACHABLE = 0, 1, 2, 3
+
+
+class Unreachable(Exception):
+    pass
+
+
+class Connection:
+    def __init__(self, path: str, timeout_s: float = 3.0):
+        self.path = path
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self.sock.settimeout(timeout_s)
+        try:
+            self.sock.connect(path)
+        except OSError as exc:
+            self.sock.close()
+            raise Unreachable(f"pressd is not reachable at {path} ({exc.strerror or exc}); is the service running "
+                              f"(systemctl status pressd) and may you use the socket (group)?") from None
+        self.buf = b""
+
+    def request(self, req: dict) -> dict:
+        try:
+            self.sock.sendall((json.dumps(req) + "\n").encode())
+            while b"\n" not in self.buf:
+                data = self.sock.recv(65536)
+                if not data:
+                    raise Unreachable(f"pressd at {self.path} closed the connection")
+                self.buf += data
+        except socket.timeout:
+            raise Unreachable(f"pressd at {self.path} did not answer in time") from None
+        except OSError as exc:
+            raise Unreachable(f"pressd at {self.path}: {exc}") from None
+        line, self.buf = self.buf.split(b"\n", 1)
+        return json.loads(line)
+
+    def close(self):
+        self.sock.close()
+
+
+def _usage(cmd, msg) -> int:
+    print(f"pressctl {cmd}: error: {msg}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def _one(args, req: dict) -> int:
+    try:
+        c = Connection(args.socket)
+        try:
+            rep = c.request(req)
+        finally:
+            c.close()
+    except Unreachable as exc:
+        print(f"pressctl {req['cmd']}: {exc}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    return _print_reply(args, rep)
+
+
+def _print_reply(args, rep: dict) -> int:
+    if getattr(args, "json", False):
+        print(json.dumps(rep))
+    elif rep.get("ok"):
+        print(f"{rep.get('cmd', '?')}: ok" + (f" (state {rep['state']})" if rep.get("state") else ""))
+    else:
+        print(f"pressctl {rep.get('cmd', '?')}: refused: {rep.get('error')}", file=sys.stderr)
+    return EXIT_OK if rep.get("ok") else EXIT_REFUSED
+
+
+def _fmt(v, scale=1.0, nd=3, unit=""):
+    if v is None:
+        return "-"
+    return f"{v * scale:.{nd}f}{unit}"
+
+
+def cmd_status(args) -> int:
+    try:
+        c = Connection(args.socket)
+        try:
+            rep = c.request({"cmd": "status"})
+        finally:
+            c.close()
+    except Unreachable as exc:
+        print(f"pressctl status: {exc}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    if args.json:
+        print(json.dumps(rep))
+        return EXIT_OK if rep.get("ok") else EXIT_REFUSED
+    if rep.get("state") == "STARTING":
+        print("state      STARTING (the RT loop has not reported yet)")
+        return EXIT_OK
+    lines = [
+        f"state      {rep['state']}" + ("" if rep.get("rt_alive", True) else "   (RT loop not reporting!)"),
+        f"faults     {', '.join(rep['faults']) or 'none'}" + (f"   (present now: {', '.join(rep['active_faults'])})" if rep.get("active_faults") else ""),
+        f"position   {_fmt(rep['x1_m'], 1e3, 3, ' mm')}   reference {_fmt(rep['x1d_m'], 1e3, 3, ' mm')}   target {_fmt(rep['target_m'], 1e3, 3, ' mm')}",
+        f"pressures  p1 {_fmt(rep['p1_pa'], 1e-5, 2, ' bar')}   p2 {_fmt(rep['p2_pa'], 1e-5, 2, ' bar')}",
+        f"command    {_fmt(rep['u_v'], 1.0, 4, ' V')}   holding valve {'open' if rep['hold_open'] else 'closed'}",
+        f"soft lim   [{_fmt(rep['soft_min_m'], 1e3, 1)}, {_fmt(rep['soft_max_m'], 1e3, 1)}] mm",
+        f"loop       cycle {rep['cycle']}  period {_fmt(rep['period_us'], 1, 0, ' us')} (max {_fmt(rep['period_max_us'], 1, 0, ' us')})  "
+        f"lateness {_fmt(rep['lateness_us'], 1, 0, ' us')} (max {_fmt(rep['lateness_max_us'], 1, 0, ' us')})  overruns {rep['overruns']}  missed {rep['missed_slots']}",
+        f"io         {rep.get('backend')}  rx {rep['io_rx_frames']:.0f}  tx {rep['io_tx_frames']:.0f}  tx_fail {rep['io_tx_fail']:.0f}  "
+        f"bus_off {rep['io_bus_off']:.0f}  device_state {rep['io_device_state']:.0f}  sensor_age {_fmt(rep['io_sensor_age_s'], 1e3, 1, ' ms')}",
+    ]
+    print("\n".join(lines))
+    return EXIT_OK
+
+
+def cmd_simple(args) -> int:
+    return _one(args, {"cmd": args.command})
+
+
+def cmd_start(args) -> int:
+    if not (math.isfinite(args.to) and math.isfinite(args.speed) and args.speed > 0):
+        return _usage("start", f"--to {args.to} mm and --speed {args.speed} mm/s must be finite, the speed > 0")
+    return _one(args, {"cmd": "start", "to_m": args.to * 1e-3, "speed_mps": args.speed * 1e-3})
+
+
+def cmd_jog(args) -> int:
+    if not math.isfinite(args.velocity) or args.velocity == 0.0:
+        return _usage("jog", f"--velocity {args.velocity} mm/s must be finite and non-zero")
+    if args.distance is not None:
+        if not (math.isfinite(args.distance) and args.distance > 0):
+            return _usage("jog", f"--distance {args.distance} mm must be > 0 (the direction is the velocity's sign)")
+        return _one(args, {"cmd": "jog", "velocity_mps": args.velocity * 1e-3, "distance_m": args.distance * 1e-3})
+    if not (0.02 <= args.lease <= 1.0):
+        return _usage("jog", f"--lease {args.lease} s must be in [0.02, 1] s")
+    if args.seconds is not None and not (args.seconds > 0):
+        return _usage("jog", f"--seconds {args.seconds} must be > 0")
+    # continuous jog: renew the lease while running; Ctrl-C, SIGTERM or --seconds end it (jog_end), and if
+    # this process dies the lease runs out in the loop by itself
+    req = {"cmd": "jog", "velocity_mps": args.velocity * 1e-3, "lease_s": args.lease}
+    stop = {"flag": False}
+
+    def _term(signum, frame):  # noqa: ARG001
+        stop["flag"] = True
+
+    old = signal.signal(signal.SIGTERM, _term)
+    try:
+        c = Connection(args.socket)
+    except Unreachable as exc:
+        print(f"pressctl jog: {exc}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    t_end = None if args.seconds is None else time.monotonic() + args.seconds
+    rc = EXIT_OK
+    try:
+        rep = c.request(req)
+        if not rep.get("ok"):
+            return _print_reply(args, rep)
+        print(f"jogging at {args.velocity:g} mm/s (Ctrl-C to stop)", file=sys.stderr)
+        period = args.lease / 3.0
+        while not stop["flag"] and (t_end is None or time.monotonic() < t_end):
+            time.sleep(period)
+            rep = c.request(req)
+            if not rep.get("ok"):
+                print(f"pressctl jog: ended by the daemon: {rep.get('error')}", file=sys.stderr)
+                rc = EXIT_REFUSED
+                break
+    except KeyboardInterrupt:
+        pass
+    except Unreachable as exc:
+        print(f"pressctl jog: {exc}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    finally:
+        try:
+            c.request({"cmd": "jog_end"})
+        except (Unreachable, OSError, ValueError):
+            pass
+        c.close()
+        signal.signal(signal.SIGTERM, old)
+    print("jog ended", file=sys.stderr)
+    return rc
+
+
+def add_parser(sub) -> None:
+    def common(p, json_flag=True):
+        p.add_argument("--socket", default=DEFAULT_SOCKET, metavar="PATH",
+                       help=f"pressd's socket (default {DEFAULT_SOCKET}; env PRESSD_SOCKET)")
+        if json_flag:
+            p.add_argument("--json", action="store_true", help="print the daemon's reply as JSON")
+
+    p = sub.add_parser("status", help="pressd: state, faults, position, pressures, command, loop timing, io health")
+    common(p)
+    p.set_defaults(func=cmd_status)
+    for name, text in (("enable", "pressd: close the loop and hold the present position (needs no fault and valid feedback)"),
+                       ("disable", "pressd: valve null, holding valve closed"),
+                       ("stop", "pressd: controlled stop of a move or jog, then hold"),
+                       ("reset", "pressd: clear latched faults whose cause is gone (the axis stays disabled)")):
+        p = sub.add_parser(name, help=text)
+        common(p)
+        p.set_defaults(func=cmd_simple)
+    p = sub.add_parser("start", help="pressd: a jerk-limited move to a position (mm, mm/s)")
+    p.add_argument("--to", type=float, required=True, metavar="MM", help="target position [mm] (within the soft limits)")
+    p.add_argument("--speed", type=float, required=True, metavar="MMPS", help="speed limit of the move [mm/s]")
+    common(p)
+    p.set_defaults(func=cmd_start)
+    p = sub.add_parser("jog", help="pressd: jog (continuous with a deadman lease, or incremental with --distance); mm, mm/s")
+    p.add_argument("--velocity", type=float, required=True, metavar="MMPS", help="jog velocity [mm/s] (+ = down, toward larger x)")
+    p.add_argument("--distance", type=float, default=None, metavar="MM", help="incremental jog of this length [mm] in the velocity's direction")
+    p.add_argument("--lease", type=float, default=0.2, metavar="S", help="continuous jog: deadman lease [s], renewed every lease/3 (default 0.2)")
+    p.add_argument("--seconds", type=float, default=None, metavar="S", help="continuous jog: end after this long [s] (default: until Ctrl-C)")
+    common(p)
+    p.set_defaults(func=cmd_jog)

@@ -1,0 +1,37 @@
+"""The daemon's settings: the ``service:`` section of the press configuration.
+
+Declared once with :func:`~presscontrol.params.param` (unit, default, range, description). The RT child copies
+what it needs into plain attributes when it starts and never reads this record inside the cycle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from presscontrol.params import param
+
+
+@dataclass(frozen=True)
+class ServiceParams:
+    """pressd: operator limits (soft limits, move and jog speeds), the jog deadman lease, the status stream
+    between the RT child and the supervisor, and the watchdog's notion of a stalled loop."""
+
+    soft_limit_margin_m: float = param(0.005, "m", "soft limits: moves and jogs stay within [margin, stroke - margin] of the stroke", 0.0, 1.0)
+    move_speed_max_mps: float = param(0.1, "m/s", "highest speed an operator move (pressctl start --speed) may ask for", 1e-4, 10.0)
+    move_accel_mps2: float = param(0.5, "m/s^2", "acceleration limit of operator moves and of the controlled stop", 1e-3, 1000.0)
+    move_jerk_mps3: float = param(10.0, "m/s^3", "jerk limit of operator moves and of the controlled stop", 1e-2, 1e6)
+    jog_speed_max_mps: float = param(0.02, "m/s", "highest jog speed", 1e-4, 1.0)
+    jog_accel_mps2: float = param(0.2, "m/s^2", "acceleration limit of a jog (start and stop)", 1e-3, 1000.0)
+    jog_jerk_mps3: float = param(5.0, "m/s^3", "jerk limit of a jog (start and stop)", 1e-2, 1e6)
+    jog_lease_s: float = param(0.2, "s", "deadman: a continuous jog stops (controlled) when not renewed within its lease; the default lease", 0.02, 2.0)
+    jog_lease_max_s: float = param(1.0, "s", "longest lease a jog request may carry", 0.02, 5.0)
+    status_every_cycles: int = param(10, "cycles", "the RT child sends one status datagram to the supervisor every this many cycles (dropped if the socket is full)", 1, 10000)
+    ready_after_cycles: int = param(20, "cycles", "READY=1 is sent to systemd once the RT child reports this many cycles", 1, 100000)
+    stall_timeout_s: float = param(0.5, "s", "no status from the RT child for this long = a stalled loop: WATCHDOG=1 pings stop", 0.01, 60.0)
+    command_timeout_s: float = param(1.0, "s", "longest wait for the RT child's answer to a command", 0.01, 60.0)
+    socket_mode: int = param(0o660, "-", "file mode of the operator socket (0660: owner and group may connect)", 0, 0o777)
+    socket_group: str = param("", "-", "group given to the operator socket ('' = the daemon's group)")
+    stop_timeout_s: float = param(3.0, "s", "on SIGTERM: longest wait for the RT child to write safe outputs and exit before it is killed", 0.1, 60.0)
+
+
+__all__ = ["ServiceParams"]

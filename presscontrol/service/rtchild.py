@@ -1,0 +1,480 @@
+"""The RT child of pressd: ONE Python thread running :class:`~presscontrol.rt.loop.RtLoop`.
+
+Started by the supervisor (``python -m presscontrol.service.rtchild --fd N ...``) with one end of a
+SOCK_SEQPACKET socketpair. :class:`RtService` is one of the loop's ``monitors``, so it runs every cycle in
+the supervise stage, before the enable check and the reference stage:
+
+1. drain the socketpair with non-blocking ``recv_into`` a preallocated buffer (commands, see
+   :mod:`presscontrol.service.protocol`), act on each and answer with a non-blocking ACK;
+2. run the state machine (move finished -> HOLDING, jog lease expired or soft limit ahead -> controlled
+   stop, stop finished -> HOLDING; while disabled the hold reference follows the measured position so that
+   the enable is bumpless);
+3. every ``status_every_cycles`` cycles pack a status record into a preallocated buffer and send it
+   non-blocking; when the socket is full the record is dropped (counted), never waited for;
+4. EOF or a broken socketpair (the supervisor died) -> latch SUPERVISOR_LOST (valve null, holding valve
+   closed) and stop the loop; the loop writes safe outputs and the process exits.
+
+Nothing in the cycle logs, blocks or allocates beyond the unpacking of an arriving command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import math
+import os
+import signal
+import socket
+import sys
+
+from presscontrol.params import Move
+from presscontrol.rt.loop import MONITOR_BASE
+from presscontrol.trajectory import MovesTrajectory
+from presscontrol.service import protocol as P
+from presscontrol.service.motion import MutableHold, VelocityProfile
+
+SUPERVISOR_LOST = MONITOR_BASE  # shown as MONITOR_0 by fault_names()
+
+M_HOLD, M_MOVE, M_JOG, M_STOP = 0, 1, 2, 3
+
+
+class RecordingIO:
+    """A PlantIO decorator that remembers the last command handed to the backend (``last_u_v``,
+    ``last_hold_open``), including the shutdown's safe output. Two attribute stores per cycle."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.name = inner.name
+        self.health = inner.health
+        self.extra_columns = getattr(inner, "extra_columns", ())
+        self.extra_values = getattr(inner, "extra_values", [])
+        self.read = inner.read
+        self.wait_feedback = inner.wait_feedback
+        self.last_u_v = math.nan
+        self.last_hold_open = False
+        self.writes = 0
+
+    def open(self):
+        self.inner.open()
+
+    def write(self, u_v, hold_open):
+        self.last_u_v = u_v
+        self.last_hold_open = hold_open
+        self.writes += 1
+        return self.inner.write(u_v, hold_open)
+
+    def safe_output(self):
+        self.last_u_v = 0.0
+        self.last_hold_open = False
+        self.inner.safe_output()
+
+    def close(self):
+        self.last_u_v = 0.0
+        self.last_hold_open = False
+        self.inner.close()
+
+    def __getattr__(self, name):  # anything else (plant, channel, ...) from the backend
+        return getattr(self.inner, name)
+
+
+class RtService:
+    """The daemon's state machine inside the cycle (a loop monitor). See the module docstring."""
+
+    def __init__(self, sock: socket.socket, pipeline, backend, limits, sp, sim_faults=()):
+        sock.setblocking(False)
+        self.sock = sock
+        self.fd = sock.fileno()
+        self.pipe = pipeline
+        self.backend = backend
+        self.lim = limits
+        self.sim_faults = tuple(sim_faults)
+        self.hold = MutableHold(0.0)
+        pipeline.trajectory = self.hold
+        self.profile = VelocityProfile(0.0, 0.0, 0.0, sp.jog_accel_mps2, sp.jog_jerk_mps3)
+        self.move_a = float(sp.move_accel_mps2)
+        self.move_j = float(sp.move_jerk_mps3)
+        self.jog_a = float(sp.jog_accel_mps2)
+        self.jog_j = float(sp.jog_jerk_mps3)
+        self.every = int(sp.status_every_cycles)
+        self.mode = M_HOLD
+        self.enable_pending = False
+        self.lease_until = -math.inf
+        self.move_end_s = 0.0
+        self.target_m = math.nan
+        self.lost = False
+        self.dropped = 0
+        self._rx = bytearray(max(P.CMD.size, 64))
+        self._ack = bytearray(P.ACK.size)
+        self._st = bytearray(P.STATUS.size)
+        self._vals = [0] * (len(P.STATUS_INTS) + len(P.STATUS_FLOATS) + 3)
+        self._vals[0] = P.M_STATUS
+        self._count = 0
+        self._pmax = 0.0
+        self._lmax = 0.0
+        self._cmax = 0.0
+        self._was_enabled = False
+
+    # ------------------------------------------------------------------ per cycle
+    def __call__(self, loop) -> int:
+        if self.lost:
+            return SUPERVISOR_LOST
+        sock = self.sock
+        rx = self._rx
+        for _ in range(8):  # at most a few commands per cycle
+            try:
+                n = sock.recv_into(rx)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                n = 0
+            if n == 0:
+                return self._lose(loop)
+            if n == P.CMD.size:
+                self._command(loop, *P.CMD.unpack_from(rx))
+        self._step(loop)
+        dt_us = loop.dt_s * 1e6
+        if dt_us > self._pmax:
+            self._pmax = dt_us
+        la = loop.lateness.last
+        if la > self._lmax:
+            self._lmax = la
+        c = loop.compute.last
+        if c > self._cmax:
+            self._cmax = c
+        self._count += 1
+        if self._count >= self.every:
+            self._count = 0
+            self._send_status(loop)
+            if self.lost:
+                return SUPERVISOR_LOST
+        return 0
+
+    def _lose(self, loop) -> int:
+        self.lost = True
+        loop.stop()
+        return SUPERVISOR_LOST
+
+    def _step(self, loop) -> None:
+        pipe = self.pipe
+        if loop.fault_bits or not loop.enabled:
+            if self.mode != M_HOLD or pipe.trajectory is not self.hold:
+                self.mode = M_HOLD
+                pipe.trajectory = self.hold
+                self.target_m = math.nan
+            self.hold.x = loop.fb.x1_m
+            if loop.fault_bits:
+                self.enable_pending = False
+            self._was_enabled = False
+            return
+        if not self._was_enabled:
+            self._was_enabled = True
+            self.enable_pending = False
+            self.mode = M_HOLD
+        mode = self.mode
+        if mode == M_MOVE:
+            if loop.t_s - pipe.t0 >= self.move_end_s:
+                self.mode = M_HOLD
+        elif mode == M_JOG:
+            pr = self.profile
+            if loop.t_s >= self.lease_until:
+                pr.target_v = 0.0
+                self.mode = M_STOP
+            elif pr.v > 0.0 and pr.x + pr.braking_distance() >= self.lim.soft_max_m:
+                pr.target_v = 0.0
+                self.mode = M_STOP
+            elif pr.v < 0.0 and pr.x - pr.braking_distance() <= self.lim.soft_min_m:
+                pr.target_v = 0.0
+                self.mode = M_STOP
+        elif mode == M_STOP:
+            if self.profile.at_rest:
+                self.mode = M_HOLD
+                self.target_m = self.profile.x
+
+    def state(self, loop) -> int:
+        if loop.fault_bits:
+            return P.S_FAULT
+        if not loop.enabled:
+            return P.S_ENABLING if self.enable_pending else P.S_DISABLED
+        m = self.mode
+        if m == M_MOVE:
+            return P.S_MOVING
+        if m == M_JOG:
+            return P.S_JOGGING
+        if m == M_STOP:
+            return P.S_STOPPING
+        return P.S_HOLDING
+
+    # ------------------------------------------------------------------ commands (when one arrives)
+    def _command(self, loop, code, req_id, a, b, c, d) -> None:
+        r, extra = self._do(loop, code, a, b, c)
+        P.ACK.pack_into(self._ack, 0, P.M_ACK, req_id, r, extra)
+        self._send(self._ack)
+
+    def _feedback_ok(self, loop) -> bool:
+        return loop.armed and loop.fb.valid and loop.stale_cycles == 0 and not loop.active_bits
+
+    def _do(self, loop, code, a, b, c):
+        pipe = self.pipe
+        active = loop.enabled and not loop.fault_bits
+        if code == P.C_ENABLE:
+            if loop.fault_bits:
+                return P.R_FAULT, loop.fault_bits
+            if loop.enabled:
+                return P.R_OK, 0
+            if not self._feedback_ok(loop):
+                return P.R_FEEDBACK, loop.active_bits
+            self.mode = M_HOLD
+            pipe.trajectory = self.hold
+            loop.enable()
+            self.enable_pending = True
+            return P.R_OK, 0
+        if code == P.C_DISABLE:
+            loop.disable()
+            self.enable_pending = False
+            return P.R_OK, 0
+        if code == P.C_RESET:
+            if not loop.fault_bits:
+                return P.R_OK, 0
+            left = loop.reset_faults()
+            if left:
+                return P.R_CAUSE_PRESENT, left
+            return P.R_OK, 0
+        if code == P.C_STOP:
+            if active and self.mode in (M_MOVE, M_JOG):
+                self._decelerate(loop, self.move_a if self.mode == M_MOVE else self.jog_a,
+                                 self.move_j if self.mode == M_MOVE else self.jog_j)
+            return P.R_OK, 0
+        if code == P.C_JOG_END:
+            if active and self.mode == M_JOG:
+                self.profile.target_v = 0.0
+                self.mode = M_STOP
+            return P.R_OK, 0
+        if code == P.C_SIM_FAULT:
+            plant = getattr(self.backend, "plant", None)
+            i = int(a)
+            if plant is None or not (0 <= i < len(self.sim_faults)):
+                return P.R_NOT_SIM, 0
+            if b > 0.5:
+                plant.inject_fault(self.sim_faults[i])
+            else:
+                plant.clear_fault(self.sim_faults[i])
+            return P.R_OK, 0
+        if code in (P.C_START, P.C_JOG):
+            if loop.fault_bits:
+                return P.R_FAULT, loop.fault_bits
+            if not loop.enabled:
+                return P.R_NOT_ENABLED, 0
+            lo, hi = self.lim.soft_min_m, self.lim.soft_max_m
+            if code == P.C_JOG and c != c:  # continuous jog (distance NaN)
+                if self.mode == M_JOG:
+                    self.profile.target_v = a
+                    self.lease_until = loop.t_s + b
+                    return P.R_OK, 0
+                if self.mode != M_HOLD:
+                    return P.R_BUSY, 0
+                x = pipe.x1d
+                if (a > 0.0 and x >= hi) or (a < 0.0 and x <= lo):
+                    return P.R_SOFT_LIMIT, 0
+                pr = self.profile
+                pr.x, pr.v, pr.a, pr.j = x, 0.0, 0.0, 0.0
+                pr.a_max, pr.j_max = self.jog_a, self.jog_j
+                pr.target_v = a
+                pr.t_last = 0.0
+                pipe.set_trajectory(pr, loop.t_s)
+                self.lease_until = loop.t_s + b
+                self.mode = M_JOG
+                self.target_m = math.nan
+                return P.R_OK, 0
+            if self.mode != M_HOLD:
+                return P.R_BUSY, 0
+            x = pipe.x1d
+            if code == P.C_START:
+                to, v, acc, jerk = a, b, self.move_a, self.move_j
+            else:
+                to = x + (c if a > 0.0 else -c)
+                v, acc, jerk = abs(a), self.jog_a, self.jog_j
+            if not (lo <= to <= hi):
+                return P.R_SOFT_LIMIT, 0
+            traj = MovesTrajectory(x, [Move(to_m=to, v_max_mps=v, a_max_mps2=acc, j_max_mps3=jerk, dwell_s=0.0)])
+            self.move_end_s = traj.duration_s
+            self.target_m = to
+            pipe.set_trajectory(traj, loop.t_s)
+            self.mode = M_MOVE
+            return P.R_OK, 0
+        return P.R_UNKNOWN, 0
+
+    def _decelerate(self, loop, a_max, j_max) -> None:
+        """Controlled stop from the present reference state (position, velocity, acceleration)."""
+        pipe = self.pipe
+        pr = self.profile
+        pr.x, pr.v, pr.a, pr.j = pipe.x1d, pipe.v1d, pipe.a1d, 0.0
+        pr.a_max, pr.j_max = a_max, j_max
+        pr.target_v = 0.0
+        pr.t_last = 0.0
+        pipe.set_trajectory(pr, loop.t_s)
+        self.mode = M_STOP
+        self.target_m = math.nan
+
+    # ------------------------------------------------------------------ status
+    def _send(self, buf) -> None:
+        try:
+            self.sock.send(buf)
+        except (BlockingIOError, InterruptedError):
+            self.dropped += 1
+        except OSError:
+            self.lost = True
+
+    def _send_status(self, loop) -> None:
+        v = self._vals
+        fb = loop.fb
+        h = self.backend.health
+        v[1] = self.state(loop)
+        v[2] = ((P.F_ENABLED if loop.enabled else 0) | (P.F_ARMED if loop.armed else 0)
+                | (P.F_FRESH if loop.stale_cycles == 0 else 0) | (P.F_HOLD_OPEN if loop.hold_open else 0)
+                | (P.F_VALID if fb.valid else 0))
+        v[3] = loop.cycle
+        v[4] = loop.fault_bits
+        v[5] = loop.active_bits
+        v[6] = loop.overruns
+        v[7] = loop.missed_slots
+        v[8] = loop.bus_timeouts
+        pipe = self.pipe
+        run = loop.enabled and not loop.fault_bits
+        v[9] = loop.t_s
+        v[10] = fb.x1_m
+        v[11] = fb.p1_pa
+        v[12] = fb.p2_pa
+        v[13] = loop.u_v
+        v[14] = pipe.x1d if run else math.nan
+        v[15] = pipe.v1d if run else math.nan
+        v[16] = self.target_m
+        v[17] = (self.lease_until - loop.t_s) if self.mode == M_JOG else math.nan
+        v[18] = loop.dt_s * 1e6
+        v[19] = self._pmax
+        v[20] = loop.lateness.last
+        v[21] = self._lmax
+        v[22] = self._cmax
+        v[23] = loop.first_fault_t_s if loop.first_fault_cycle >= 0 else math.nan
+        v[24] = self.lim.soft_min_m
+        v[25] = self.lim.soft_max_m
+        v[26] = h.rx_frames
+        v[27] = h.tx_frames
+        v[28] = h.tx_fail
+        v[29] = h.rx_missed_cycles
+        v[30] = h.sensor_age_s
+        v[31] = h.bus_off
+        v[32] = h.error_passive
+        v[33] = h.device_state
+        v[34] = h.emcy_code
+        P.STATUS.pack_into(self._st, 0, *v)
+        self._pmax = 0.0
+        self._lmax = 0.0
+        self._cmax = 0.0
+        self._send(self._st)
+
+
+# ---------------------------------------------------------------------------------------------- process
+def _pdeathsig() -> None:
+    """Linux: SIGTERM to this process when the supervisor dies (besides the socketpair EOF)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 - best effort
+        pass
+
+
+def build(args, sock):
+    from presscontrol.control.pipeline import make_pipeline
+    from presscontrol.params import TrajectoryParams
+    from presscontrol.rt.loop import RtLoop
+    from presscontrol.service.settings import limits_of, load_daemon_config
+
+    cfg, sp = load_daemon_config(args.config)
+    if args.backend == "inprocess":
+        from presscontrol.config import load_scenario
+        from presscontrol.sim.inprocess import InProcessIO
+        from presscontrol.sim.plant import Plant
+
+        if not args.scenario:
+            raise SystemExit("pressd: --backend inprocess needs --scenario FILE (which simulated press)")
+        loaded = load_scenario(args.scenario)
+        plant = Plant.from_scenario(loaded, dt_s=1.0 / cfg.loop.rate_hz)
+        inner = InProcessIO(plant)
+    else:
+        try:
+            from presscontrol.io.can import CanIO
+        except ImportError as exc:
+            raise SystemExit(f"pressd: the CAN backend is not available ({exc})") from None
+        inner = CanIO.from_config(cfg, args.config) if hasattr(CanIO, "from_config") else CanIO(cfg)
+    backend = RecordingIO(inner)
+    backend.open()
+    x0 = float(getattr(getattr(inner, "plant", None), "x1_m", 0.1))
+    pipe = make_pipeline(cfg, None, TrajectoryParams(kind="hold", start_m=min(max(x0, 0.0), 10.0)))
+    lim = limits_of(cfg, sp)
+    svc = RtService(sock, pipe, backend, lim, sp, sim_faults=lim.sim_faults)
+    pos = cfg.sensors.position
+    prange = cfg.sensors.pressure.range_pa
+    loop = RtLoop(backend, pipe, cfg.loop, monitors=(svc,),
+                  x1_range_m=(pos.range_min_m, pos.range_max_m),
+                  p_range_pa=(-0.02 * prange, 1.04 * prange))
+    return cfg, loop, svc, backend
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="pressd-rt")
+    ap.add_argument("--fd", type=int, required=True)
+    ap.add_argument("--config", required=True)
+    ap.add_argument("--backend", default="can")
+    ap.add_argument("--scenario", default=None)
+    ap.add_argument("--no-rt", action="store_true")
+    args = ap.parse_args(argv)
+    _pdeathsig()
+    sock = socket.socket(fileno=args.fd)
+    if os.getppid() == 1:
+        return 1
+    import json
+
+    from presscontrol.rt.loop import install_stop_handlers
+    from presscontrol.rt.setup import apply_rt, restore_rt
+
+    cfg, loop, svc, backend = build(args, sock)
+    rep = apply_rt(cfg.loop, enabled=not args.no_rt)
+    restore_sig = install_stop_handlers(loop)
+    signal.signal(signal.SIGPIPE, signal.SIG_IGN)
+    # the RT report goes to the supervisor (it logs it); then the cycle
+    hello = json.dumps({"rt": rep.as_json(), "pid": os.getpid()}).encode()
+    try:
+        sock.setblocking(True)
+        sock.send(bytes([P.M_HELLO]) + hello[:60000])
+        sock.setblocking(False)
+    except OSError:
+        pass
+    summary = loop.run()
+    restore_sig()
+    try:
+        restore_rt(rep)
+    except Exception:  # noqa: BLE001
+        pass
+    bye = {"summary": summary, "last_u_v": backend.last_u_v, "last_hold_open": backend.last_hold_open,
+           "supervisor_lost": svc.lost, "status_dropped": svc.dropped,
+           "error_text": loop.error_text[-4000:] if loop.error_text else ""}
+    if not svc.lost:
+        try:
+            sock.setblocking(True)
+            sock.settimeout(1.0)
+            sock.send(bytes([P.M_BYE]) + json.dumps(bye, default=str).encode()[:60000])
+        except OSError:
+            pass
+    try:
+        sock.close()
+    except OSError:
+        pass
+    if svc.lost:
+        print(json.dumps({"event": "supervisor_lost", "action": "safe outputs written, exiting",
+                          "last_u_v": backend.last_u_v, "last_hold_open": backend.last_hold_open}), file=sys.stderr)
+        return 3
+    return 0 if loop.error is None else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
