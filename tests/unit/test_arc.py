@@ -252,3 +252,24 @@ def test_without_adaptation_the_same_load_leaves_a_larger_error():
         errs = run_loop(c, plant, 3.0)
         out.append(max(abs(e) for t, e in errs if t >= 2.0))
     assert out[0] > 3 * out[1]
+
+
+@pytest.mark.parametrize("x2,v1d", [(0.005, 0.0), (-0.005, 0.0), (0.005, 0.01), (-0.005, -0.01)],
+                         ids=["moving+x-must-brake", "moving-x-must-brake", "moving+x-push", "moving-x-push"])
+def test_command_produces_the_designed_force_rate_in_either_valve_branch(x2, v1d):
+    """The valve branch follows the sign of the numerator, not of the velocity: with the returned command the
+    model's force rate d(A1 p1 - A2 p2)/dt equals the designed beta (nu_a + nu_s) = alpha2c' - z2/w3 - k3s z3,
+    also when the ram must be braked (command opposite to the motion)."""
+    g = dataclasses.replace(ARC_TUNED, gamma_b=0.0, gamma_d=0.0)
+    c = ArcController(MODEL, g)
+    p1, p2 = 8e6, 9e6  # away from the square-root floors and the laminar region
+    x1 = 0.1
+    c.reset(x1, x2, p1, p2, x1, x2, 0.0, 0.0)
+    u = c.update(x1, x2, p1, p2, x1, v1d, 0.0, 0.0, DT)
+    assert abs(u) < MODEL.u_max
+    d = names(c)
+    _, _, dp1, dp2 = MODEL.derivative(x1, x2, p1, p2, u, 0.0)
+    rate = MODEL.A1 * dp1 - MODEL.A2 * dp2
+    designed = d["alpha2_dot_n_per_s"] - d["z2_mps"] / g.w3_m_per_n - g.k3_per_s * d["z3_n"]
+    assert rate == pytest.approx(designed, rel=1e-9, abs=1e-3)
+    assert u * x2 < 0 if v1d == 0.0 else u * x2 > 0  # braking: the command opposes the motion
