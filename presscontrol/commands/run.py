@@ -55,8 +55,8 @@ def add_parser(sub) -> None:
     src.add_argument("--trajectory", choices=TRAJECTORIES, default=None, help="a built-in reference instead of a scenario")
     p.add_argument("--controller", metavar="NAME", default=None, help="controller (default: control.default_controller)")
     p.add_argument("--duration", metavar="S", type=float, default=None, help="closed-loop time after the enable [s]")
-    p.add_argument("--channel", default="vcan0", help="CAN channel (--backend can; default vcan0)")
-    p.add_argument("--interface", choices=("socketcan", "virtual"), default="socketcan", help="python-can interface (default socketcan)")
+    p.add_argument("--channel", default=None, help="CAN channel, e.g. vcan0 (--backend can; default: can.channel of the config)")
+    p.add_argument("--interface", choices=("socketcan", "virtual"), default=None, help="python-can interface (default: can.interface of the config)")
     p.add_argument("--pacing", choices=("timer", "bus"), default=None, help="override loop.pacing")
     p.add_argument("--no-rt", action="store_true", help="request no real-time settings (SCHED_FIFO, mlockall, ...)")
     p.add_argument("--clock", choices=("real", "fake"), default="real",
@@ -93,18 +93,22 @@ def _check_args(args) -> None:
         raise ConfigError(problems)
 
 
-def _make_can_backend(cfg, cfg_path: Path, args, period_s: float):
+def _make_can_backend(cfg, cfg_path: Path, args, pacing: str):
     try:
         from presscontrol.io import can as can_mod
     except ImportError as exc:
         raise ConfigError([("--backend", "can", f"the CAN backend (presscontrol.io.can could not be imported: {exc})")]) from None
-    CanIO = can_mod.CanIO
-    fmap_path = (cfg_path.parent / cfg.frame_map).resolve()
-    if hasattr(CanIO, "from_config"):
-        return CanIO.from_config(cfg, channel=args.channel, interface=args.interface, config_path=cfg_path)
     from presscontrol.frames import load_frame_map
 
-    return CanIO(load_frame_map(fmap_path), channel=args.channel, interface=args.interface)
+    params = getattr(cfg, "can", None) or can_mod.CanParams()
+    changes = {}
+    if args.channel is not None:
+        changes["channel"] = args.channel
+    if args.interface is not None:
+        changes["interface"] = args.interface
+    params = dataclasses.replace(params, **changes)
+    fmap = load_frame_map((cfg_path.parent / cfg.frame_map).resolve())
+    return can_mod.CanIO(fmap, params, pacing=pacing)
 
 
 def run(args) -> int:
@@ -167,7 +171,7 @@ def run(args) -> int:
 
         backend = LoopbackIO("integrator", x0_m=0.125, stroke_m=cfg.press.stroke_m, period_s=T)
     else:
-        backend = _make_can_backend(cfg, cfg_path, args, T)
+        backend = _make_can_backend(cfg, cfg_path, args, lp.pacing)
     backend.open()  # IOSetupError (a PressControlError): exit 2 with its message
 
     sens = cfg.sensors
@@ -198,7 +202,7 @@ def run(args) -> int:
 
     summary = summarize(rows, cols, res, metric_start)
     summary.update({
-        "backend": args.backend if args.backend != "can" else f"can ({args.interface} {args.channel})",
+        "backend": args.backend if args.backend != "can" else f"can ({backend.params.interface} {backend.params.channel})",
         "controller": controller,
         "pacing": lp.pacing,
         "duration_s": duration,
