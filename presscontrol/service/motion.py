@@ -30,7 +30,8 @@ class VelocityProfile(Trajectory):
     """Follows a target velocity with |a| <= a_max and |j| <= j_max, integrated once per ``eval`` (the loop
     calls it once per cycle with increasing time). The acceleration asked for is the largest one from which
     the target velocity can still be reached without overshoot under the jerk limit,
-    ``a = sign(dv) min(a_max, sqrt(2 j_max |dv|))``; the jerk is what brings the acceleration there within
+    ``a = sign(dv') min(a_max, sqrt(2 j_max |dv'|))`` with ``dv' = dv - a|a|/(2 j_max)`` (what the present
+    acceleration still adds while it is brought to zero); the jerk is what brings the acceleration there within
     one step, clamped to j_max. With target 0 it is a jerk-limited controlled stop, after which it holds.
     """
 
@@ -56,7 +57,14 @@ class VelocityProfile(Trajectory):
         """An upper bound of the distance [m] to stand still from the present state (target 0)."""
         v = abs(self.v)
         A = self.a_max
-        return v * v / (2.0 * A) + v * A / self.j_max + abs(self.a) ** 3 / (self.j_max ** 2) + 1e-6
+        J = self.j_max
+        a_t = self.a if self.v >= 0.0 else -self.a  # acceleration along the motion
+        d = 0.0
+        if a_t > 0.0:  # first the acceleration must die out: v grows by a^2/(2J) meanwhile
+            t1 = a_t / J
+            v += a_t * a_t / (2.0 * J)
+            d = v * t1
+        return d + v * v / (2.0 * A) + v * A / J + v * 0.002 + 1e-6
 
     def eval(self, t_s):
         dt = t_s - self.t_last
@@ -75,10 +83,12 @@ class VelocityProfile(Trajectory):
             self.a = 0.0
             self.j = 0.0
             return self.x, self.v, 0.0, 0.0
-        a_des = math.sqrt(2.0 * J * abs(dv))
+        # the velocity still gained while the present acceleration is brought to 0 at full jerk
+        dve = dv - a * abs(a) / (2.0 * J)
+        a_des = math.sqrt(2.0 * J * abs(dve))
         if a_des > A:
             a_des = A
-        if dv < 0.0:
+        if dve < 0.0:
             a_des = -a_des
         j = (a_des - a) / dt
         if j > J:

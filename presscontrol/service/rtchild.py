@@ -101,6 +101,7 @@ class RtService:
         self.lease_until = -math.inf
         self.move_end_s = 0.0
         self.target_m = math.nan
+        self.limit_hit = 0  # +1/-1: a jog was stopped by the upper/lower soft limit (no more jogs that way)
         self.lost = False
         self.dropped = 0
         self._rx = bytearray(max(P.CMD.size, 64))
@@ -182,9 +183,11 @@ class RtService:
             elif pr.v > 0.0 and pr.x + pr.braking_distance() >= self.lim.soft_max_m:
                 pr.target_v = 0.0
                 self.mode = M_STOP
+                self.limit_hit = 1
             elif pr.v < 0.0 and pr.x - pr.braking_distance() <= self.lim.soft_min_m:
                 pr.target_v = 0.0
                 self.mode = M_STOP
+                self.limit_hit = -1
         elif mode == M_STOP:
             if self.profile.at_rest:
                 self.mode = M_HOLD
@@ -266,6 +269,8 @@ class RtService:
                 return P.R_NOT_ENABLED, 0
             lo, hi = self.lim.soft_min_m, self.lim.soft_max_m
             if code == P.C_JOG and c != c:  # continuous jog (distance NaN)
+                if self.limit_hit and (a > 0.0) == (self.limit_hit > 0):
+                    return P.R_SOFT_LIMIT, 0
                 if self.mode == M_JOG:
                     self.profile.target_v = a
                     self.lease_until = loop.t_s + b
@@ -283,6 +288,7 @@ class RtService:
                 pipe.set_trajectory(pr, loop.t_s)
                 self.lease_until = loop.t_s + b
                 self.mode = M_JOG
+                self.limit_hit = 0
                 self.target_m = math.nan
                 return P.R_OK, 0
             if self.mode != M_HOLD:
@@ -300,6 +306,7 @@ class RtService:
             self.target_m = to
             pipe.set_trajectory(traj, loop.t_s)
             self.mode = M_MOVE
+            self.limit_hit = 0
             return P.R_OK, 0
         return P.R_UNKNOWN, 0
 
