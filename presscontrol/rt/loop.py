@@ -10,7 +10,13 @@ Pacing
     ``timer``: the cycle starts at the absolute deadline ``t_start + k T`` (the CAN backend sends SYNC in
     ``write``). ``bus``: the cycle starts when ``backend.wait_feedback(bus_timeout_s)`` returns (the sensor
     frame arrived); a timeout is counted (``bus_timeouts``) and the cycle runs on the old sample, which the
-    supervise stage sees as not fresh.
+    supervise stage sees as not fresh. In bus pacing the device's sampling is the time base: ``t_s`` advances
+    by T per sensor sample since the previous cycle (``Feedback.seq``), so a lock-step plant and the reference
+    share one time whatever the wall clock does (``period_us`` still records the wall-clock period).
+
+A cycle without a fresh sample does not run estimate/reference/control: it repeats the last command (until
+FEEDBACK_LOST latches, after ``feedback_timeout_cycles``), and the next fresh cycle integrates over the whole
+interval since the sample last used (``dt_ctrl_us``).
 
 Overruns (the ros2_control policy)
     A cycle is an overrun when it ends later than its deadline + ``overrun_threshold_us`` (default: one
@@ -113,7 +119,8 @@ STAGE_COLUMNS = tuple(f"t_{s}_us" for s in STAGES)
 DIAG_COLUMNS = (
     ("period_us", "lateness_us", "compute_us")
     + STAGE_COLUMNS
-    + ("overruns", "missed_slots", "bus_timeouts", "fb_age_s", "fb_fresh", "fault_bits", "active_bits", "enabled", "hold_open")
+    + ("overruns", "missed_slots", "bus_timeouts", "fb_age_s", "fb_fresh", "fault_bits", "active_bits", "enabled", "hold_open",
+       "dt_ctrl_us")
 )
 # one 0/1 column per named fault of the loop (latched), e.g. fault_feedback_lost
 FAULT_BITS = tuple(sorted(FAULT_NAMES))
@@ -237,6 +244,10 @@ class RtLoop:
         self._stop = False
         self._t_record_prev_us = 0.0
         self._row_fault_bits = -1
+        self._t_used = 0.0
+        self._u_last = 0.0
+        self._t_bus = -self.period_s
+        self._seq_prev = self.fb.seq
 
     @property
     def active(self) -> bool:
@@ -377,21 +388,30 @@ class RtLoop:
         # ---- read
         self.stage = "read"
         st = backend.read(t_now, fb)
+        fresh = fb.fresh and not (st & ST_NO_NEW_DATA)
+        if self.bus_pacing:
+            # the device's sampling is the time base: T per sample since the previous cycle
+            dseq = fb.seq - self._seq_prev
+            self._seq_prev = fb.seq
+            t_s = self._t_bus + (self.period_s * dseq if (fresh and dseq > 0) else dt_s)
+            self._t_bus = t_s
+            self.t_s = t_s
+        # the period the pipeline integrates with: since the sample it last used
+        dt_ctrl = t_s - self._t_used
         t1 = now()
 
-        # ---- estimate
+        # ---- estimate (fresh samples only: an old one would read as standstill)
         self.stage = "estimate"
         x1 = fb.x1_m
         p1 = fb.p1_pa
         p2 = fb.p2_pa
-        if self.enabled and not self.fault_bits:
-            pipe.estimate(t_s, dt_s, x1, p1, p2)
+        if fresh and self.enabled and not self.fault_bits:
+            pipe.estimate(t_s, dt_ctrl, x1, p1, p2)
         t2 = now()
 
         # ---- supervise
         self.stage = "supervise"
         cond = 0
-        fresh = fb.fresh and not (st & ST_NO_NEW_DATA)
         if fresh:
             self.stale_cycles = 0
         else:
@@ -435,6 +455,9 @@ class RtLoop:
             and self.settle_count > self.settle_cycles
         ):
             pipe.reset(t_s, x1, p1, p2)
+            self._t_used = t_s
+            dt_ctrl = self.period_s
+            self._u_last = 0.0
             if self.on_enable is not None:
                 self.on_enable(self)
             self.enabled = True
@@ -444,12 +467,17 @@ class RtLoop:
 
         # ---- reference, control
         run = self.enabled and not self.fault_bits
+        compute = run and fresh
         self.stage = "reference"
-        if run:
+        if compute:
             pipe.reference(t_s)
         t4 = now()
         self.stage = "control"
-        u = pipe.control(dt_s) if run else 0.0
+        if compute:
+            u = pipe.control(dt_ctrl)
+            self._t_used = t_s
+        else:
+            u = self._u_last  # a cycle without a fresh sample (not yet FEEDBACK_LOST) repeats the last command
         t5 = now()
 
         # ---- limit: a latched fault (or not enabled) overrides the command: valve null, holding valve closed
@@ -463,12 +491,13 @@ class RtLoop:
                 hold = False
             else:
                 hold = True
-            if self._publish is not None:
+            if compute and self._publish is not None:
                 self._publish(u_ctrl, u)
         else:
             u = 0.0
             hold = False
         self.u_v = u
+        self._u_last = u
         self.hold_open = hold
         t6 = now()
 
@@ -529,6 +558,7 @@ class RtLoop:
         row[j + 17] = cond
         row[j + 18] = 1.0 if run else 0.0
         row[j + 19] = 1.0 if hold else 0.0
+        row[j + 20] = dt_ctrl * 1e6 if compute else 0.0
         fbits = self.fault_bits
         if fbits != self._row_fault_bits:  # the row persists: rewrite the fault columns only on a change
             j = self._i_fault

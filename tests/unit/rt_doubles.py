@@ -45,7 +45,8 @@ class RecordingPipeline:
 
     def control(self, dt_s):
         self._log("control")
-        self.dts.append(dt_s)
+        if self.log_calls:
+            self.dts.append(dt_s)
         e = self.x1d - self.x1
         self.values[1] = e
         return self.u_override if self.u_override is not None else self.gain * e
@@ -63,8 +64,10 @@ class ScriptedIO(PlantIO):
 
     name = "scripted"
 
-    def __init__(self, x1=0.1, p1=5e6, p2=8e6, silent_from=None, nan_from=None, status_from=None, status=0):
+    def __init__(self, x1=0.1, p1=5e6, p2=8e6, silent_from=None, nan_from=None, status_from=None, status=0,
+                 log_writes=True):
         super().__init__()
+        self.log_writes = log_writes
         self.x1, self.p1, self.p2 = x1, p1, p2
         self.silent_from = silent_from
         self.nan_from = nan_from
@@ -101,7 +104,8 @@ class ScriptedIO(PlantIO):
     def write(self, u_v, hold_open):
         if self.log is not None:
             self.log.append("write")
-        self.writes.append((u_v, hold_open))
+        if self.log_writes:
+            self.writes.append((u_v, hold_open))
         return OK
 
     def safe_output(self):

@@ -363,8 +363,8 @@ def test_ring_wraps_inside_the_loop():
 def test_cycle_does_not_keep_allocating():
     import tracemalloc
 
-    loop, _, _ = make(ring_capacity=100)
-    loop.auto_enable = True
+    loop, _, _ = make(ScriptedIO(log_writes=False), RecordingPipeline(log_calls=False), ring_capacity=100,
+                      close_backend=False)
     loop.run(max_cycles=200)  # warm up
     tracemalloc.start()
     loop._reset_state()
@@ -374,6 +374,50 @@ def test_cycle_does_not_keep_allocating():
         loop.step_cycle(k * 1e-3, k * 1e-3, 1e-3, 0.0)
     snap1 = tracemalloc.take_snapshot()
     tracemalloc.stop()
-    diff = sum(s.size_diff for s in snap1.compare_to(snap0, "filename") if "presscontrol" in str(s.traceback))
+    diff = sum(s.size_diff for s in snap1.compare_to(snap0, "filename"))
     assert diff < 4096, f"the cycle grew memory by {diff} bytes over 2000 cycles"
     del fb
+
+
+def test_a_missed_sample_repeats_the_command_and_the_next_one_integrates_over_both_periods():
+    class GapIO(ScriptedIO):
+        def read(self, now_s, fb):
+            if self.reads == 6:  # one cycle without a fresh sample
+                self.reads += 1
+                fb.fresh = False
+                return 1  # ST_NO_NEW_DATA
+            return super().read(now_s, fb)
+
+    pipe = RecordingPipeline(x1d=0.2)
+    io = GapIO()
+    loop, _, _ = make(io, pipe)
+    loop.run(max_cycles=10)
+    assert loop.fault_bits == 0
+    assert io.writes[6] == io.writes[5]           # the command was repeated, the valve stayed open
+    assert len(pipe.dts) == 9                      # control skipped in the gap cycle
+    assert pipe.dts[5] == pytest.approx(T) and pipe.dts[6] == pytest.approx(2 * T)
+    assert col(loop, "dt_ctrl_us")[7] == pytest.approx(2000.0) and col(loop, "dt_ctrl_us")[6] == 0.0
+
+
+def test_bus_pacing_time_base_is_the_device_sampling():
+    class SlowLockstepIO(ScriptedIO):
+        """Each sample takes 5 ms of wall time (a slow lock-step plant), one sample per cycle."""
+
+        def __init__(self, clock):
+            super().__init__()
+            self.clock = clock
+
+        def wait_feedback(self, timeout_s):
+            self.clock.advance(5e-3)
+            return True
+
+    clock = FakeClock()
+    io = SlowLockstepIO(clock)
+    pipe = RecordingPipeline()
+    loop, _, _ = make(io, pipe, clock=clock, pacing="bus", bus_timeout_s=0.01)
+    loop.run(max_cycles=10)
+    t = col(loop, "t_s")
+    assert list(t) == pytest.approx([k * T for k in range(10)])      # sample time, not the 5 ms wall period
+    assert pipe.dts == pytest.approx([T] * 10)
+    assert col(loop, "period_us")[3] == pytest.approx(5000.0)         # the wall period is still recorded
+    assert loop.overruns >= 8                                        # and counted against the nominal rate
