@@ -408,11 +408,15 @@ def build(args, sock):
         plant = Plant.from_scenario(loaded, dt_s=1.0 / cfg.loop.rate_hz)
         inner = InProcessIO(plant)
     else:
-        try:
-            from presscontrol.io.can import CanIO
-        except ImportError as exc:
-            raise SystemExit(f"pressd: the CAN backend is not available ({exc})") from None
-        inner = CanIO.from_config(cfg, args.config) if hasattr(CanIO, "from_config") else CanIO(cfg)
+        from pathlib import Path
+
+        from presscontrol.frames import load_frame_map
+        from presscontrol.io import can as can_mod
+
+        # as pressctl run builds it: the can: section (when config.py has it), the frame map next to the config
+        params = getattr(cfg, "can", None) or can_mod.CanParams()
+        fmap = load_frame_map((Path(args.config).parent / cfg.frame_map).resolve())
+        inner = can_mod.CanIO(fmap, params, pacing=cfg.loop.pacing)
     backend = RecordingIO(inner)
     backend.open()
     x0 = float(getattr(getattr(inner, "plant", None), "x1_m", 0.1))
@@ -444,7 +448,19 @@ def main(argv=None) -> int:
     from presscontrol.rt.loop import install_stop_handlers
     from presscontrol.rt.setup import apply_rt, restore_rt
 
-    cfg, loop, svc, backend = build(args, sock)
+    from presscontrol.errors import PressControlError
+
+    try:
+        cfg, loop, svc, backend = build(args, sock)
+    except (PressControlError, SystemExit) as exc:
+        msg = str(exc)
+        print(json.dumps({"event": "rt_setup_failed", "error": msg}), file=sys.stderr)
+        try:
+            sock.setblocking(True)
+            sock.send(bytes([P.M_BYE]) + json.dumps({"setup_error": msg}).encode()[:60000])
+        except OSError:
+            pass
+        return 2
     rep = apply_rt(cfg.loop, enabled=not args.no_rt)
     restore_sig = install_stop_handlers(loop)
     signal.signal(signal.SIGPIPE, signal.SIG_IGN)

@@ -310,7 +310,8 @@ class Supervisor:
         except subprocess.TimeoutExpired:
             self.child.kill()
             rc = self.child.wait()
-        if self.stopping:
+        if self.stopping or self._sig:  # (systemd's KillMode=control-group signals the child at the same time)
+            self.stopping = True
             self.log.info("rt_exited", returncode=rc, **(self.bye or {}))
             self.events.write("rt_exited", returncode=rc, bye=self.bye)
             self.exit_code = EXIT_OK
@@ -318,7 +319,7 @@ class Supervisor:
             self.log.error("rt_died", returncode=rc, bye=self.bye,
                            note="not restarted here: systemd restarts the service, which comes up disabled")
             self.events.write("rt_died", returncode=rc, bye=self.bye)
-            self.exit_code = EXIT_CHILD_DIED
+            self.exit_code = EXIT_SETUP if (self.bye or {}).get("setup_error") else EXIT_CHILD_DIED
 
     # ------------------------------------------------------------------ operator clients
     def _accept(self) -> None:
