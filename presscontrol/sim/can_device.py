@@ -155,6 +155,7 @@ class CanDevice:
         self._last_alive = None
         self._have_command = False
         self._timed_out = False
+        self._last_fresh_t = -math.inf
         self.u_cmd_v = 0.0
         self.hold_cmd = False
         self.u_v = 0.0              # what the node applies
@@ -215,8 +216,9 @@ class CanDevice:
     # ------------------------------------------------------------------------------------------ frames
     TRIG_NONE, TRIG_SYNC, TRIG_COMMAND = 0, 1, 2
 
-    def handle(self, msg) -> int:
-        """Process one received frame; returns what it triggers (TRIG_SYNC, TRIG_COMMAND or TRIG_NONE)."""
+    def handle(self, msg, t_arrival: float | None = None) -> int:
+        """Process one received frame; returns what it triggers (TRIG_SYNC, TRIG_COMMAND or TRIG_NONE).
+        ``t_arrival``: when it arrived, on ``clock`` (default: now)."""
         if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
             return self.TRIG_NONE
         cid = msg.arbitration_id
@@ -244,6 +246,7 @@ class CanDevice:
             self.hold_cmd = bool(out[self._i_hold])
             self._have_command = True
             self.missed_steps = 0
+            self._last_fresh_t = self.clock() if t_arrival is None else t_arrival
             if self._timed_out:
                 self._timed_out = False
                 if not any(f in DETECTED_FAULTS for f in self.active_faults):
@@ -336,10 +339,18 @@ class CanDevice:
         self._faults_pending.append((float(at_s), name))
         self._faults_pending.sort()
 
-    def step(self) -> None:
-        """One plant sample with what the node applies; the command timeout counts in these steps."""
+    def step(self, t_step: float | None = None) -> None:
+        """One plant sample with what the node applies. The command timeout counts these steps; with
+        ``t_step`` (the wall time the step stands for, on ``clock``: wall-clock pacing) it is judged by time
+        instead, the age of the last fresh command at ``t_step`` against (N + 1/2) cycles, so that steps run
+        in a burst after the node itself stalled do not count commands that were waiting in its queue as
+        missed."""
         if self.state == STATE_OPERATIONAL and self._have_command and not self._timed_out:
-            if self.missed_steps >= self.command_timeout_cycles:
+            if t_step is None:
+                late = self.missed_steps >= self.command_timeout_cycles
+            else:
+                late = t_step - self._last_fresh_t > (self.command_timeout_cycles + 0.5) * self.dt_s
+            if late:
                 self._timed_out = True
                 self.timeouts += 1
                 self._send_emcy(EMCY_RPDO_TIMEOUT, 0x11)
@@ -433,8 +444,14 @@ class CanDevice:
                 if last_cmd_wall is not None:
                     wait = min(wait, last_cmd_wall + lockstep_idle_s - now)
             msgs = self._wait(max(0.0, min(wait, 0.05)), fd)
+            if msgs:
+                now_c = clock()
+                offset = time.time() - now_c          # wall (kernel stamps) -> clock
             for msg in msgs:
-                trig = self.handle(msg)
+                t_arr = msg.timestamp - offset
+                if not (now_c - 60.0 <= t_arr <= now_c):
+                    t_arr = now_c
+                trig = self.handle(msg, t_arr)
                 if trig == self.TRIG_COMMAND and pacing == "lockstep":
                     last_cmd_wall = clock()
                     if free_run:
@@ -451,7 +468,7 @@ class CanDevice:
             if free_run and now >= next_step:
                 n = 0
                 while now >= next_step and n < max_catch_up_steps:
-                    self.step()
+                    self.step(next_step)
                     n += 1
                     next_step += dt
                     if not self._tpdo_on_sync():

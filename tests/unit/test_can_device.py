@@ -203,6 +203,23 @@ def test_command_timeout_forces_null_and_closed_then_only_a_fresh_alive_recovers
     assert dev.timeouts == 1
 
 
+def test_wallclock_timeout_is_judged_by_arrival_time_not_by_a_burst_of_catch_up_steps(rig):
+    dev, ctl, plant = rig
+    start(dev, ctl)
+    t0 = 100.0
+    # the node stalled 8 ms; commands arrived at 1 ms intervals meanwhile and are handled at once
+    for k in range(8):
+        dev.handle(command(1.0, True, k + 1), t_arrival=t0 + k * 1e-3)
+    for k in range(1, 9):                     # the 8 catch-up steps
+        dev.step(t0 + k * 1e-3)
+    assert dev.timeouts == 0 and plant.applied[-1][1]
+    for k in range(9, 13):                    # no command after t0 + 7 ms: still within 5.5 cycles
+        dev.step(t0 + k * 1e-3)
+    assert dev.timeouts == 0
+    dev.step(t0 + 13e-3)                      # 6 ms after the last command
+    assert dev.timeouts == 1 and plant.applied[-1] == (0.0, False)
+
+
 def test_no_timeout_before_the_first_command(rig):
     dev, ctl, plant = rig
     start(dev, ctl)
@@ -349,8 +366,8 @@ def test_lockstep_free_runs_when_the_controller_dies_and_goes_safe():
     final = result["final"]
     assert final["timeouts"] == 1 and final["safe_state"] and final["u_v"] == 0.0 and not final["hold_open"]
     held = [a for a in plant.applied if a[1]]
-    # 20 lock-step steps (the last one is the first of the 5 the command holds for), 4 free-run steps, then safe
-    assert len(held) == 20 + 4
+    # 20 lock-step steps; the free-run steps start 50 ms after the last command, long past its timeout: safe
+    assert len(held) == 20
 
 
 def test_wallclock_with_timer_paced_canio_and_real_plant_then_controller_dies():
