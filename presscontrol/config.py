@@ -39,6 +39,8 @@ def _optional_section(module: str, name: str):
 
 _ControlParams = _optional_section("presscontrol.control.gains", "ControlParams")
 _LoopParams = _optional_section("presscontrol.rt.params", "LoopParams")
+_ServiceParams = _optional_section("presscontrol.service.params", "ServiceParams")
+_CanParams = _optional_section("presscontrol.io.can", "CanParams")
 
 
 def _press_config_fields():
@@ -50,6 +52,10 @@ def _press_config_fields():
         fields.append(("control", _ControlParams, section(_ControlParams, "controllers, gain sets and the velocity estimator")))
     if _LoopParams is not None:
         fields.append(("loop", _LoopParams, section(_LoopParams, "the real-time loop")))
+    if _ServiceParams is not None:
+        fields.append(("service", _ServiceParams, section(_ServiceParams, "the daemon: operator socket, soft limits, jog, logs")))
+    if _CanParams is not None:
+        fields.append(("can", _CanParams, section(_CanParams, "the CAN backend (python-can)")))
     fields.append(("frame_map", str, param("frames/canopen-aio.yaml", "-", "CAN frame map, relative to this file")))
     return fields
 
