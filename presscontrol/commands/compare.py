@@ -240,8 +240,8 @@ def run(args) -> int:
         parent = p.parent if opt == "--json" else p.parent
         if opt == "--json" and p.is_dir():
             problems.append((opt, val, "a file name (this is a directory)"))
-        elif not parent.exists():
-            problems.append((opt, val, f"a path in an existing directory ({parent} does not exist)"))
+        elif _blocked(parent):
+            problems.append((opt, val, f"a path whose directory can be created ({_blocked(parent)} is a file)"))
         elif opt == "--plots" and p.exists() and not p.is_dir():
             problems.append((opt, val, "a directory (this is a file)"))
     if args.jobs is not None and args.jobs < 1:
@@ -263,9 +263,18 @@ def run(args) -> int:
                 "peak_abs_u_v", "rms_du_v", "duration_s", "metric_start_s", "finite", "bad_commands",
                 "sat_samples", "input_fault_samples", "wall_s")
         out = {"results": [{k: s.get(k) for k in keys} for s in summaries]}
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
     if want_plot:
         files = write_plots(Path(args.plots), results)
         print(f"plots: {len(files)} PNG files in {args.plots}")
     bad = [s for s in summaries if not s.get("finite", True) or s.get("bad_commands")]
     return 1 if bad else 0
+
+
+def _blocked(directory: Path):
+    """The first existing non-directory on the way to ``directory`` (None: it exists or can be made)."""
+    for d in (directory, *directory.parents):
+        if d.exists():
+            return None if d.is_dir() else d
+    return None

@@ -30,4 +30,8 @@ def test_compare_bad_input_exits_2(tmp_path, capsys):
     assert main(["compare", "--scenario", str(SCN / "paper-II.yaml"), "--controller", "lqr"]) == 2
     assert "lqr" in capsys.readouterr().err
     assert main(["compare", "--scenario", str(tmp_path / "nope.yaml")]) == 2
-    assert main(["compare", "--scenario", str(SCN / "paper-II.yaml"), "--json", str(tmp_path / "no" / "r.json")]) == 2
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    # a missing output directory is created; one that cannot be (a file in the way) is refused up front
+    assert main(["compare", "--scenario", str(SCN / "paper-II.yaml"), "--json", str(blocker / "r.json")]) == 2
+    assert "a-file" in capsys.readouterr().err
