@@ -159,6 +159,11 @@ class CanIO(PlantIO):
         self._sensor_seen = [False] * len(self._sensor)
         self._sensor_timeout = min(f.timeout_s for f in frame_map.sensor_frames)
         self._sensor_pending = 0
+        # samples = frames of the first sensor frame received since the last read: Feedback.seq counts
+        # samples, not reads, so that after a controller stall the bus-paced time base advances by every
+        # sample the device sent (RtLoop: T x the increase of seq)
+        self._primary_slot = self._sensor[0][0]
+        self._samples_pending = 0
         self._values = [0.0, 0.0, 0.0]
         # device status frame (optional)
         self._status = None
@@ -338,6 +343,8 @@ class CanIO(PlantIO):
             return
         if self._is_sensor[slot]:
             self._sensor_pending += 1
+            if slot == self._primary_slot:
+                self._samples_pending += 1
             h.device_state = float(STATE_OPERATIONAL)   # PDOs are only sent in operational
         self._latest[slot] = msg
 
@@ -417,6 +424,7 @@ class CanIO(PlantIO):
             self._sensor_seen[k] = True
             fresh = True
         self._sensor_pending = 0
+        self._samples_pending = 0
         if self._status is not None:
             slot, decode, out, ia, ist, mask = self._status
             msg = latest[slot]
@@ -450,7 +458,8 @@ class CanIO(PlantIO):
             fb.x1_m = values[0]
             fb.p1_pa = values[1]
             fb.p2_pa = values[2]
-            fb.seq += 1
+            n = self._samples_pending
+            fb.seq += n if n > 0 else 1
             fb.valid = all(self._sensor_seen)
             fb.stamp_s = oldest
             h.rx_missed_cycles = 0.0

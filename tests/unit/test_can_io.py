@@ -175,8 +175,11 @@ def test_newest_sample_per_id_wins_and_each_frame_counts(rig):
         dev.send(sensor_msg(x))
     io.read(1.0, fb)
     assert fb.x1_m == pytest.approx(0.03)
-    assert fb.seq == 1  # one sample per read
+    assert fb.seq == 3  # seq counts the samples the device sent, not the reads (bus-paced time base)
     assert io.health.rx_frames == 3
+    dev.send(sensor_msg(0.04))
+    io.read(1.001, fb)
+    assert fb.seq == 4
 
 
 def test_age_comes_from_the_receive_timestamp_on_the_callers_clock(rig):
