@@ -424,7 +424,6 @@ class CanIO(PlantIO):
             self._sensor_seen[k] = True
             fresh = True
         self._sensor_pending = 0
-        self._samples_pending = 0
         if self._status is not None:
             slot, decode, out, ia, ist, mask = self._status
             msg = latest[slot]
@@ -459,6 +458,7 @@ class CanIO(PlantIO):
             fb.p1_pa = values[1]
             fb.p2_pa = values[2]
             n = self._samples_pending
+            self._samples_pending = 0
             fb.seq += n if n > 0 else 1
             fb.valid = all(self._sensor_seen)
             fb.stamp_s = oldest
