@@ -14,6 +14,8 @@ signal or a command the plant rejected, 2 on bad input.
 
 from __future__ import annotations
 
+from presscontrol.commands._args import positive_seconds
+
 import json
 import math
 import os
@@ -33,23 +35,10 @@ def add_parser(sub) -> None:
                    help="controller(s) (default: " + " ".join(DEFAULT_CONTROLLERS) + ")")
     p.add_argument("--json", metavar="FILE", default=None, help="write the results as JSON to FILE")
     p.add_argument("--plots", metavar="DIR", default=None, help="write PNG plots into DIR (created if missing)")
-    p.add_argument("--duration", metavar="S", type=_duration, default=None,
+    p.add_argument("--duration", metavar="S", type=positive_seconds, default=None,
                    help="simulated time in s (default: each scenario's duration_s)")
     p.add_argument("--jobs", metavar="N", type=int, default=None, help="parallel runs (default: the CPU count, at most 2)")
     p.set_defaults(func=run)
-
-
-def _duration(text: str) -> float:
-    import argparse
-
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"got {text!r}, expected a positive number of seconds") from None
-    if not (math.isfinite(v) and v > 0.0):
-        raise argparse.ArgumentTypeError(f"got {text!r}, expected a positive, finite number of seconds")
-    return v
-
 
 # ------------------------------------------------------------------------------------------------ runs
 def run_one(job):

@@ -10,6 +10,8 @@ their units (``t_s, x1_m, x2_mps, p1_pa, p2_pa, u_v, x1_meas_m, ...``). Bad inpu
 
 from __future__ import annotations
 
+from presscontrol.commands._args import positive_seconds
+
 import json
 import math
 import sys
@@ -24,24 +26,11 @@ def add_parser(sub) -> None:
                    help="controller: edo (default when available), edo_paper, arc, pid, pid_ff, ..., or p (stand-in)")
     p.add_argument("--valve-file", metavar="CSV", default=None,
                    help="drive the plant open loop from a recorded command file (columns t_s,u_v)")
-    p.add_argument("--duration", metavar="S", type=_duration, default=None,
+    p.add_argument("--duration", metavar="S", type=positive_seconds, default=None,
                    help="simulated time in s (default: the scenario's duration_s)")
     p.add_argument("--out", required=True, metavar="FILE", help="per-cycle CSV to write")
     p.add_argument("--json", action="store_true", help="print the summary as a JSON object instead of text")
     p.set_defaults(func=run)
-
-
-def _duration(text: str) -> float:
-    import argparse
-
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"got {text!r}, expected a positive number of seconds") from None
-    if not (math.isfinite(v) and v > 0.0):
-        raise argparse.ArgumentTypeError(f"got {text!r}, expected a positive, finite number of seconds")
-    return v
-
 
 def run(args) -> int:
     from presscontrol.config import load_scenario
