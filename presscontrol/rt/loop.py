@@ -172,6 +172,7 @@ class RtLoop:
         self.overrun_after_s = (p.overrun_threshold_us * 1e-6) if p.overrun_threshold_us > 0.0 else self.period_s
         self.overrun_fault_slots = int(p.overrun_fault_slots)
         self.feedback_timeout_cycles = int(p.feedback_timeout_cycles)
+        self._arm_age_s = self.feedback_timeout_cycles * self.period_s   # the oldest sample that may arm
         self.command_fail_cycles = int(p.command_fail_cycles)
         self.settle_cycles = int(p.settle_cycles)
         self.startup_timeout_s = float(p.startup_timeout_s)
@@ -436,7 +437,10 @@ class RtLoop:
             cond |= mon(self)
         self.active_bits = cond
         if not self.armed:
-            if fresh and valid:
+            # arm on a live sample only: one that arrived before the loop started (e.g. the device's
+            # answer to NMT start) can be older than the feedback timeout, and arming on it would judge
+            # the very next cycle stale and latch FEEDBACK_LOST before anything was ever commanded
+            if fresh and valid and not cond and fb.age_s <= self._arm_age_s:
                 self.armed = True
             elif t_s >= self.startup_timeout_s:
                 self._latch(FEEDBACK_LOST | (cond & ~MEASUREMENT_INVALID))

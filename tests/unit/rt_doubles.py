@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from presscontrol.io.base import OK, ST_NO_NEW_DATA, PlantIO
+from presscontrol.io.base import OK, ST_NO_NEW_DATA, ST_STALE, PlantIO
 
 
 class RecordingPipeline:
@@ -115,3 +115,25 @@ class ScriptedIO(PlantIO):
     def close(self):
         self.closed = True
         super().close()
+
+
+class StartupIO(ScriptedIO):
+    """One old sample waiting before the loop starts (a device's answer to NMT start), then a gap, then live
+    samples: the situation in which a loop that armed on the old sample latched FEEDBACK_LOST at once."""
+
+    def __init__(self, old_age_s=0.0127, gap_cycles=2, **kw):
+        super().__init__(**kw)
+        self.old_age_s = old_age_s
+        self.gap_cycles = gap_cycles
+
+    def read(self, now_s, fb):
+        n = self.reads
+        if 1 <= n <= self.gap_cycles:
+            self.reads += 1
+            fb.fresh = False
+            fb.age_s = self.old_age_s + n * 1e-3
+            return ST_NO_NEW_DATA | ST_STALE
+        st = super().read(now_s, fb)
+        if n == 0:
+            fb.age_s = self.old_age_s
+        return st

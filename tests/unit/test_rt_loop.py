@@ -13,7 +13,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from rt_doubles import RecordingPipeline, ScriptedIO  # noqa: E402
+from rt_doubles import RecordingPipeline, ScriptedIO, StartupIO  # noqa: E402
 
 from presscontrol.io.base import ST_DEVICE_FAULT, ST_TX_FAILED  # noqa: E402
 from presscontrol.record import RingBuffer  # noqa: E402
@@ -313,6 +313,24 @@ def test_no_feedback_at_start_latches_after_the_startup_timeout():
     loop.run(max_cycles=30)
     assert loop.fault_bits & FEEDBACK_LOST
     assert 10 <= loop.first_fault_cycle <= 11
+
+
+def test_an_old_sample_waiting_at_start_does_not_arm_the_loop():
+    # HIL finding: the sample a node sends at NMT start arrived 12.7 ms before the first cycle; arming on
+    # it judged the next cycle stale and latched FEEDBACK_LOST before the loop had ever enabled
+    io = StartupIO(old_age_s=0.0127, gap_cycles=2)
+    loop, _, pipe = make(io, settle=3)
+    loop.run(max_cycles=20)
+    assert loop.fault_bits == 0, fault_names(loop.fault_bits)
+    assert loop.enabled and loop.enable_cycle is not None and loop.enable_cycle >= 3 + 3
+    assert all(w == (0.0, False) for w in io.writes[: loop.enable_cycle])
+
+
+def test_feedback_lost_after_arming_still_latches():
+    io = ScriptedIO(silent_from=8)
+    loop, _, _ = make(io, settle=2)
+    loop.run(max_cycles=20)
+    assert loop.fault_bits & FEEDBACK_LOST
 
 
 def test_duration_counts_closed_loop_time():
