@@ -26,6 +26,7 @@ import os
 import signal
 import socket
 import sys
+import time
 
 from presscontrol.params import Move
 from presscontrol.rt.loop import MONITOR_BASE
@@ -431,6 +432,35 @@ def build(args, sock):
     return cfg, loop, svc, backend
 
 
+def _supervisor_gone(sock, parent_pid: int, wait_s: float = 0.3) -> bool:
+    """After the loop stopped without having seen the supervisor go: did it die all the same?
+
+    PR_SET_PDEATHSIG fires when the *thread* that started this process exits, which can be a moment before
+    the supervisor process is gone and its end of the socketpair closed; so a SIGTERM stop is checked
+    against the socketpair's EOF and the parent pid for a short while (outside the cycle: outputs are safe).
+    """
+    import select
+
+    deadline = time.monotonic() + wait_s
+    while True:
+        if os.getppid() != parent_pid:
+            return True
+        try:
+            readable, _, _ = select.select([sock], [], [], 0.02)
+        except (OSError, ValueError):
+            return True
+        if readable:
+            try:
+                data = sock.recv(1, socket.MSG_PEEK)
+            except BlockingIOError:
+                data = b"?"
+            except OSError:
+                return True
+            return not data  # EOF: gone; data waiting: the supervisor is alive and talking
+        if time.monotonic() >= deadline:
+            return False
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="pressd-rt")
     ap.add_argument("--fd", type=int, required=True)
@@ -461,6 +491,7 @@ def main(argv=None) -> int:
         except OSError:
             pass
         return 2
+    parent_pid = os.getppid()
     rep = apply_rt(cfg.loop, enabled=not args.no_rt)
     restore_sig = install_stop_handlers(loop)
     signal.signal(signal.SIGPIPE, signal.SIG_IGN)
@@ -473,7 +504,14 @@ def main(argv=None) -> int:
     except OSError:
         pass
     summary = loop.run()
-    restore_sig()
+    # the outputs are safe now; a late SIGTERM (PR_SET_PDEATHSIG arriving just after the socketpair's EOF
+    # already stopped the loop) must not kill the process before it has reported why it stopped, so the
+    # stop handlers give way to SIG_IGN, not to the default action
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    del restore_sig
+    if not svc.lost:
+        svc.lost = _supervisor_gone(sock, parent_pid)
     try:
         restore_rt(rep)
     except Exception:  # noqa: BLE001
