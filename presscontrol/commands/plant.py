@@ -164,6 +164,7 @@ def run(args) -> int:
             raise ConfigError([("--status-file", args.status_file, f"a writable file ({exc.strerror})")]) from None
     try:
         dev.boot()
+        on_status(dev.status())  # the file shows the post-boot state (pre-operational) before READY is printed
         print(f"READY plant node 0x{fm.node_id:02X} on {args.interface} {args.channel}, pacing {args.pacing}, "
               f"command timeout {dev.command_timeout_cycles} cycles of {dt * 1e3:g} ms", flush=True)
         final = dev.run(args.pacing, duration_s=v["duration"], stop=lambda: stop["flag"], on_status=on_status,
