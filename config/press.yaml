@@ -81,6 +81,7 @@ control:
     b_max_nspm: 3.0e+5            # N s/m
     d_min_n: -2.0e+4              # N, projection (12)
     d_max_n: 2.0e+4               # N
+    velocity_observer_radps: null  # rad/s, model-based velocity estimate (no filter lag; better on fast moves, worse with model errors: edo.py); null = the filtered x2
   edo_paper:                      # the paper's Table 2, literally; sgn(s)
     observer_bandwidth_radps: null    # use w1_nspm and k12 as written
     w1_nspm: 6000.0               # N s/m (observer pole w1/m = 34 rad/s)

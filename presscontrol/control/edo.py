@@ -20,6 +20,35 @@ sw(s) = tanh(s/phi) with its analytic derivative; phi = 0 is the literal sgn(s) 
 f2's valve branch (g3/g4) follows the sign of the numerator (f2 > 0), square-root arguments are floored at
 dp_floor. Friction compensation is evaluated at the desired velocity (analytic derivative); the observer uses
 the measured one. x1 is clamped to [0, L] in the volumes. All constants come from the HydraulicModel.
+
+Fast moves: the cause and the limit (config/scenarios/moves.yaml: 20 <-> 180 mm at up to 0.2 m/s, 1 m/s^2,
+20 m/s^3, nominal press). The EDO reaches 190 um max (RMS 39) where the ARC reaches 39 (8); the errors
+peak in the jerk phases at the start and end of each acceleration. Two causes, measured:
+
+1. The velocity estimate's lag, about 60 % of it. The Butterworth x2 lags by ~2.7 ms (the backward difference
+   plus the filter's group delay), i.e. 2.7 mm/s at 1 m/s^2, and it enters s (times m K = 7e4 N s/m), alpha2
+   (b_hat x2: 1e5 N s/m, 270 N) and f1 x2 in (33) at once. Fed the TRUE velocity instead, the EDO drops to
+   78 um. It is not the observer: on this model-consistent plant the lag biases d_hat by only m j tau ~ 10 N.
+   ``velocity_observer_radps`` (off by default) removes it: a position-corrected (position, velocity,
+   acceleration-bias) observer that integrates the model acceleration (pL + G - Ff - b_hat x2 - d_hat)/m of
+   the measured pressures (exponential integration of the friction/damping slope, which explicit Euler
+   cannot take at rest), all three error poles at exp(-w dt), so it has no lag for the modelled part of the
+   motion; its estimate replaces x2 everywhere in the law. Moves: 190 -> 80 um (w = 1000 rad/s), paper-I/II
+   unchanged or better. It is not the default because where the model is wrong it is worse: mismatch-I
+   outside the steps 2.0 -> 7.0 um, mismatch-II 1.4 -> 3.4, hardware-I 45 -> 53, hardware-II 5.1 -> 5.8
+   (the model error, e.g. a 5 kN step or seal friction, reaches the velocity estimate until the bias state
+   and d_hat take it over, instead of being filtered out). A 2-state version (no bias state) was worse
+   still (mismatch-II 9 um at 600 rad/s). Turn it on for fast point-to-point work on a well-modelled press.
+2. The rest (78 um vs the ARC's 29 with the true velocity) is the valve: the 80 Hz spool lags the command by
+   ~2.8 ms, ~0.12 V at the 40 V/s command ramp of a 20 m/s^3 jerk phase, so the force loop runs ~900 N
+   short (z2) through each jerk phase. The EDO's d_hat, an observer of the *mechanical* disturbance, rightly
+   sees no disturbance and does not compensate it; only the loop gains (K, lambda, lambda_i, c3) do. The ARC's
+   d_hat adapts from the tracking error (tuning function) and learns the ~700 N deficit within ~50 ms, which
+   is why it is better here (and worse wherever the slow sine makes that adaptation a bias). Closing this
+   would need the valve's dynamics in the law (outside the paper's structure) or the tracking-driven d_hat
+   corrector of control-law.md section 2 (destabilised at lower loop gains there); neither is done.
+Friction compensation at v1d and the boundary layer are not the cause (|s|/phi < 0.7 in the jerk phases;
+friction is flat, tanh = +-1, at these speeds).
 """
 
 from __future__ import annotations
@@ -60,6 +89,12 @@ class EdoGains:
     d_init_from_measurement: bool = param(
         True, "-", "on reset, d_hat starts where the model acceleration from the measured pressures equals the "
         "reference acceleration (bumpless enable); false: d_hat(0) = 0 as in Table 2")
+    velocity_observer_radps: float | None = param(
+        None, "rad/s", "model-based velocity estimate: a position-corrected (position, velocity, acceleration-bias) observer "
+        "that integrates the model acceleration of the measured pressures (no filter lag), its three error poles "
+        "at this rate; it replaces the pipeline's filtered x2 in the whole law; null: use the filtered x2. Better "
+        "on fast moves, worse with model errors (edo.py docstring)",
+        10.0, 5000.0)
 
     def check(self):
         out = []
@@ -89,7 +124,7 @@ class EdoController(Controller):
 
     __slots__ = ("gains", "dp_floor", "m", "A1", "A2", "L", "V01", "V02", "ps", "pt", "beta", "kqv", "Fc", "vs",
                  "G", "w1", "k12", "k11", "k2", "k31", "lam", "lam_i", "c1", "c2", "phi", "c3", "b0",
-                 "bmin", "bmax", "dmin", "dmax", "x2h", "bh", "dh", "iz", "d_from_meas")
+                 "bmin", "bmax", "dmin", "dmax", "x2h", "bh", "dh", "iz", "d_from_meas", "wv", "xv1", "vv", "av")
 
     def __init__(self, model, gains: EdoGains = EdoGains(), dp_floor_pa: float = 2e5, name: str | None = None):
         super().__init__(model, name)
@@ -118,6 +153,10 @@ class EdoController(Controller):
         self.bmin, self.bmax = g.b_min_nspm, g.b_max_nspm
         self.dmin, self.dmax = g.d_min_n, g.d_max_n
         self.d_from_meas = bool(g.d_init_from_measurement)
+        self.wv = 0.0 if g.velocity_observer_radps is None else float(g.velocity_observer_radps)
+        self.xv1 = 0.0
+        self.vv = 0.0
+        self.av = 0.0
         self.x2h = 0.0
         self.bh = self.b0
         self.dh = 0.0
@@ -125,6 +164,9 @@ class EdoController(Controller):
 
     def _reset(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d):
         self.x2h = x2
+        self.xv1 = x1
+        self.vv = x2
+        self.av = 0.0
         self.bh = self.b0
         self.iz = 0.0
         if self.d_from_meas:
@@ -141,6 +183,19 @@ class EdoController(Controller):
 
     def _law(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d, dt):
         m = self.m
+        wv = self.wv
+        if wv > 0.0:
+            # model-based velocity, replacing x2 in the whole law: a (position, velocity, acceleration-bias) observer, alpha-beta-gamma gains placing all three error
+            # poles at r = exp(-wv dt); the bias state removes the velocity offset that a model error would
+            # leave (a 2-state version biases v by 2 da/wv until d_hat catches up: 3.9 um in mismatch-II)
+            r = math.exp(-wv * dt)
+            q = 1.0 - r
+            r3 = r * r * r
+            q3 = q * q * q
+            inn = x1 - self.xv1
+            self.xv1 += (1.0 - r3) * inn
+            x2 = self.vv + (3.0 * q - 1.0 + r3 - 0.5 * q3) / dt * inn
+            self.av += q3 / (2.0 * dt * dt) * inn
         A1 = self.A1
         A2 = self.A2
         bh = self.bh
@@ -201,7 +256,20 @@ class EdoController(Controller):
         g4 = _sqrt(d4 if d4 > dpf else dpf)
         u = num / (self.kqv * (A1 * h1 * g3 + A2 * h2 * g4))
         # integrate the states (forward Euler), projection by clamping after the update
-        self.x2h += dt * (a2h + self.w1 * xt / m)
+        if wv > 0.0:
+            # predict the velocity observer: exponential integration of the linearised friction + damping
+            # slope (Fc/vs up to 6e5 N s/m: explicit Euler would be unstable at rest) plus the bias state;
+            # x2_hat takes the same model increment (not the bias) so that x2~ sees the position corrections
+            # and the bias, which d_hat then takes over
+            t0 = fric / Fc if Fc != 0.0 else 0.0
+            mu = (Fc * (1.0 - t0 * t0) / vs + (bh if bh > 0.0 else 0.0)) * dt / m
+            dv = a2h * dt * ((1.0 - math.exp(-mu)) / mu if mu > 1e-9 else 1.0)
+            dva = dv + dt * self.av
+            self.xv1 += dt * (x2 + 0.5 * dva)
+            self.vv = x2 + dva
+            self.x2h += dv + dt * self.w1 * xt / m
+        else:
+            self.x2h += dt * (a2h + self.w1 * xt / m)
         bh += dt * bdot
         self.bh = self.bmin if bh < self.bmin else (self.bmax if bh > self.bmax else bh)
         dh += dt * ddot

@@ -6,8 +6,9 @@
 Positive error (the ram above, i.e. at smaller x than, the reference) gives a positive command, which opens
 supply to the cap side and moves the ram in +x. Anti-windup by conditional integration: the integral does not
 move while the output is saturated and the error would drive it further into saturation; the integral term
-is also limited to +-``integral_limit_v``. Bumpless enable: the integral term is preset to cancel the position
-term, so that enabling at rest gives 0 V (and a switch during a move gives the velocity demand only).
+is also limited to +-``integral_limit_v``. Bumpless enable and switch: the integral term is preset so that the
+first command equals the command in force (0 V at enable at rest; the previous controller's command at a switch
+in motion, feed-forward included).
 
 Kv is the steady velocity per volt of the valve plus cylinder, Kv = kqv sqrt(dp)/A per direction, computed by
 default from the nominal model (:func:`model_velocity_gains`): about 0.028 m/s/V extending (+x, cap side fed)
@@ -97,16 +98,27 @@ class PidController(Controller):
         return 1.0 / self.ikv_ext, 1.0 / self.ikv_ret
 
     def _reset(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d):
-        """Bumpless: preset the integral term to cancel the position term Kp e, so that enabling at rest
-        gives 0 V (the velocity terms are ~0 there) while the reference's own velocity demand (Kd v1d, the
-        feed-forward) is honoured when enabling or switching during a move: an integral preset against it
-        would stay as a following error for 1/(Ki/Kp) = 25 s. Without integral action (Ki = 0) there is
-        nothing to preset."""
+        """Bumpless: preset the integral term (within +-integral_limit_v) so that the command right after the
+        reset equals the command in force, ``self.last_u`` (``u0`` of reset: 0 V at enable, the previous
+        controller's command at a switch):
+
+            ui = u0 - (Kp e + u_ff(x2)),   u_ff(x2) = x2 / Kv(sign x2)  (0 without feed-forward)
+
+        i.e. the velocity terms (Kd v1d and the feed-forward) are counted at the ram's measured velocity x2, not
+        at v1d: switching in motion (x2 ~ v1d) the first command equals u0 up to (Kd + 1/Kv)(v1d - x2), a few
+        mV of velocity noise; enabling at rest with a moving reference (x2 = 0) the integral does not cancel
+        the reference's velocity demand, which would otherwise stay as a following error for Kp/Ki = 23 s, and
+        the command steps to Kd v1d + u_ff(v1d) as it must.
+        Enabling at rest with the reference at rest gives 0 V (the integral cancels the position term).
+        Switching in motion to PID (39) without feed-forward, the integral carries the velocity demand and
+        hands it to the P term (the following error) over Kp/Ki = 23 s. Without integral action (Ki = 0)
+        there is nothing to preset and the command steps to the PID's own value."""
         e = x1d - x1
         uff = v1d * (self.ikv_ext if v1d > 0.0 else self.ikv_ret) if self.ff else 0.0
+        uff_x = x2 * (self.ikv_ext if x2 > 0.0 else self.ikv_ret) if self.ff else 0.0
         self.ui = 0.0
         if self.ki > 0.0:
-            ui = -self.kp * e
+            ui = self.last_u - (self.kp * e + uff_x)
             lim = self.ilim
             self.ui = lim if ui > lim else (-lim if ui < -lim else ui)
         d = self.diag

@@ -10,7 +10,8 @@ Per cycle, ``step(t_s, dt_s, x1_m, p1_pa, p2_pa) -> u_v`` runs
   Butterworth, cutoff ``control.velocity_filter_hz``);
 * ``reference``: the trajectory at t - t_reset (x1d, v1d, a1d, j1d);
 * ``control``: the controller's update (bumpless reset from the measurement on enable and on a switch);
-* ``limit``: clamp to +-``u_limit_v`` (the valve range unless the caller lowers it), non-finite -> 0 V.
+* ``limit``: clamp to +-``u_limit_v`` (the valve range unless the caller lowers it), non-finite -> 0 V;
+* ``publish(u_ctrl_v, u_v)``: refresh ``values`` (a caller running the stages one by one calls it after limit).
 
 ``columns``/``values`` name and hold every signal of the cycle (values updated in place, no allocation):
 the reference, the estimate, the error, the commands, the hold flag, the controller index and the union of
@@ -118,7 +119,7 @@ class Pipeline:
         self.reference(t_s)
         self.controller.reset(x1_m, 0.0, p1_pa, p2_pa, self.x1d, self.v1d, self.a1d, self.j1d)
         self.u = 0.0
-        self._write(0.0, 0.0)
+        self.publish(0.0, 0.0)
 
     def switch_controller(self, name: str) -> None:
         """Bumpless switch: the new controller starts from the present measurement and reference."""
@@ -183,10 +184,16 @@ class Pipeline:
         self.reference(t_s)
         u = self.control(dt_s)
         uv = self.limit(u)
-        self._write(u, uv)
+        self.publish(u, uv)
         return uv
 
-    def _write(self, u, uv) -> None:
+    def publish(self, u_ctrl_v: float, u_v: float) -> None:
+        """Refresh ``values`` after the limit stage: the reference, the estimate, the error, the controller's
+        command ``u_ctrl_v`` and the limited command ``u_v``, the hold flag, the controller index and the active
+        controller's diagnostics. ``step`` calls it; a caller that runs the stages one by one (the RT loop)
+        calls it after ``limit``."""
+        u = u_ctrl_v
+        uv = u_v
         v = self.values
         v[0] = self.x1d
         v[1] = self.v1d
@@ -208,6 +215,8 @@ class Pipeline:
                 if k >= 0:
                     v[k] = diag[i]
                 i += 1
+
+    _write = publish  # the former private name (kept for callers that look it up)
 
 
 def make_pipeline(press_config, controller_name: str | None, trajectory_params) -> Pipeline:

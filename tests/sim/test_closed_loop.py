@@ -94,9 +94,6 @@ def test_enable_at_rest_moves_the_command_less_than_50mV(controller):
     assert max(abs(r[2]) for r in rows) < 0.05
 
 
-# PID (39) without feed-forward is left out: it needs its 0.6 mm following error to make the 1.5 V of a
-# 31 mm/s move, so taking over from a tracking controller in motion must either step the command or preset the
-# integral (which then decays over Kp/Ki = 23 s); pid.py chooses the former (the base passes u0 for the latter)
 @pytest.mark.parametrize("to", ["arc", "arc_soft", "pid_ff", "edo"])
 def test_switching_controller_in_motion_is_bumpless(to):
     loaded = load_scenario(SCN / "paper-II.yaml")
@@ -108,6 +105,21 @@ def test_switching_controller_in_motion_is_bumpless(to):
     assert du < 0.05 + step_before
     assert pipe.controller.name == to
     assert all(math.isfinite(r[2]) for r in rows)
+
+
+@pytest.mark.parametrize("to", ["pid", "pid_ff"])
+def test_switching_edo_to_pid_in_motion_keeps_the_command(to):
+    """edo -> pid / pid_ff at 3 s on paper-II (31 mm/s upwards, about -1.5 V): the PID presets its integral
+    so that its first command is the command in force. For PID (39) without feed-forward the integral then
+    carries the velocity demand and hands it back to the following error over Kp/Ki = 23 s."""
+    loaded = load_scenario(SCN / "paper-II.yaml")
+    pipe = make_pipeline(loaded.config, "edo", loaded.scenario.trajectory)
+    k_sw = 3000
+    rows = _loop(loaded, pipe, 3.2, events={k_sw: lambda p: p.switch_controller(to)})
+    assert abs(rows[k_sw - 1][2]) > 1.0  # really in motion
+    assert abs(rows[k_sw][2] - rows[k_sw - 1][2]) < 0.05
+    assert max(abs(rows[k][2] - rows[k - 1][2]) for k in range(k_sw, k_sw + 50)) < 0.05
+    assert pipe.controller.name == to
 
 
 def test_hold_in_motion_stops_smoothly_near_the_present_position():

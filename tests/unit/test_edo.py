@@ -207,3 +207,40 @@ def test_tuned_observer_gains_follow_the_bandwidth():
     c = make_controller("edo", MODEL, ControlParams())
     assert c.w1 == pytest.approx(2 * 175.0 * 100.0)
     assert c.k12 == pytest.approx(175.0 ** 2 * 100.0 ** 2)
+
+
+def test_velocity_observer_is_declared_and_off_by_default():
+    assert EdoGains().velocity_observer_radps is None
+    assert make_controller("edo", MODEL, ControlParams()).wv == 0.0
+
+
+@pytest.mark.parametrize("wv", [600.0, 1000.0])
+def test_velocity_observer_has_no_filter_lag_on_a_model_consistent_motion(wv):
+    """With pressures that explain the motion (the model acceleration is the true one), the model-based
+    velocity estimate follows a jerk-limited acceleration from the quantised position without the ~2.7 ms
+    lag of the Butterworth estimate (2.7 mm/s at 1 m/s^2); at rest it stays at rest."""
+    from presscontrol.control.estimators import VelocityEstimator
+
+    c = EdoController(MODEL, EdoGains(velocity_observer_radps=wv))
+    est = VelocityEstimator(100.0)
+    dt = 1e-3
+    p2 = 8e6
+    x, v, a = 0.05, 0.0, 0.0
+    c.reset(x, 0.0, (MODEL.A2 * p2 - MODEL.G) / MODEL.A1, p2, x, 0.0, 0.0, 0.0)
+    est.reset(x)
+    worst_obs = worst_filt = 0.0
+    for k in range(400):
+        j = 20.0 if k < 50 else 0.0  # 0 -> 1 m/s^2 in 50 ms, then constant acceleration
+        xm = round(x * 1e6) / 1e6
+        rhs = MODEL.m * a - MODEL.G + MODEL.Fc * math.tanh(v / MODEL.vs) + c.bh * v + c.dh
+        p1 = (rhs + MODEL.A2 * p2) / MODEL.A1
+        c.update(xm, 0.0, p1, p2, x, v, a, j, dt)  # the x2 argument is ignored with the observer on
+        vf = est.update(xm, dt)
+        if k > 30:
+            worst_obs = max(worst_obs, abs(c.vv - (v + a * dt + 0.5 * j * dt * dt)))
+            worst_filt = max(worst_filt, abs(vf - v))
+        x += v * dt + 0.5 * a * dt * dt + j * dt ** 3 / 6.0
+        v += a * dt + 0.5 * j * dt * dt
+        a += j * dt
+    assert worst_filt > 2e-3
+    assert worst_obs < 0.25 * worst_filt and worst_obs < 6e-4, (worst_obs, worst_filt)

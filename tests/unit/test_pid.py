@@ -187,3 +187,21 @@ def test_following_error_of_pid39_on_a_ramp_is_v_over_kp_kv():
     expected = 0.02 / (2300.0 * kv_ext)
     assert out["pid"] == pytest.approx(expected, rel=0.25)
     assert abs(out["pid_ff"]) < 0.1 * expected
+
+
+@pytest.mark.parametrize("gains", [PID_39, PID_40, PID_FF], ids=["pid", "pid_e", "pid_ff"])
+@pytest.mark.parametrize("u0", [1.5, -1.2, 0.0])
+def test_switch_in_motion_keeps_the_command_in_force(gains, u0):
+    """At a switch in motion the integral is preset so that the first command equals the command in force
+    (u0), feed-forward and the velocity error included (the ram moving at about the reference's velocity); the
+    preset respects the integral limit."""
+    c = PidController(MODEL, gains)
+    v = 0.03 if u0 >= 0.0 else -0.03
+    # 5 um of error, a velocity estimate 0.4 mm/s off the reference's
+    c.reset(0.1, v + 4e-5, *REST, 0.1 + 5e-6, v, 0.0, 0.0, u0=u0)
+    assert c.last_u == u0
+    u = c.update(0.1 + v * DT, v + 4e-5, *REST, 0.1 + 5e-6 + v * DT, v, 0.0, 0.0, DT)
+    assert u == pytest.approx(u0, abs=5e-3)
+    lim = PidController(MODEL, dataclasses.replace(gains, integral_limit_v=0.2))
+    lim.reset(0.1, v, *REST, 0.1, v, 0.0, 0.0, u0=5.0)
+    assert abs(names(lim)["u_i_v"]) <= 0.2

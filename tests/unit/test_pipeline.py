@@ -154,3 +154,28 @@ def test_unknown_controller_is_a_config_error():
 
     with pytest.raises(ConfigError):
         make_pipeline(CONFIG, "lqr", PAPER)
+
+
+def test_publish_refreshes_values_after_the_stages_run_one_by_one():
+    """The RT loop calls estimate, reference, control, limit and then publish(u_ctrl, u): the values are those
+    of ``step`` for the same inputs, with the controller's and the limited command in their own columns."""
+    a = make_pipeline(CONFIG, "edo", PAPER)
+    b = make_pipeline(CONFIG, "edo", PAPER)
+    for p in (a, b):
+        p.reset(0.0, 0.125, 3e6, 6e6)
+        p.u_limit_v = 0.02  # low enough that limit() changes the command
+    i_u, i_ctrl, i_x1d = b.columns.index("u_v"), b.columns.index("u_ctrl_v"), b.columns.index("x1d_m")
+    for k in range(1, 50):
+        t, x = k * 1e-3, 0.125 - 2e-6 * k
+        ua = a.step(t, 1e-3, x, 3e6, 6e6)
+        b.estimate(t, 1e-3, x, 3e6, 6e6)
+        b.reference(t)
+        u_ctrl = b.control(1e-3)
+        ub = b.limit(u_ctrl)
+        if k > 1:  # before publish the values still hold the previous cycle
+            assert b.values[i_x1d] != b.x1d
+        b.publish(u_ctrl, ub)
+        assert ub == ua
+        assert b.values[i_u] == ub and b.values[i_ctrl] == u_ctrl
+        assert b.values == a.values
+    assert b._write == b.publish  # the former private name still works

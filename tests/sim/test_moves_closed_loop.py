@@ -1,0 +1,51 @@
+"""Fast jerk-limited moves (config/scenarios/moves.yaml: 20 <-> 180 mm, up to 0.2 m/s, 1 m/s^2, 20 m/s^3) in
+closed loop on the nominal press. The bounds record what each controller achieves today (see edo.py's
+docstring for why the EDO lags the ARC here) with some margin, so that a regression fails; they are not a
+specification of the press."""
+
+from pathlib import Path
+
+import dataclasses
+
+import pytest
+
+from presscontrol.config import load_scenario
+from presscontrol.control.pipeline import make_pipeline
+from presscontrol.sim.runner import simulate
+
+SCN = Path(__file__).resolve().parents[2] / "config" / "scenarios"
+UM = 1e-6
+
+
+def run(controller, **edo_gains):
+    loaded = load_scenario(SCN / "moves.yaml")
+    cfg = loaded.config
+    if edo_gains:
+        cp = dataclasses.replace(cfg.control, edo=dataclasses.replace(cfg.control.edo, **edo_gains))
+        cfg = dataclasses.replace(cfg, control=cp)
+    pipe = make_pipeline(cfg, controller, loaded.scenario.trajectory)
+    return simulate(loaded, pipe, controller=controller).summary()
+
+
+# (controller, EDO gain overrides, bound on max|e| [um], bound on RMS e [um]); measured 190/39, 80/20, 39/8
+CASES = [
+    ("edo", {}, 230.0, 50.0),
+    ("edo", {"velocity_observer_radps": 1000.0}, 100.0, 25.0),
+    ("arc", {}, 50.0, 11.0),
+]
+
+
+@pytest.mark.parametrize("controller,gains,bound,bound_rms", CASES, ids=["edo", "edo-velocity-observer", "arc"])
+def test_moves_tracking_bound(controller, gains, bound, bound_rms):
+    s = run(controller, **gains)
+    assert s["max_abs_error_m"] <= bound * UM, s
+    assert s["rms_error_m"] <= bound_rms * UM, s
+    assert s["peak_abs_u_v"] < 10.0, s  # 0.2 m/s needs about 8 V: no saturation
+    assert s.get("bad_commands", 0) == 0
+
+
+def test_velocity_observer_removes_most_of_the_edo_lag_on_moves():
+    """The model-based velocity estimate (no filter lag) more than halves the EDO's error on fast moves."""
+    base = run("edo")["max_abs_error_m"]
+    vo = run("edo", velocity_observer_radps=1000.0)["max_abs_error_m"]
+    assert vo < 0.6 * base
