@@ -422,7 +422,16 @@ class ValveParams:
     overlap_v: float = param(0.0, "V", "spool overlap (dead band) in command volts: no flow for |spool| below it", 0.0, 5.0)
     gain_a_factor: float = param(1.0, "-", "flow-gain factor of the edges to/from chamber 1 (P->A, A->T)", 0.1, 3.0)
     gain_b_factor: float = param(1.0, "-", "flow-gain factor of the edges to/from chamber 2 (P->B, B->T)", 0.1, 3.0)
-    fail_safe_center: bool = param(True, "-", "the valve's own comms/enable timeout drives the spool to null (as real valves do)")
+    fail_safe: str = param("center", "-", "the spool position the valve takes BY ITSELF when its enable is "
+                           "removed (the I/O node's safe outputs, its command timeout): 'center' = the spool goes "
+                           "to null (null leakage as usual: with the holding valve closed the ram creeps about "
+                           "1 mm down); 'vent' = P blocked, A->T and B->T through fail_safe_opening (a press "
+                           "valve's fail-safe option, e.g. Rexroth 4WRREH): the ram settles once, upwards, by the "
+                           "rod-side decompression (0.4-3.8 mm), then holds (docs/model.md)",
+                           choices=("vent", "center"))
+    fail_safe_opening: float = param(0.02, "-", "'vent': opening of the A->T and B->T edges in the fail-safe "
+                                     "position, as a fraction of the full opening (flow_gain x valve_max_v)",
+                                     1e-4, 0.5)
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,11 @@ from the node's side (the map's ``rx`` frames are what the node sends):
 * **Safe outputs** also whenever the node is not operational or has had no command since NMT start. NMT stop
   sends EMCY 0x8100 first (a strict CiA 301 node would be silent; the controller should know its outputs
   were taken away).
+* **Valve enable.** The valve's enable input is wired to this node: safe outputs also REMOVE the enable
+  (``plant.valve_enabled = False``), so the valve takes its own fail-safe position (``valve.fail_safe``:
+  null, or P blocked and A, B to tank), as a real valve whose enable is an output of the I/O node does. The
+  controller's own safe output (a live command of null with the holding valve closed) keeps the enable on.
+  Plants without a ``valve_enabled`` attribute (test doubles) get only the command and the holding valve.
 * **Sensor faults** (``schedule_fault(name, at_s)`` -> ``plant.inject_fault``): those a 4-20 mA input module
   detects (wire break, short: the loop current leaves the NAMUR range) send EMCY 0x7302/0x7303 and set the
   status bit; frozen readings and offsets are invisible to a real module, so they send nothing (they are
@@ -36,8 +41,8 @@ Pacing (:meth:`CanDevice.run`):
   press does not stop physically), so its command timeout applies as on the real machine.
 
 The status snapshot (:meth:`status`, written atomically as JSON by ``pressctl plant --status-file``) has the
-true state and what the node applies: ``t_s, x1_m, x2_mps, p1_pa, p2_pa, u_v, hold_open, safe_state,
-nmt_state`` and the counters ``frames: {received, lost}``, ``commands``, ``timeouts``, ...
+true state and what the node applies: ``t_s, x1_m, x2_mps, p1_pa, p2_pa, u_v, hold_open, valve_enabled,
+safe_state, nmt_state`` and the counters ``frames: {received, lost}``, ``commands``, ``timeouts``, ...
 """
 
 from __future__ import annotations
@@ -102,6 +107,7 @@ class CanDevice:
             raise ValueError(f"command_timeout_cycles: got {command_timeout_cycles!r}, expected an integer >= 1")
         self.command_timeout_cycles = int(command_timeout_cycles)
         self.telemetry = telemetry
+        self._wired_enable = hasattr(plant, "valve_enabled")
 
         # what we receive (the map's tx frames) and send (its rx frames)
         self._cmd_id = cmd.id
@@ -160,6 +166,7 @@ class CanDevice:
         self.hold_cmd = False
         self.u_v = 0.0              # what the node applies
         self.hold_open = False
+        self.valve_enabled = False  # the valve's enable output
         self._dev_alive = 0
         self._last_sync_wall = -math.inf
         self._next_hb = -math.inf
@@ -209,9 +216,13 @@ class CanDevice:
         if self.safe_state:
             self.u_v = 0.0
             self.hold_open = False
+            self.valve_enabled = False
         else:
             self.u_v = self.u_cmd_v
             self.hold_open = self.hold_cmd
+            self.valve_enabled = True
+        if self._wired_enable:
+            self.plant.valve_enabled = self.valve_enabled
 
     # ------------------------------------------------------------------------------------------ frames
     TRIG_NONE, TRIG_SYNC, TRIG_COMMAND = 0, 1, 2
@@ -377,7 +388,8 @@ class CanDevice:
         p = self.plant
         return {
             "t_s": round(p.t_s, 9), "x1_m": p.x1_m, "x2_mps": p.x2_mps, "p1_pa": p.p1_pa, "p2_pa": p.p2_pa,
-            "u_v": self.u_v, "hold_open": bool(self.hold_open), "safe_state": bool(self.safe_state),
+            "u_v": self.u_v, "hold_open": bool(self.hold_open), "valve_enabled": bool(self.valve_enabled),
+            "safe_state": bool(self.safe_state),
             "timed_out": bool(self._timed_out), "nmt_state": self.state, "status_bits": self.status_bits(),
             "frames": {"received": self.commands, "lost": self.frames_lost},
             "commands": self.commands, "fresh_commands": self.fresh_commands, "alive_repeats": self.alive_repeats,

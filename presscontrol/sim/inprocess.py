@@ -13,6 +13,13 @@ stalls, so ``read(now_s)`` first advances the plant, holding the last command, u
 with the loop clock (one sample behind, the one ``write`` will step); ``catch_up_steps`` counts those steps.
 Without a stall it never steps. Lock-step (the default) is what makes results independent of stalls.
 
+The valve's enable is not this backend's: there is no I/O node in between, so ``write(0, False)`` and
+:meth:`safe_output` are the controller's own safe output (valve commanded to null, holding valve closed) and
+the valve stays ENABLED (``plant.valve_enabled`` is never touched here): its null leakage acts as on a real
+press whose controller holds null. Only a real loss of the enable puts the valve in its fail-safe position
+(``valve.fail_safe``): the CAN device's safe outputs (:mod:`presscontrol.sim.can_device`), or a test that
+sets ``plant.valve_enabled = False`` (docs/model.md, "Safe states").
+
 ``extra_columns`` (recorded by the loop after the pipeline's columns) are the plant's TRUE state at the
 sample instant, the same quantities ``pressctl sim`` records as ``x1_m, x2_mps, p1_pa, p2_pa, load_n,
 spool_v`` but suffixed ``_true`` where the loop's own columns carry the readings.
@@ -105,7 +112,8 @@ class InProcessIO(PlantIO):
         return OK
 
     def safe_output(self) -> None:
-        """Valve null, holding valve closed: one more plant sample with that command (if open)."""
+        """Valve null, holding valve closed: one more plant sample with that command (if open). The valve's
+        enable stays as it is (on): this is a command, not a loss of the enable."""
         if self._open:
             try:
                 self.plant.step(0.0, hold_open=False)

@@ -10,6 +10,11 @@ stage. This module adds, around that call:
 * laminar null leakage on each of the four metering edges (present at null: the ram drifts slowly);
 * the holding valve (a leak-free 2/2 poppet in the rod-side line): closed, no valve flow and no valve leakage
   to or from chamber 2, so the ram is held by trapped oil;
+* the valve's enable (``valve_enabled``, wired to the I/O node): removed, the valve takes its fail-safe
+  position BY ITSELF (``valve.fail_safe``). 'center': the spool goes to null. 'vent': the spool goes to null
+  and a fail-safe travel ``fail_safe_pos`` (0 = operating range, 1 = fail-safe position) follows the same
+  2nd-order dynamics to 1, opening A->T and B->T (``valve.fail_safe_opening`` of the full opening, the
+  orifice law of :mod:`presscontrol.hydraulics`) and covering the P edges (their null leakage goes to zero);
 * the relief valve on the cap side, the rod side, both or none (linear flow above the cracking pressure),
   connected at the cylinder port (it works whether or not the holding valve is closed);
 * the cavitation floor: a chamber pressure never goes below ``plant.cavitation_pa``;
@@ -30,7 +35,7 @@ from __future__ import annotations
 import math
 
 from presscontrol.errors import ConfigError
-from presscontrol.hydraulics import HydraulicModel
+from presscontrol.hydraulics import HydraulicModel, orifice
 from presscontrol.params import PlantParams, PressParams, SensorParams
 from presscontrol.sim.loads import build_loads
 from presscontrol.sim.sensors import FAULTS, SensorModel
@@ -70,6 +75,12 @@ class Plant:
     ``step(u_v, hold_open=True)`` advances one sample ``dt_s`` with the command held; ``measure()`` returns the
     sensor readings ``(x1_m, p1_pa, p2_pa)`` at ``t_s`` (one noise draw per sample, repeated calls in the same
     sample return the same reading).
+
+    ``valve_enabled`` (default True) is the valve's enable input, wired to the I/O node: set it False (or pass
+    ``step(..., valve_enabled=False)``) and the valve ignores its command and moves to its fail-safe position
+    (``params.valve.fail_safe``) with its own spool dynamics; True again and it follows the command. It is
+    not part of the state that :meth:`reset` puts at rest: it stays as it is. A null command with the holding
+    valve closed is NOT a disabled valve (the controller's own safe output keeps the enable on).
     """
 
     __slots__ = (
@@ -77,7 +88,8 @@ class Plant:
         "spool_vps", "load_n", "u_applied_v", "hold_open", "rest_command_v", "bad_commands", "_k", "_meas_k",
         "sensors", "_phi_h", "_phi_f", "_ov", "_ga", "_gb", "_kl", "_pspt", "_pr", "_kr", "_rel1", "_rel2",
         "_cav", "_fc", "_strib", "_strib_d", "_inv_vst", "_seal", "_A1", "_A2", "_L", "_u_max", "_time_loads",
-        "_state_loads", "_all_loads", "_delay", "_di", "_wn", "_zeta", "step_edges",
+        "_state_loads", "_all_loads", "_delay", "_di", "_wn", "_zeta", "step_edges", "valve_enabled",
+        "fail_safe_pos", "fail_safe_vps", "_fs_vent", "_fsk", "_pt", "_dl", "_il",
     )
 
     def __init__(self, press: PressParams, plant: PlantParams | None = None, sensors: SensorParams | None = None,
@@ -106,6 +118,14 @@ class Plant:
         self._ga = float(v.gain_a_factor)
         self._gb = float(v.gain_b_factor)
         self._kl = float(v.null_leakage)
+        self._fs_vent = v.fail_safe == "vent"
+        # conductance of each fail-safe edge (A->T, B->T) at full fail-safe travel [m^3/(s Pa^0.5)]
+        self._fsk = m.kqv * float(v.fail_safe_opening) * m.u_max
+        self._pt = m.pt
+        self._dl, self._il = m.dp_lin, m.inv_sqrt_lin
+        self.valve_enabled = True
+        self.fail_safe_pos = 0.0
+        self.fail_safe_vps = 0.0
         self._pspt = m.ps + m.pt
         r = plant.relief
         self._pr = float(r.pressure_pa)
@@ -155,7 +175,9 @@ class Plant:
         loads at ``t_s``: with both missing, the pair that a leakage-compensating null holds (the spool sits at
         ``rest_command_v``, the small command that balances the null leakage), so the ram really stays at
         rest; with one given, the other from the force balance. The command delay line is filled with the
-        spool's rest command."""
+        spool's rest command. With the valve disabled (``valve_enabled`` False) the spool starts in its
+        fail-safe position instead: 'vent' puts the cap side at tank (the rod side carries the ram), so the
+        ram is at rest again; 'center' keeps the null-leakage pressures with the spool at null."""
         m = self.model
         if not (_isfinite(x1_m) and 0.0 <= x1_m <= m.L):
             raise ConfigError([("x1_m", x1_m, f"a position within the stroke [0, {m.L:g}] m")])
@@ -169,8 +191,14 @@ class Plant:
         self.x2_mps = 0.0
         d = self._load_total(self.t_s, self.x1_m, 0.0)
         u_rest = 0.0
-        if p1_pa is None and p2_pa is None:
+        vented = not self.valve_enabled and self._fs_vent
+        if p1_pa is None and p2_pa is None and vented:
+            p1 = max(m.pt, self._cav)
+            p2 = (m.A1 * p1 + m.G - d) / m.A2
+        elif p1_pa is None and p2_pa is None:
             p1, p2, u_rest = self.rest_state(self.x1_m, d)
+            if not self.valve_enabled:
+                u_rest = 0.0
         elif p1_pa is None:
             p2 = float(p2_pa)
             p1 = (m.A2 * p2 - m.G + d) / m.A1
@@ -189,6 +217,8 @@ class Plant:
         self._delay = [u_rest] * len(self._delay)
         self._di = 0
         self.hold_open = True
+        self.fail_safe_pos = 1.0 if vented else 0.0
+        self.fail_safe_vps = 0.0
 
     def rest_state(self, x1: float, d: float = 0.0) -> tuple[float, float, float]:
         """(p1, p2, spool command) at which the ram stays at rest at ``x1`` with the static load ``d`` [N]:
@@ -260,8 +290,9 @@ class Plant:
             d += ld.force(t)
         return d
 
-    def _f(self, x1, x2, p1, p2, xv, d, gb, kl2):
-        """dx/dt = (x1', x2', p1', p2') at spool position ``xv`` [V] with the time-dependent load ``d`` [N]."""
+    def _f(self, x1, x2, p1, p2, xv, d, gb, kl2, fs):
+        """dx/dt = (x1', x2', p1', p2') at spool position ``xv`` [V] and fail-safe travel ``fs`` (0 in the
+        operating range) with the time-dependent load ``d`` [N]."""
         ov = self._ov
         if ov:
             ue = xv - ov if xv > ov else (xv + ov if xv < -ov else 0.0)
@@ -281,6 +312,14 @@ class Plant:
         kl = self._kl
         q1 = kl * (self._pspt - p1 - p1)
         q2 = kl2 * (self._pspt - p2 - p2)
+        if fs:
+            # fail-safe position: P edges covered (their leakage goes), A->T and B->T open
+            c = 1.0 if fs > 1.0 else (0.0 if fs < 0.0 else fs)
+            pt = self._pt
+            k = self._fsk * c
+            q1 -= kl * c * (self._pspt - pt - p1) + k * self._ga * orifice(p1 - pt, self._dl, self._il)
+            if gb:
+                q2 -= kl2 * c * (self._pspt - pt - p2) + k * gb * orifice(p2 - pt, self._dl, self._il)
         if self._rel1 and p1 > self._pr:
             q1 -= self._kr * (p1 - self._pr)
         if self._rel2 and p2 > self._pr:
@@ -304,20 +343,31 @@ class Plant:
             dp2 = 0.0
         return dx1, a, dp1, dp2
 
-    def rhs(self, t: float, y, u: float, hold_open: bool = True) -> list[float]:
-        """The full continuous-time right-hand side, state ``y = [x1, x2, p1, p2, xv, xv']``, for a reference
-        integrator (tests compare RK4 against scipy's Radau with this). ``u`` is the spool command [V]."""
-        x1, x2, p1, p2, xv, vv = (float(v) for v in y)
+    def rhs(self, t: float, y, u: float, hold_open: bool = True, valve_enabled: bool = True) -> list[float]:
+        """The full continuous-time right-hand side, state ``y = [x1, x2, p1, p2, xv, xv']`` or, with the
+        fail-safe travel, ``[..., fs, fs']``, for a reference integrator (tests compare RK4 against scipy's
+        Radau with this). ``u`` is the spool command [V] (ignored with ``valve_enabled`` False)."""
+        x1, x2, p1, p2, xv, vv = (float(v) for v in y[:6])
+        fs, fv = (float(y[6]), float(y[7])) if len(y) > 6 else (0.0, 0.0)
         gb = self._gb if hold_open else 0.0
         kl2 = self._kl if hold_open else 0.0
-        dx1, a, dp1, dp2 = self._f(x1, x2, p1, p2, xv, self._time_load(t), gb, kl2)
+        if not valve_enabled:
+            u = 0.0
+        fs_target = 1.0 if (not valve_enabled and self._fs_vent) else 0.0
+        dx1, a, dp1, dp2 = self._f(x1, x2, p1, p2, xv, self._time_load(t), gb, kl2, fs)
         wn = self._wn
-        return [dx1, a, dp1, dp2, vv, -wn * wn * (xv - u) - 2.0 * self._zeta * wn * vv]
+        out = [dx1, a, dp1, dp2, vv, -wn * wn * (xv - u) - 2.0 * self._zeta * wn * vv]
+        if len(y) > 6:
+            out += [fv, -wn * wn * (fs - fs_target) - 2.0 * self._zeta * wn * fv]
+        return out
 
-    def step(self, u_v: float, hold_open: bool = True) -> None:
+    def step(self, u_v: float, hold_open: bool = True, valve_enabled: bool | None = None) -> None:
         """Advance one sample with the valve command ``u_v`` [V] held (ZOH), after the computation delay.
         A non-finite command is taken as 0 V (counted in ``bad_commands``); the command is limited to
-        +-valve_max_v. ``hold_open=False`` closes the holding valve for this sample."""
+        +-valve_max_v. ``hold_open=False`` closes the holding valve for this sample. ``valve_enabled``
+        (None: leave :attr:`valve_enabled` as it is) sets the valve's enable from this sample on; disabled,
+        the valve ignores the command (it still runs through the delay line) and takes its fail-safe
+        position."""
         u = u_v
         if not _isfinite(u):
             u = 0.0
@@ -333,10 +383,22 @@ class Plant:
             u, dl[i] = dl[i], u
             i += 1
             self._di = 0 if i == len(dl) else i
+        if valve_enabled is not None:
+            self.valve_enabled = bool(valve_enabled)
+        fs_t = 0.0
+        if not self.valve_enabled:
+            u = 0.0
+            if self._fs_vent:
+                fs_t = 1.0
         self.u_applied_v = u
         self.hold_open = hold_open
         gb = self._gb if hold_open else 0.0
         kl2 = self._kl if hold_open else 0.0
+        # fail-safe travel: same dynamics as the spool, error es = fs - target; exactly 0 in normal operation
+        es = self.fail_safe_pos - fs_t
+        esv = self.fail_safe_vps
+        fsa = fs_t != 0.0 or es != 0.0 or esv != 0.0
+        fs0 = fsh = fsf = 0.0
         f = self._f
         h = self.h
         h2 = 0.5 * h
@@ -360,15 +422,22 @@ class Plant:
             ev = b21 * e + b22 * ev
             e = ef
             xvf = ef + u
+            if fsa:
+                fs0 = es + fs_t
+                fsh = a11 * es + a12 * esv + fs_t
+                esf = b11 * es + b12 * esv
+                esv = b21 * es + b22 * esv
+                es = esf
+                fsf = esf + fs_t
             if tl:
                 dh = self._time_load(t + h2)
                 df = self._time_load(t + h)
             else:
                 dh = df = d0
-            k1x, k1v, k1p, k1q = f(x1, x2, p1, p2, xv0, d0, gb, kl2)
-            k2x, k2v, k2p, k2q = f(x1 + h2 * k1x, x2 + h2 * k1v, p1 + h2 * k1p, p2 + h2 * k1q, xvh, dh, gb, kl2)
-            k3x, k3v, k3p, k3q = f(x1 + h2 * k2x, x2 + h2 * k2v, p1 + h2 * k2p, p2 + h2 * k2q, xvh, dh, gb, kl2)
-            k4x, k4v, k4p, k4q = f(x1 + h * k3x, x2 + h * k3v, p1 + h * k3p, p2 + h * k3q, xvf, df, gb, kl2)
+            k1x, k1v, k1p, k1q = f(x1, x2, p1, p2, xv0, d0, gb, kl2, fs0)
+            k2x, k2v, k2p, k2q = f(x1 + h2 * k1x, x2 + h2 * k1v, p1 + h2 * k1p, p2 + h2 * k1q, xvh, dh, gb, kl2, fsh)
+            k3x, k3v, k3p, k3q = f(x1 + h2 * k2x, x2 + h2 * k2v, p1 + h2 * k2p, p2 + h2 * k2q, xvh, dh, gb, kl2, fsh)
+            k4x, k4v, k4p, k4q = f(x1 + h * k3x, x2 + h * k3v, p1 + h * k3p, p2 + h * k3q, xvf, df, gb, kl2, fsf)
             x1 += h6 * (k1x + 2.0 * (k2x + k3x) + k4x)
             x2 += h6 * (k1v + 2.0 * (k2v + k3v) + k4v)
             p1 += h6 * (k1p + 2.0 * (k2p + k3p) + k4p)
@@ -389,6 +458,13 @@ class Plant:
         self.x1_m, self.x2_mps, self.p1_pa, self.p2_pa = x1, x2, p1, p2
         self.spool_v = e + u
         self.spool_vps = ev
+        if fsa:
+            # back in the operating range for good once the travel has decayed below any effect (1e-12 of the
+            # fail-safe opening): the per-step cost returns to that of a valve that never left it
+            if fs_t == 0.0 and abs(es) < 1e-12 and abs(esv) < 1e-9:
+                es = esv = 0.0
+            self.fail_safe_pos = es + fs_t
+            self.fail_safe_vps = esv
         self._k += 1
         self.t_s = t = t0 + self.dt_s
         if self._state_loads:
@@ -441,15 +517,37 @@ class Plant:
         ue = xv - ov if xv > ov else (xv + ov if xv < -ov else 0.0) if ov else xv
         q1v, q2v = m.flows(ue, self.p1_pa, self.p2_pa, self._ga, self._gb if hold else 0.0)
         l1, l2 = self.leakage_flows(hold)
+        s1, s2 = self.fail_safe_flows(hold)
         p1, p2, pr = self.p1_pa, self.p2_pa, self._pr
         r1 = -self._kr * (p1 - pr) if self._rel1 and p1 > pr else 0.0
         r2 = -self._kr * (p2 - pr) if self._rel2 and p2 > pr else 0.0
-        return q1v + l1 + r1, -q2v + l2 + r2
+        return q1v + l1 + s1 + r1, -q2v + l2 + s2 + r2
+
+    def _fs_cover(self) -> float:
+        fs = self.fail_safe_pos
+        return 1.0 if fs > 1.0 else (0.0 if fs < 0.0 else fs)
 
     def leakage_flows(self, hold_open: bool = True) -> tuple[float, float]:
-        """Null-leakage flows into chambers 1 and 2 at the present pressures [m^3/s]."""
+        """Null-leakage flows into chambers 1 and 2 at the present pressures [m^3/s] (the P edges' part
+        goes as the spool travels into the fail-safe position, which covers them)."""
         kl = self._kl
-        return kl * (self._pspt - 2.0 * self.p1_pa), (kl if hold_open else 0.0) * (self._pspt - 2.0 * self.p2_pa)
+        kl2 = kl if hold_open else 0.0
+        pt = self._pt
+        keep = 1.0 - self._fs_cover()
+        p1, p2 = self.p1_pa, self.p2_pa
+        return kl * (keep * (self._pspt - pt - p1) - (p1 - pt)), kl2 * (keep * (self._pspt - pt - p2) - (p2 - pt))
+
+    def fail_safe_flows(self, hold_open: bool = True) -> tuple[float, float]:
+        """Flows into chambers 1 and 2 through the fail-safe edges A->T, B->T at the present travel [m^3/s]
+        (zero in the operating range; B->T is behind the holding valve)."""
+        c = self._fs_cover()
+        if not c:
+            return 0.0, 0.0
+        k = self._fsk * c
+        pt, dl, il = self._pt, self._dl, self._il
+        q1 = -k * self._ga * orifice(self.p1_pa - pt, dl, il)
+        q2 = -k * self._gb * orifice(self.p2_pa - pt, dl, il) if hold_open else 0.0
+        return q1, q2
 
 
 def reference_start(tp) -> float:
