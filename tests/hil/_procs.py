@@ -45,12 +45,17 @@ LOCKSTEP_BUS_TIMEOUT_S = 0.5
 
 def lockstep_config(tmp_path: Path, bus_timeout_s: float = LOCKSTEP_BUS_TIMEOUT_S) -> Path:
     """config/press.yaml with ``loop.bus_timeout_s`` raised (and its frame map path made absolute)."""
+    return loop_config(tmp_path, "press-lockstep.yaml", bus_timeout_s=bus_timeout_s)
+
+
+def loop_config(tmp_path: Path, name: str, **loop) -> Path:
+    """config/press.yaml with the given ``loop:`` settings changed (and its frame map path made absolute)."""
     import yaml
 
     doc = yaml.safe_load(CONFIG.read_text())
     doc["frame_map"] = str((CONFIG.parent / doc["frame_map"]).resolve())
-    doc.setdefault("loop", {})["bus_timeout_s"] = bus_timeout_s
-    path = Path(tmp_path) / "press-lockstep.yaml"
+    doc.setdefault("loop", {}).update(loop)
+    path = Path(tmp_path) / name
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
 
