@@ -1,6 +1,6 @@
 """Operator commands: talk to ``pressd`` over its UNIX socket (JSON lines; docs/operating.md).
 
-``status``, ``enable``, ``disable``, ``start``, ``stop``, ``jog``, ``reset``. Operators type mm and mm/s;
+``status``, ``enable``, ``disable``, ``start``, ``stop``, ``jog``, ``reset``, ``capture``. Operators type mm and mm/s;
 the wire protocol is SI (m, m/s). Exit status: 0 done; 1 refused by the daemon (its reason is printed);
 2 bad input; 3 the daemon is not reachable (the socket path is named).
 """
@@ -187,6 +187,32 @@ def cmd_jog(args) -> int:
     return rc
 
 
+def cmd_capture(args) -> int:
+    req = {"cmd": "capture"}
+    if args.seconds is not None:
+        req["seconds"] = args.seconds
+    if args.out is not None:
+        req["out"] = os.path.abspath(args.out)  # the daemon's working directory is not ours
+    try:
+        c = Connection(args.socket, timeout_s=args.timeout)
+        try:
+            rep = c.request(req)
+        finally:
+            c.close()
+    except Unreachable as exc:
+        print(f"pressctl capture: {exc}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    if getattr(args, "json", False):
+        print(json.dumps(rep))
+    elif rep.get("ok"):
+        print(rep["path"])
+        print(f"capture: {rep.get('rows', 0)} cycles, t_s {rep.get('t_from_s')} .. {rep.get('t_to_s')} s "
+              f"({rep.get('span_s')} s)", file=sys.stderr)
+    else:
+        print(f"pressctl capture: refused: {rep.get('error')}", file=sys.stderr)
+    return EXIT_OK if rep.get("ok") else EXIT_REFUSED
+
+
 def add_parser(sub) -> None:
     def common(p, json_flag=True):
         p.add_argument("--socket", default=DEFAULT_SOCKET, metavar="PATH",
@@ -216,3 +242,12 @@ def add_parser(sub) -> None:
     p.add_argument("--seconds", type=float, default=None, metavar="S", help="continuous jog: end after this long [s] (default: until Ctrl-C)")
     common(p)
     p.set_defaults(func=cmd_jog)
+    p = sub.add_parser("capture", help="pressd: write the last N seconds of per-cycle rows (every column, every cycle) "
+                                       "to a CSV now; prints its path")
+    p.add_argument("--seconds", type=float, default=None, metavar="S",
+                   help="how much [s] (default 10, at most the daemon's capture_ring_s)")
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="where (written by pressd, so it must be able to write there; default: a capture-<time>-ondemand.csv in its record directory)")
+    p.add_argument("--timeout", type=float, default=60.0, metavar="S", help="longest wait for the file [s] (default 60)")
+    common(p)
+    p.set_defaults(func=cmd_capture)

@@ -14,7 +14,7 @@ from presscontrol.params import param
 @dataclass(frozen=True)
 class ServiceParams:
     """pressd: operator limits (soft limits, move and jog speeds), the jog deadman lease, the status stream
-    between the RT child and the supervisor, and the watchdog's notion of a stalled loop."""
+    between the RT child and the supervisor, the watchdog's notion of a stalled loop, and the per-cycle capture."""
 
     soft_limit_margin_m: float = param(0.005, "m", "soft limits: moves and jogs stay within [margin, stroke - margin] of the stroke", 0.0, 1.0)
     move_speed_max_mps: float = param(0.1, "m/s", "highest speed an operator move (pressctl start --speed) may ask for", 1e-4, 10.0)
@@ -31,6 +31,10 @@ class ServiceParams:
     command_timeout_s: float = param(1.0, "s", "longest wait for the RT child's answer to a command", 0.01, 60.0)
     socket_mode: int = param(0o660, "-", "file mode of the operator socket (0660: owner and group may connect)", 0, 0o777)
     socket_group: str = param("", "-", "group given to the operator socket ('' = the daemon's group)")
+    capture_ring_s: float = param(30.0, "s", "per-cycle capture: the RT child records every cycle into a shared-memory ring of this many seconds (at the loop rate), which the supervisor reads for fault and on-demand captures; the longest pressctl capture", 1.0, 600.0)
+    capture_pre_s: float = param(2.0, "s", "fault capture: cycles from this long before the latch of a fault", 0.0, 600.0)
+    capture_post_s: float = param(0.5, "s", "fault capture: cycles up to this long after the latch (the file is written once the ring holds them: the post-trigger delay)", 0.0, 600.0)
+    capture_keep: int = param(20, "files", "capture files (capture-*.csv) kept in the record directory; the oldest are removed", 1, 100000)
     stop_timeout_s: float = param(3.0, "s", "on SIGTERM: longest wait for the RT child to write safe outputs and exit before it is killed", 0.1, 60.0)
 
 

@@ -18,6 +18,9 @@ Operator protocol (the UNIX stream socket, JSON lines)
     jog_end    -
     reset      -
     sim_fault  ``fault`` (a simulated sensor fault name), ``on`` (true/false); inprocess backend only
+    capture    optional ``seconds`` (number in (0, capture_ring_s]; default 10 or the ring),
+               optional ``out`` (an absolute file path; default the record directory): the
+               supervisor writes the last ``seconds`` of per-cycle rows as CSV, replies ``path``
     =========  ===================================================================================
 
     Replies: ``{"ok": true, ...}`` or ``{"ok": false, "error": "..."}``; the error names the field and the
@@ -122,6 +125,7 @@ SCHEMA = {
     "jog_end": {},
     "reset": {},
     "sim_fault": {"fault": (True, "str"), "on": (True, "bool")},
+    "capture": {"seconds": (False, "num"), "out": (False, "str")},  # values checked by the supervisor (the ring)
 }
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import json
 import math
 import os
 import signal
@@ -391,7 +392,9 @@ def _pdeathsig() -> None:
         pass
 
 
-def build(args, sock):
+def build(args, sock, shared_ring: bool = False):
+    """(cfg, loop, svc, backend). ``shared_ring``: the loop records into a shared-memory ring
+    (``loop.shared_ring``, :class:`SharedRing`; the caller destroys it), else into a private one."""
     from presscontrol.control.pipeline import make_pipeline
     from presscontrol.params import TrajectoryParams
     from presscontrol.rt.loop import RtLoop
@@ -426,10 +429,71 @@ def build(args, sock):
     svc = RtService(sock, pipe, backend, lim, sp, sim_faults=lim.sim_faults)
     pos = cfg.sensors.position
     prange = cfg.sensors.pressure.range_pa
-    loop = RtLoop(backend, pipe, cfg.loop, monitors=(svc,),
-                  x1_range_m=(pos.range_min_m, pos.range_max_m),
-                  p_range_pa=(-0.02 * prange, 1.04 * prange))
+    kw = dict(monitors=(svc,), x1_range_m=(pos.range_min_m, pos.range_max_m),
+              p_range_pa=(-0.02 * prange, 1.04 * prange))
+    # the ring the loop records into lives in shared memory (the supervisor reads it for captures); the
+    # column set is the loop's, so a probe loop (one row) names them first
+    columns = RtLoop(backend, pipe, cfg.loop, ring_capacity=1, close_backend=False, **kw).columns
+    capacity = max(1, int(round(sp.capture_ring_s * cfg.loop.rate_hz)))
+    shared = SharedRing.create(columns, capacity) if shared_ring else None
+    recorder = shared.ring if shared is not None else None
+    try:
+        loop = RtLoop(backend, pipe, cfg.loop, recorder=recorder, ring_capacity=None if shared else capacity, **kw)
+    except BaseException:
+        if shared is not None:
+            shared.destroy()
+        raise
+    loop.shared_ring = shared
     return cfg, loop, svc, backend
+
+
+class SharedRing:
+    """The loop's per-cycle ring in a POSIX shared-memory segment (``/dev/shm/pressd-<supervisor pid>-<pid>``),
+    created and unlinked by this process; the supervisor maps it read-only by name (sent in HELLO with the
+    column names). If the RT child is killed outright, multiprocessing's resource tracker (started here at
+    creation, before the loop) unlinks the segment."""
+
+    def __init__(self, shm, ring, error=""):
+        self.shm = shm
+        self.ring = ring
+        self.error = error
+
+    @classmethod
+    def create(cls, columns, capacity):
+        from multiprocessing import shared_memory
+
+        from presscontrol.record import RingBuffer, shared_nbytes
+
+        name = f"pressd-{os.getppid()}-{os.getpid()}"
+        try:
+            shm = shared_memory.SharedMemory(name=name, create=True, size=shared_nbytes(len(columns), capacity))
+        except OSError as exc:
+            print(json.dumps({"event": "capture_ring_unavailable", "error": str(exc)}), file=sys.stderr)
+            return None
+        try:
+            ring = RingBuffer(columns, capacity, buffer=shm.buf)
+        except BaseException:
+            shm.close()
+            shm.unlink()
+            raise
+        return cls(shm, ring)
+
+    def hello(self) -> dict:
+        return {"name": self.shm.name, "columns": list(self.ring.columns), "capacity": self.ring.capacity}
+
+    def destroy(self) -> None:
+        shm, self.shm = self.shm, None
+        if shm is None:
+            return
+        try:
+            shm.unlink()
+        except OSError:
+            pass
+        self.ring.release()
+        try:
+            shm.close()
+        except BufferError:  # a numpy view still alive somewhere: the mapping goes with the process
+            pass
 
 
 def _supervisor_gone(sock, parent_pid: int, wait_s: float = 0.3) -> bool:
@@ -473,15 +537,10 @@ def main(argv=None) -> int:
     sock = socket.socket(fileno=args.fd)
     if os.getppid() == 1:
         return 1
-    import json
-
-    from presscontrol.rt.loop import install_stop_handlers
-    from presscontrol.rt.setup import apply_rt, restore_rt
-
     from presscontrol.errors import PressControlError
 
     try:
-        cfg, loop, svc, backend = build(args, sock)
+        cfg, loop, svc, backend = build(args, sock, shared_ring=True)
     except (PressControlError, SystemExit) as exc:
         msg = str(exc)
         print(json.dumps({"event": "rt_setup_failed", "error": msg}), file=sys.stderr)
@@ -491,12 +550,25 @@ def main(argv=None) -> int:
         except OSError:
             pass
         return 2
+    try:
+        return _serve(args, sock, cfg, loop, svc, backend)
+    finally:
+        if loop.shared_ring is not None:
+            loop.shared_ring.destroy()
+
+
+def _serve(args, sock, cfg, loop, svc, backend) -> int:
+    from presscontrol.rt.loop import install_stop_handlers
+    from presscontrol.rt.setup import apply_rt, restore_rt
+
     parent_pid = os.getppid()
     rep = apply_rt(cfg.loop, enabled=not args.no_rt)
     restore_sig = install_stop_handlers(loop)
     signal.signal(signal.SIGPIPE, signal.SIG_IGN)
     # the RT report goes to the supervisor (it logs it); then the cycle
-    hello = json.dumps({"rt": rep.as_json(), "pid": os.getpid()}).encode()
+    ring = loop.shared_ring.hello() if loop.shared_ring is not None else None
+    hello = json.dumps({"rt": rep.as_json(), "pid": os.getpid(), "ring": ring,
+                        "rate_hz": cfg.loop.rate_hz}).encode()
     try:
         sock.setblocking(True)
         sock.send(bytes([P.M_HELLO]) + hello[:60000])

@@ -14,6 +14,8 @@ wait: it reads the child's records as they come, and the child never blocks on i
   ``WATCHDOG_USEC`` ONLY while the child's status records keep arriving (none for ``stall_timeout_s`` = a
   stalled loop: the pings stop and systemd restarts the service); STATUS=<state> on every change;
   STOPPING=1 on SIGTERM/SIGINT.
+* Per-cycle captures (:mod:`presscontrol.service.capture`): the RT child's ring in shared memory, mapped
+  read-only; a CSV around every latched fault and on request (``capture``), written by one worker thread.
 * The RT child exiting by itself is logged and ends the supervisor with a non-zero status: it is never
   restarted here (systemd's Restart= brings the whole service back, disabled).
 """
@@ -24,17 +26,22 @@ import errno
 import grp
 import json
 import os
+import queue
 import selectors
 import signal
 import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
+
+from pathlib import Path
 
 import structlog
 
 from presscontrol.rt.loop import fault_names
+from presscontrol.service import capture as CAP
 from presscontrol.service import protocol as P
 from presscontrol.service.eventlog import EventLog
 from presscontrol.service.sdnotify import Notifier, watchdog_interval_s
@@ -103,9 +110,18 @@ class Supervisor:
         self.bye = None
         self.rt_report = None
         self._sig = False
+        self.ring: CAP.RingReader | None = None
+        self.fault_captures: list[dict] = []   # latched faults waiting for their post-trigger rows
+        self._jobs: queue.SimpleQueue = queue.SimpleQueue()
+        self._done: queue.SimpleQueue = queue.SimpleQueue()
+        self._worker = None
+        self._wake_r = self._wake_w = None
 
     # ------------------------------------------------------------------ set-up
     def start(self) -> None:
+        removed = CAP.sweep_stale()
+        if removed:
+            self.log.warning("capture_stale_rings_removed", names=removed)
         parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         cmd = [sys.executable, "-m", "presscontrol.service.rtchild", "--fd", str(child.fileno()),
                "--config", str(self.args.config), "--backend", self.args.backend]
@@ -118,6 +134,12 @@ class Supervisor:
         parent.setblocking(False)
         self.link = parent
         self.sel.register(parent, selectors.EVENT_READ, ("link", None))
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self.sel.register(self._wake_r, selectors.EVENT_READ, ("wake", None))
+        self._worker = threading.Thread(target=self._capture_worker, name="capture", daemon=True)
+        self._worker.start()
         self._listen()
         self.events.write("start", pid=os.getpid(), rt_pid=self.child.pid, backend=self.args.backend,
                           config=str(self.args.config), socket=str(self.args.socket))
@@ -169,6 +191,8 @@ class Supervisor:
                         self._accept()
                     elif kind == "client":
                         self._on_client(obj, mask)
+                    elif kind == "wake":
+                        self._on_capture_done()
                     if self.link is None:
                         break
                 if self.link is None:
@@ -195,6 +219,8 @@ class Supervisor:
             self.stalled = False
             self.log.warning("rt_resumed")
             self.events.write("rt_resumed")
+        if self.fault_captures:
+            self._due_fault_captures(now)
         if self.wd_interval and alive and self.ready and not self.stopping and now - self.last_wd >= self.wd_interval:
             self.last_wd = now
             if self.notifier.notify("WATCHDOG=1"):
@@ -224,8 +250,10 @@ class Supervisor:
                     self.rt_report = json.loads(bytes(buf[1:n]))
                 except ValueError:
                     self.rt_report = None
+                ring = (self.rt_report or {}).pop("ring", None)
                 self.log.info("rt_setup", **(self.rt_report or {}))
                 self.events.write("rt_setup", **(self.rt_report or {}))
+                self._attach_ring(ring, (self.rt_report or {}).get("rate_hz"))
             elif kind == P.M_BYE:
                 try:
                     self.bye = json.loads(bytes(buf[1:n]))
@@ -250,6 +278,7 @@ class Supervisor:
                 self.events.write("fault_latched", faults=names, all_faults=fault_names(st["fault_bits"]),
                                   loop_t_s=st["t_s"], first_fault_t_s=st["first_fault_t_s"], x1_m=st["x1_m"],
                                   p1_pa=st["p1_pa"], p2_pa=st["p2_pa"])
+                self._schedule_fault_capture(new, names, st)
             else:
                 self.events.write("faults_cleared", remaining=fault_names(st["fault_bits"]))
             self.last_faults = st["fault_bits"]
@@ -305,6 +334,7 @@ class Supervisor:
         self.link.close()
         self.link = None
         rc = None
+        self._due_fault_captures(time.monotonic(), force=True)  # the ring is still mapped: its last rows
         try:
             rc = self.child.wait(timeout=self.sp.stop_timeout_s)
         except subprocess.TimeoutExpired:
@@ -384,6 +414,9 @@ class Supervisor:
         if cmd == "status":
             self._reply(cl, self.status_reply(), req)
             return
+        if cmd == "capture":
+            self._request_capture(cl, fields, req)
+            return
         if self.stopping:
             self._reply(cl, {"ok": False, "cmd": cmd, "error": "pressd is stopping"}, req)
             return
@@ -452,6 +485,16 @@ class Supervisor:
                 self.log.error("rt_kill", note="the RT child did not exit in time")
                 self.child.kill()
                 self.child.wait()
+        self._due_fault_captures(time.monotonic(), force=True)
+        self._jobs.put(None)
+        if self._worker is not None:
+            self._worker.join(timeout=60.0)
+        self._on_capture_done()
+        if self.ring is not None:
+            if self.child is None or self.child.poll() is not None:
+                self.ring.unlink()  # normally gone already (the RT child unlinks it)
+            self.ring.close()
+            self.ring = None
         for cl in list(self.clients.values()):
             try:
                 cl.sock.close()
@@ -467,3 +510,108 @@ class Supervisor:
         self.events.close()
         self.log.info("exit", code=self.exit_code)
         self.notifier.close()
+
+    # ------------------------------------------------------------------ captures
+    def _attach_ring(self, ring, rate_hz) -> None:
+        if not ring:
+            self.log.warning("capture_unavailable", note="the RT child has no shared ring: no captures")
+            self.events.write("capture_unavailable")
+            return
+        try:
+            self.ring = CAP.RingReader(ring["name"], ring["columns"], float(rate_hz or self.cfg.loop.rate_hz))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            self.log.error("capture_unavailable", error=str(exc))
+            self.events.write("capture_unavailable", error=str(exc))
+            return
+        self.log.info("capture_ring", name=ring["name"], capacity=self.ring.view.capacity,
+                      seconds=self.ring.capacity_s, columns=len(self.ring.columns))
+
+    def _schedule_fault_capture(self, new_bits: int, names, st) -> None:
+        if self.ring is None or not self.args.record_dir:
+            self.events.write("capture_skipped", faults=names,
+                              why="no shared ring" if self.ring is None else "no --record-dir")
+            return
+        now = time.monotonic()
+        post = float(self.sp.capture_post_s)
+        self.fault_captures.append({"bits": int(new_bits), "faults": names, "wall": time.time(),
+                                    "seen_t_s": st["t_s"] or 0.0, "due": now + post,
+                                    "deadline": now + post + float(self.sp.stall_timeout_s) + 1.0})
+
+    def _due_fault_captures(self, now: float, force: bool = False) -> None:
+        if self.ring is None:
+            self.fault_captures.clear()
+            return
+        keep = []
+        for fc in self.fault_captures:
+            if force or now >= fc["deadline"] or (
+                    now >= fc["due"] and self.ring.newest_t_s() >= fc["seen_t_s"] + float(self.sp.capture_post_s)):
+                path = Path(self.args.record_dir) / CAP.capture_name(fc["wall"], "+".join(fc["faults"]))
+                self._jobs.put(("fault", fc, path, None, None))
+            else:
+                keep.append(fc)
+        self.fault_captures = keep
+
+    def _request_capture(self, cl, fields, req) -> None:
+        try:
+            seconds, path = CAP.check_request(fields, self.ring, self.args.record_dir)
+        except CAP.CaptureError as exc:
+            self.log.warning("bad_request", error=str(exc), **cl.peer)
+            self.events.write("bad_request", error=str(exc), **cl.peer)
+            self._reply(cl, {"ok": False, "cmd": "capture", "error": str(exc)}, req)
+            return
+        self._jobs.put(("ondemand", {"seconds": seconds}, path, cl, req))
+
+    def _capture_worker(self) -> None:
+        """The one capture thread: snapshot the ring, write the CSV, prune; results back via a queue."""
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            kind, info, path, cl, req = job
+            res = {"kind": kind, "path": str(path), "cl": cl, "req": req}
+            try:
+                ring = self.ring
+                if ring is None:
+                    raise OSError("the shared ring is gone")
+                if kind == "fault":
+                    t_trig, rows = ring.around_fault(info["bits"], float(self.sp.capture_pre_s), float(self.sp.capture_post_s))
+                    res.update(faults=info["faults"], trigger_t_s=t_trig)
+                else:
+                    rows = ring.last_seconds(info["seconds"])
+                    res["seconds"] = info["seconds"]
+                res.update(CAP.summary(rows, ring))
+                CAP.write_rows(Path(path), ring.columns, rows)
+                if self.args.record_dir and Path(path).parent.resolve() == Path(self.args.record_dir).resolve():
+                    res["removed"] = CAP.prune(self.args.record_dir, int(self.sp.capture_keep))
+            except Exception as exc:  # noqa: BLE001 - reported, never fatal
+                res["error"] = f"{type(exc).__name__}: {exc}"
+            self._done.put(res)
+            try:
+                self._wake_w.send(b"x")
+            except OSError:
+                pass
+
+    def _on_capture_done(self) -> None:
+        if self._wake_r is not None:
+            try:
+                while self._wake_r.recv(4096):
+                    pass
+            except (BlockingIOError, InterruptedError, OSError):
+                pass
+        while True:
+            try:
+                res = self._done.get_nowait()
+            except queue.Empty:
+                return
+            cl, req = res.pop("cl"), res.pop("req")
+            err = res.get("error")
+            if err:
+                self.log.error("capture_failed", **res)
+                self.events.write("capture_failed", **res)
+                rep = {"ok": False, "cmd": "capture", "error": f"field 'out': {res['path']}: {err}"}
+            else:
+                self.log.info("capture_written", **res)
+                self.events.write("capture_written", **res)
+                rep = {"ok": True, "cmd": "capture", **{k: v for k, v in res.items() if k != "removed"}}
+            if cl is not None and cl.sock.fileno() in self.clients:
+                self._reply(cl, rep, req)
