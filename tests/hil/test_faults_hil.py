@@ -170,20 +170,33 @@ def test_sigkill_controller_plant_goes_safe_within_its_timeout_and_ram_holds(vca
 
 
 def test_silent_plant_is_detected_by_the_controller_within_5_cycles(vcan_channel, start_process, tmp_path):
-    status_path = tmp_path / "plant-status.json"
-    out = tmp_path / "ctl.csv"
-    # a lock-step plant answers each command at once and has no clock of its own: nothing but the SIGSTOP
-    # can make it miss a cycle (it would free-run only after 30 s without commands)
-    plant = _start_plant(start_process, vcan_channel, status_path, "lockstep", "--lockstep-idle-s", "30")
-    x_start = read_json(status_path)["x1_m"]
-    # the detection limit the issue sets, 5 cycles, instead of the shipped 3: in the uniprocessor guest a host
-    # stall can cost the timer-paced controller 3 answers in a row before the plant was touched
-    cfg = loop_config(tmp_path, "press-silent.yaml", feedback_timeout_cycles=DETECT_MAX_CYCLES)
-    ctl = _start_controller(start_process, vcan_channel, out, 6.0, "timer", cfg)
-
-    wait_until(lambda: _alive(ctl, "before the plant was stopped")
-               or _under_control(status_path, x_start, 1e-3)(), 60, "the ram to move 1 mm under control",
-               procs=[plant, ctl])
+    """The controller is timer-paced (real 1 ms cycles), the plant lock-step. The uniprocessor guest runs both
+    and overruns 10-20 % of the 1 ms cycles (its syscalls are slow): at the shipped threshold of 3 cycles a
+    stall keeps the plant from answering 3 times in a row before the SIGSTOP in about 1 run of 4, so the test
+    runs at the issue's limit, 5 cycles (loop.feedback_timeout_cycles). Such a latch is correct but shows
+    nothing about a silent plant: that attempt is started afresh (at most KILL_ATTEMPTS times, printed). The
+    busy-wait before each deadline (loop.spin_us) is off: in the guest it would keep the plant from running."""
+    cfg = loop_config(tmp_path, "press-silent.yaml", spin_us=0.0, feedback_timeout_cycles=DETECT_MAX_CYCLES)
+    for attempt in range(1, KILL_ATTEMPTS + 1):
+        status_path = tmp_path / f"plant-status-{attempt}.json"
+        out = tmp_path / f"ctl-{attempt}.csv"
+        # a lock-step plant answers each command at once and has no clock of its own: nothing but the SIGSTOP
+        # can make it miss a cycle (it would free-run only after 30 s without commands)
+        plant = _start_plant(start_process, vcan_channel, status_path, "lockstep", "--lockstep-idle-s", "30",
+                             name=f"plant-{attempt}")
+        x_start = read_json(status_path)["x1_m"]
+        ctl = _start_controller(start_process, vcan_channel, out, 6.0, "timer", cfg, name=f"controller-{attempt}")
+        moved = wait_until(lambda: ("spoiled" if ctl.proc.poll() is not None else None)
+                           or _under_control(status_path, x_start, 1e-3)(), 60,
+                           "the ram to move 1 mm under control", procs=[plant])
+        if moved != "spoiled":
+            break
+        summary = last_json_object(ctl.stdout()) or {}
+        print(f"\nattempt {attempt}: the controller latched {summary.get('faults')} at "
+              f"t = {summary.get('first_fault_t_s')} s before the plant was stopped (a guest stall); starting again")
+        plant.kill()
+    else:
+        _alive(ctl, f"before the plant was stopped, in each of {KILL_ATTEMPTS} attempts")
     signal_process(plant, signal.SIGSTOP)
     t_stop = time.monotonic()
     try:
