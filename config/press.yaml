@@ -120,3 +120,41 @@ control:
     ki_v_per_m_s: 100.0           # V/(m s)
     kd_v_s_per_m: 10.0            # V s/m
     feedforward: true
+
+# Safety monitors (presscontrol/safety/params.py: every key, its range and why the defaults never trip on the
+# shipped scenarios). Every fault latches; `pressctl reset` clears it once its cause is gone.
+# Reactions: safe (valve null + holding valve closed) | hold (closed-loop hold at the present position);
+# a fault that takes away the feedback (transducer, frozen, feedback lost, invalid measurement) can only be safe.
+safety:
+  enabled: true                   # -, run the monitors every cycle
+  following_error_m: 2.0e-3       # m, e0 in e_max = e0 + k_v |v1d|
+  following_error_per_speed_s: 0.05  # s, k_v (3.6 mm at 31 mm/s)
+  following_error_delay_cycles: 50   # cycles above e_max before FOLLOWING_ERROR
+  p1_max_pa: 2.1e+7               # Pa, cap side (ps + 1 MPa; the shipped scenarios peak at 14.1 MPa)
+  p2_max_pa: 2.1e+7               # Pa, rod side (ps + 1 MPa; 17.6 MPa peak, intensification on the upstroke)
+  pressure_delay_cycles: 20       # cycles above p1_max_pa / p2_max_pa
+  force_max_n: 1.05e+5            # N, pressing force A1 p1 - A2 p2 (the tonnage limit: lower it for a tool)
+  force_min_n: -7.0e+4            # N, pulling force (negative)
+  force_delay_cycles: 20          # cycles outside the force window
+  velocity_max_mps: 0.15          # m/s, |x2_est| limit
+  velocity_delay_cycles: 20       # cycles above velocity_max_mps
+  pressure_margin_pa: 5.0e+5      # Pa, plausible reading in [-margin, range + margin] (broken wire reads -6.25 MPa)
+  position_margin_m: 5.0e-3       # m, plausible reading in [-margin, stroke + margin]
+  transducer_delay_cycles: 3      # cycles of implausible readings
+  frozen_x1_cycles: 100           # fresh samples unchanged (< 1 LSB) while |v1d| >= frozen_v_min_mps (0 = off)
+  frozen_p_cycles: 250            # likewise for p1, p2 (0 = off)
+  frozen_v_min_mps: 2.0e-3        # m/s, the ram should move
+  frozen_u_min_v: 0.0             # V, |u| that also counts as moving (0 = off)
+  feedback_lost_reaction: safe
+  measurement_invalid_reaction: safe
+  following_error_reaction: safe
+  p1_over_pressure_reaction: safe
+  p2_over_pressure_reaction: safe
+  over_force_reaction: safe
+  over_speed_reaction: safe
+  p1_transducer_reaction: safe
+  p2_transducer_reaction: safe
+  x1_transducer_reaction: safe
+  p1_frozen_reaction: safe
+  p2_frozen_reaction: safe
+  x1_frozen_reaction: safe

@@ -41,6 +41,7 @@ _ControlParams = _optional_section("presscontrol.control.gains", "ControlParams"
 _LoopParams = _optional_section("presscontrol.rt.params", "LoopParams")
 _ServiceParams = _optional_section("presscontrol.service.params", "ServiceParams")
 _CanParams = _optional_section("presscontrol.io.can", "CanParams")
+_SafetyParams = _optional_section("presscontrol.safety.params", "SafetyParams")
 
 
 def _press_config_fields():
@@ -56,6 +57,8 @@ def _press_config_fields():
         fields.append(("service", _ServiceParams, section(_ServiceParams, "the daemon: operator socket, soft limits, jog, logs")))
     if _CanParams is not None:
         fields.append(("can", _CanParams, section(_CanParams, "the CAN backend (python-can)")))
+    if _SafetyParams is not None:
+        fields.append(("safety", _SafetyParams, section(_SafetyParams, "the safety monitors: limits, time filters, reaction per fault")))
     fields.append(("frame_map", str, param("frames/canopen-aio.yaml", "-", "CAN frame map, relative to this file")))
     return fields
 

@@ -181,9 +181,11 @@ def run(args) -> int:
     n_cycles = int(math.ceil((duration + lp.startup_timeout_s) * lp.rate_hz)) + lp.settle_cycles + 10
     hold = (lambda loop: loop.pipeline.hold()) if (loaded is None and args.trajectory == "hold") else None
     clock = FakeClock() if args.clock == "fake" else None
+    from presscontrol.safety.monitor import safety_loop_kwargs
+
     loop = RtLoop(backend, pipe, lp, clock=clock, auto_enable=True, ring_capacity=max(n_cycles, 1000),
                   x1_range_m=(sens.position.range_min_m, sens.position.range_max_m), p_range_pa=(p_lo, p_hi),
-                  on_enable=hold)
+                  on_enable=hold, **safety_loop_kwargs(cfg, pipe))
     report = apply_rt(lp, enabled=not args.no_rt and args.clock == "real")
     restore_handlers = install_stop_handlers(loop)
     try:

@@ -36,6 +36,10 @@ Fail safe
     the limit stage then forces ``write(0.0, False)`` and the loop keeps running and writing safe outputs
     (so that devices do not time out into unknown states) until stopped; :meth:`RtLoop.reset_faults` clears
     only faults whose cause is gone, and the loop must then be enabled again.
+    Exception: monitor bits in ``hold_mask`` (faults whose table reaction is ``hold``; never a feedback
+    fault) latch without forcing safe outputs: the monitor has asked the pipeline to ``hold()`` and closed
+    loop goes on (``holding_fault``) until a bit outside ``hold_mask`` latches. ``monitor_names`` ({bit: NAME})
+    name monitor bits for :func:`fault_names` and add one ``fault_<name>`` column each.
     Any exception inside a cycle: ``safe_output()``, the loop stops, ``error`` tells what and where.
     ``stop()`` (safe from a signal handler) finishes the current cycle, then ``safe_output()`` and close.
 
@@ -102,14 +106,27 @@ FAULT_NAMES = {
 }
 
 
+#: names of monitor bits (>= MONITOR_BASE): the safety monitors' (presscontrol.safety.faults) and any given
+#: to ``register_fault_names`` or ``RtLoop(monitor_names=...)``
+MONITOR_NAMES: dict[int, str] = {}
+
+
+def register_fault_names(names) -> None:
+    """Name monitor bits (``{bit: NAME}``) for :func:`fault_names`; bits below MONITOR_BASE are refused."""
+    for b, n in dict(names).items():
+        if int(b) < MONITOR_BASE or FAULT_NAMES.get(int(b), n) != n:
+            raise ValueError(f"monitor fault bit {b:#x} ({n}) is not a free monitor bit (>= MONITOR_BASE)")
+        MONITOR_NAMES[int(b)] = str(n)
+
+
 def fault_names(bits: int) -> list[str]:
-    """Names of the set fault bits (``MONITOR_<n>`` for external monitors' bits)."""
+    """Names of the set fault bits (``MONITOR_<n>`` for external monitors' unnamed bits)."""
     bits = int(bits)
     out = []
     for i in range(32):
         b = 1 << i
         if bits & b:
-            out.append(FAULT_NAMES.get(b, f"MONITOR_{i - 16}" if b >= MONITOR_BASE else f"BIT_{i}"))
+            out.append(FAULT_NAMES.get(b) or MONITOR_NAMES.get(b) or (f"MONITOR_{i - 16}" if b >= MONITOR_BASE else f"BIT_{i}"))
     return out
 
 
@@ -155,6 +172,8 @@ class RtLoop:
         p_range_pa: tuple[float, float] = (-math.inf, math.inf),
         close_backend: bool = True,
         on_enable: Callable[["RtLoop"], None] | None = None,
+        monitor_names: dict[int, str] | None = None,
+        hold_mask: int = 0,
     ):
         p = params or LoopParams()
         self.params = p
@@ -165,6 +184,14 @@ class RtLoop:
         self.auto_enable = bool(auto_enable)
         self.close_backend = bool(close_backend)
         self.on_enable = on_enable
+        # monitor bits with names get their own fault_<name> column; bits in hold_mask latch without forcing
+        # safe outputs (the monitor asked the pipeline to hold): closed loop goes on while no other bit is latched
+        mnames = dict(monitor_names or {})
+        register_fault_names(mnames)
+        self._mon_bits = tuple(sorted(mnames))
+        self._mon_cols = tuple("fault_" + mnames[b].lower() for b in self._mon_bits)
+        self.hold_mask = int(hold_mask) & ~(MONITOR_BASE - 1)
+        self._force_mask = ~self.hold_mask
         # plain copies of the settings (never the record inside the cycle)
         self.period_s = 1.0 / p.rate_hz
         self.bus_pacing = p.pacing == "bus"
@@ -180,7 +207,7 @@ class RtLoop:
         self.p_lo, self.p_hi = float(p_range_pa[0]), float(p_range_pa[1])
 
         # columns: ours, the pipeline's (ours win a name clash), the backend's extras, diagnostics, io health
-        taken = set(LEAD_COLUMNS) | set(DIAG_COLUMNS) | set(FAULT_COLUMNS) | set(IO_COLUMNS)
+        taken = set(LEAD_COLUMNS) | set(DIAG_COLUMNS) | set(FAULT_COLUMNS) | set(self._mon_cols) | set(IO_COLUMNS)
         pcols = tuple(getattr(pipeline, "columns", ()))
         self._pipe_idx = tuple(i for i, c in enumerate(pcols) if c not in taken)
         self._pipe_cols = tuple(pcols[i] for i in self._pipe_idx)
@@ -191,12 +218,12 @@ class RtLoop:
         if clash:
             raise ValueError(f"backend extra_columns clash with the loop's columns: {clash}")
         self._extra_cols = ecols
-        self.columns = LEAD_COLUMNS + self._pipe_cols + ecols + DIAG_COLUMNS + FAULT_COLUMNS + IO_COLUMNS
+        self.columns = LEAD_COLUMNS + self._pipe_cols + ecols + DIAG_COLUMNS + FAULT_COLUMNS + self._mon_cols + IO_COLUMNS
         self._i_pipe = len(LEAD_COLUMNS)
         self._i_extra = self._i_pipe + len(self._pipe_cols)
         self._i_diag = self._i_extra + len(ecols)
         self._i_fault = self._i_diag + len(DIAG_COLUMNS)
-        self._i_io = self._i_fault + len(FAULT_COLUMNS)
+        self._i_io = self._i_fault + len(FAULT_COLUMNS) + len(self._mon_cols)
         if recorder is None:
             recorder = RingBuffer(self.columns, int(ring_capacity or p.ring_capacity_cycles))
         elif tuple(recorder.columns) != self.columns:
@@ -255,6 +282,11 @@ class RtLoop:
         """Closed loop: enabled and no latched fault."""
         return self.enabled and not self.fault_bits
 
+    @property
+    def holding_fault(self) -> bool:
+        """Closed loop holding after a fault whose reaction is ``hold`` (only hold_mask bits latched)."""
+        return self.enabled and bool(self.fault_bits) and not (self.fault_bits & self._force_mask)
+
     # ------------------------------------------------------------------ operator-side calls (outside the cycle)
     def stop(self) -> None:
         """Ask the loop to stop after the current cycle (safe to call from a signal handler)."""
@@ -284,7 +316,8 @@ class RtLoop:
                 self.first_fault_cycle = self.cycle
                 self.first_fault_t_s = self.t_s
             self.fault_bits |= bits
-            self.enabled = False
+            if self.fault_bits & self._force_mask:
+                self.enabled = False
             self._enable_request = False
 
     # ------------------------------------------------------------------ the cycle
@@ -406,7 +439,7 @@ class RtLoop:
         x1 = fb.x1_m
         p1 = fb.p1_pa
         p2 = fb.p2_pa
-        if fresh and self.enabled and not self.fault_bits:
+        if fresh and self.enabled and not (self.fault_bits & self._force_mask):
             pipe.estimate(t_s, dt_ctrl, x1, p1, p2)
         t2 = now()
 
@@ -470,7 +503,7 @@ class RtLoop:
         t3 = now()
 
         # ---- reference, control
-        run = self.enabled and not self.fault_bits
+        run = self.enabled and not (self.fault_bits & self._force_mask)
         compute = run and fresh
         self.stage = "reference"
         if compute:
@@ -569,6 +602,9 @@ class RtLoop:
             for b in FAULT_BITS:
                 row[j] = 1.0 if fbits & b else 0.0
                 j += 1
+            for b in self._mon_bits:
+                row[j] = 1.0 if fbits & b else 0.0
+                j += 1
             self._row_fault_bits = fbits
         row[self._i_io :] = self._health_get(backend.health)
         self.ring.push(row)
@@ -612,6 +648,14 @@ class RtLoop:
         }
 
 
+# the safety monitors' bits are named wherever fault_names() is used (the supervisor too)
+try:
+    from presscontrol.safety.faults import SAFETY_FAULT_NAMES as _SAFETY_NAMES
+except ImportError:  # pragma: no cover - only while the package is being written
+    _SAFETY_NAMES = {}
+register_fault_names(_SAFETY_NAMES)
+
+
 def install_stop_handlers(loop: RtLoop, signals=(signal.SIGINT, signal.SIGTERM)) -> Callable[[], None]:
     """SIGINT/SIGTERM -> ``loop.stop()`` (the cycle finishes, then safe outputs). Returns a function that
     restores the previous handlers. Main thread only."""
@@ -635,6 +679,8 @@ __all__ = [
     "STAGES",
     "FAULT_NAMES",
     "fault_names",
+    "register_fault_names",
+    "MONITOR_NAMES",
     "install_stop_handlers",
     "FEEDBACK_LOST",
     "MEASUREMENT_INVALID",

@@ -159,6 +159,10 @@ class RtService:
 
     def _step(self, loop) -> None:
         pipe = self.pipe
+        if loop.fault_bits and loop.enabled and not (loop.fault_bits & ~loop.hold_mask):
+            self.mode = M_HOLD  # a fault reacting 'hold': the safety monitor brought the reference to rest
+            self.enable_pending = False
+            return
         if loop.fault_bits or not loop.enabled:
             if self.mode != M_HOLD or pipe.trajectory is not self.hold:
                 self.mode = M_HOLD
@@ -429,8 +433,10 @@ def build(args, sock, shared_ring: bool = False):
     svc = RtService(sock, pipe, backend, lim, sp, sim_faults=lim.sim_faults)
     pos = cfg.sensors.position
     prange = cfg.sensors.pressure.range_pa
-    kw = dict(monitors=(svc,), x1_range_m=(pos.range_min_m, pos.range_max_m),
-              p_range_pa=(-0.02 * prange, 1.04 * prange))
+    from presscontrol.safety.monitor import safety_loop_kwargs
+
+    kw = dict(x1_range_m=(pos.range_min_m, pos.range_max_m),
+              p_range_pa=(-0.02 * prange, 1.04 * prange), **safety_loop_kwargs(cfg, pipe, monitors=(svc,)))
     # the ring the loop records into lives in shared memory (the supervisor reads it for captures); the
     # column set is the loop's, so a probe loop (one row) names them first
     columns = RtLoop(backend, pipe, cfg.loop, ring_capacity=1, close_backend=False, **kw).columns

@@ -1,0 +1,142 @@
+"""``SafetyMonitor``: the safety monitors as one ``RtLoop(monitors=...)`` callable.
+
+Each cycle (supervise stage) it reads the loop's feedback (``loop.fb``: x1, p1, p2, fresh), the loop's last
+command (``loop.u_v``), whether it is enabled, and the pipeline's values named by ``pipeline.columns``
+(``e_m`` or ``x1d_m``, ``v1d_mps``, ``x2_est_mps``: the values of the last computed cycle, published after
+the previous limit stage), updates every monitor and returns the bits whose condition is present. The loop
+latches them. A fault whose reaction is ``hold`` (:class:`~presscontrol.safety.table.FaultTable`) asks the
+pipeline to ``hold()`` on its rising edge; the loop, given ``hold_mask=monitor.hold_mask``, does not force
+safe outputs for those bits while the feedback stays valid.
+
+Still pure numbers: no I/O, no clock, no logging; plain attribute reads and float arithmetic per call.
+"""
+
+from __future__ import annotations
+
+import math
+
+from presscontrol.safety import faults as F
+from presscontrol.safety.monitors import FollowingError, Frozen, HighLimit, Window
+from presscontrol.safety.table import FaultTable
+
+
+class SafetyMonitor:
+    """Build once from the safety params, the press and sensor records and the pipeline; pass it to
+    ``RtLoop(monitors=(..., monitor), monitor_names=monitor.names, hold_mask=monitor.hold_mask)``."""
+
+    names = dict(F.SAFETY_FAULT_NAMES)
+
+    __slots__ = ("table", "hold_mask", "on", "a1", "a2", "i_e", "i_x1d", "i_v1d", "i_x2", "fe", "op1", "op2",
+                 "force", "speed", "tp1", "tp2", "tx1", "fz1", "fz2", "fzx", "v_min", "u_min", "last")
+
+    def __init__(self, params, press, sensors, pipeline=None, columns=None):
+        self.table = FaultTable(params)
+        self.hold_mask = self.table.hold_mask
+        self.on = bool(params.enabled)
+        self.a1 = float(press.area_cap_m2)
+        self.a2 = float(press.area_rod_m2)
+        cols = tuple(columns if columns is not None else getattr(pipeline, "columns", ()))
+
+        def idx(name):
+            return cols.index(name) if name in cols else -1
+
+        self.i_e = idx("e_m")
+        self.i_x1d = idx("x1d_m")
+        self.i_v1d = idx("v1d_mps")
+        self.i_x2 = idx("x2_est_mps")
+        sp = params
+        self.fe = FollowingError(sp.following_error_m, sp.following_error_per_speed_s, sp.following_error_delay_cycles)
+        self.op1 = HighLimit(sp.p1_max_pa, sp.pressure_delay_cycles)
+        self.op2 = HighLimit(sp.p2_max_pa, sp.pressure_delay_cycles)
+        self.force = Window(sp.force_min_n, sp.force_max_n, sp.force_delay_cycles)
+        self.speed = HighLimit(sp.velocity_max_mps, sp.velocity_delay_cycles)
+        pr = sensors.pressure
+        rng = float(pr.range_pa)
+        m = float(sp.pressure_margin_pa)
+        d = sp.transducer_delay_cycles
+        self.tp1 = Window(-m, rng + m, d, nan_is_out=True)
+        self.tp2 = Window(-m, rng + m, d, nan_is_out=True)
+        mx = float(sp.position_margin_m)
+        self.tx1 = Window(-mx, float(press.stroke_m) + mx, d, nan_is_out=True)
+        lsb_p = rng / float(2 ** int(pr.adc_bits))
+        lsb_x = float(sensors.position.resolution_m) or 1e-9
+        self.fz1 = Frozen(lsb_p, sp.frozen_p_cycles)
+        self.fz2 = Frozen(lsb_p, sp.frozen_p_cycles)
+        self.fzx = Frozen(lsb_x, sp.frozen_x1_cycles)
+        self.v_min = float(sp.frozen_v_min_mps)
+        self.u_min = float(sp.frozen_u_min_v) if sp.frozen_u_min_v > 0.0 else math.inf
+        self.last = 0
+
+    def __call__(self, loop) -> int:
+        if not self.on:
+            return 0
+        fb = loop.fb
+        x1 = fb.x1_m
+        p1 = fb.p1_pa
+        p2 = fb.p2_pa
+        fresh = fb.fresh
+        enabled = loop.enabled
+        vals = loop.pipeline.values
+        bits = 0
+        # transducer plausibility first: an implausible reading is not used by the other monitors
+        bad1 = self.tp1.update(p1)
+        bad2 = self.tp2.update(p2)
+        badx = self.tx1.update(x1)
+        if bad1:
+            bits |= F.P1_TRANSDUCER
+        if bad2:
+            bits |= F.P2_TRANSDUCER
+        if badx:
+            bits |= F.X1_TRANSDUCER
+        ok1 = self.tp1.count == 0
+        ok2 = self.tp2.count == 0
+        v1d = vals[self.i_v1d] if (enabled and self.i_v1d >= 0) else 0.0
+        if v1d - v1d != 0.0:
+            v1d = 0.0
+        u = loop.u_v
+        moving = enabled and (v1d >= self.v_min or -v1d >= self.v_min or u >= self.u_min or -u >= self.u_min)
+        if self.fz1.update(p1, moving and ok1, fresh):
+            bits |= F.P1_FROZEN
+        if self.fz2.update(p2, moving and ok2, fresh):
+            bits |= F.P2_FROZEN
+        if self.fzx.update(x1, moving and self.tx1.count == 0, fresh):
+            bits |= F.X1_FROZEN
+        # over-pressure / over-force on plausible readings
+        if self.op1.update(p1 if ok1 else 0.0):
+            bits |= F.P1_OVER_PRESSURE
+        if self.op2.update(p2 if ok2 else 0.0):
+            bits |= F.P2_OVER_PRESSURE
+        if self.force.update(self.a1 * p1 - self.a2 * p2 if (ok1 and ok2) else 0.0):
+            bits |= F.OVER_FORCE
+        # following error and velocity: only while the loop computes
+        if self.i_e >= 0:
+            e = vals[self.i_e]
+        elif self.i_x1d >= 0:
+            e = x1 - vals[self.i_x1d]
+        else:
+            e = 0.0
+        if self.fe.update(e, v1d, enabled and self.tx1.count == 0):
+            bits |= F.FOLLOWING_ERROR
+        x2 = vals[self.i_x2] if (enabled and self.i_x2 >= 0) else 0.0
+        if self.speed.update(x2 if x2 >= 0.0 else -x2):
+            bits |= F.OVER_SPEED
+        # a fault reacting 'hold' that is about to latch: bring the reference to rest (once, on its edge)
+        new = bits & ~loop.fault_bits
+        if new & self.hold_mask and enabled and not (bits & ~self.hold_mask) and not (loop.fault_bits & ~self.hold_mask):
+            loop.pipeline.hold()
+        self.last = bits
+        return bits
+
+
+__all__ = ["SafetyMonitor", "safety_loop_kwargs"]
+
+
+def safety_loop_kwargs(press_config, pipeline, monitors=()) -> dict:
+    """``RtLoop`` keyword arguments that add the safety monitor to ``monitors`` (after them): ``monitors``,
+    ``monitor_names``, ``hold_mask``. A config without a ``safety:`` section gets the declared defaults."""
+    from presscontrol.safety.params import SafetyParams
+
+    sp = getattr(press_config, "safety", None) or SafetyParams()
+    mon = SafetyMonitor(sp, press_config.press, press_config.sensors, pipeline)
+    return {"monitors": tuple(monitors) + (mon,), "monitor_names": dict(SafetyMonitor.names),
+            "hold_mask": mon.hold_mask}

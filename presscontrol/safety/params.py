@@ -1,0 +1,112 @@
+"""The safety monitors' limits, delays and reactions: the ``safety:`` section of ``config/press.yaml``.
+
+Declared once with :func:`~presscontrol.params.param`. The defaults were checked against every shipped
+scenario (paper-I/II, mismatch-I/II, hardware-I/II, workpiece) run through the RT loop with the default
+controller (tests/sim/test_safety_injected.py: no trip). Peaks seen there, against the defaults:
+
+* following error: 0.55 mm (workpiece, at the contact), <= 0.17 mm elsewhere; the limit is
+  2 mm + 0.05 s x |v1d| (2.0 mm at rest, 3.6 mm at the paper's 31 mm/s, 4.5 mm at 50 mm/s), 50 ms filter;
+* p1: 14.1 MPa (workpiece, at the 14 MPa cap-side relief); p2: 17.6 MPa (workpiece return stroke; 16.6 MPa
+  on the paper's upstroke, the rod-side intensification). The supply is 20 MPa and a chamber may reach it
+  legitimately (ram driven against an end stop or a rigid part), so the limits are ps + 1 MPa = 21 MPa:
+  above that only intensification (a trapped rod side, a pulling load) or a failed relief gets a chamber;
+* force A1 p1 - A2 p2: -13.3 .. +56.8 kN (workpiece); the limits are the press's rating +5 % (105 kN; the
+  cap side at 20 MPa pushes 100.5 kN) and -70 kN (the rod side at 20 MPa pulls 60.7 kN): set the tonnage
+  limit of a tool lower here;
+* velocity estimate: 98 mm/s peak (workpiece, a 50 mm/s move); the limit is 150 mm/s for 20 ms (the valve
+  fully open moves the ram ~0.2 m/s: a runaway);
+* transducers: the 4-20 mA readings of a healthy transmitter lie in -0.31 .. 25.8 MPa (3.8-20.5 mA); a
+  broken wire reads -6.25 MPa, a short +32.8 MPa; the window is [-0.5 MPa, range + 0.5 MPa] (3.68-20.32 mA)
+  for 3 cycles; position [-5 mm, stroke + 5 mm];
+* frozen readings: the longest run of an unchanged reading while the reference moves was 3 samples (x1)
+  and 5 (p1/p2); the rule counts only while |v1d| >= 2 mm/s (2 um per sample: 2 LSB of the position
+  transducer), so 100 samples (x1) and 250 (p1, p2) never occur while the ram follows its reference.
+  A pressure reading is checked only because the transducers' noise (2.5 kPa rms) exceeds one ADC LSB
+  (381 Pa): with a quieter transducer set ``frozen_p_cycles: 0``.
+
+Every reaction defaults to ``safe`` (valve null + holding valve closed). ``hold`` (closed-loop hold at the
+present position, the loop stays enabled) may be chosen for the faults that leave the feedback intact;
+asking it for a fault that takes the feedback away is refused at load.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from presscontrol.params import param
+from presscontrol.safety.faults import FEEDBACK_FAULTS, REACTION_KEYS, REACTIONS
+
+_R = REACTIONS
+
+
+def _reaction(doc: str):
+    return param("safe", "-", doc + ": 'safe' (valve null + holding valve closed) or 'hold' (closed-loop hold at the present position)", choices=_R)
+
+
+def _reaction_fb(doc: str):
+    return param("safe", "-", doc + ": takes away the feedback, so only 'safe' (valve null + holding valve closed)", choices=_R)
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """The safety monitors of the supervise stage (presscontrol/safety): limits with time filters, and the
+    reaction of each fault. Every fault latches; a reset clears it only once its condition is gone."""
+
+    enabled: bool = param(True, "-", "run the safety monitors every cycle (false: only the loop's own checks)")
+    # following error
+    following_error_m: float = param(2e-3, "m", "following-error limit at standstill, e0 in e_max = e0 + k_v |v1d|", 1e-6, 1.0)
+    following_error_per_speed_s: float = param(0.05, "s", "speed-dependent part of the following-error limit, k_v in e_max = e0 + k_v |v1d|", 0.0, 10.0)
+    following_error_delay_cycles: int = param(50, "cycles", "consecutive cycles above e_max (while enabled) that latch FOLLOWING_ERROR", 1, 1_000_000)
+    # over-pressure, over-force
+    p1_max_pa: float = param(2.1e7, "Pa", "cap-side pressure that latches P1_OVER_PRESSURE (default ps + 1 MPa)", 1e5, 1e9)
+    p2_max_pa: float = param(2.1e7, "Pa", "rod-side pressure that latches P2_OVER_PRESSURE (default ps + 1 MPa: rod-side intensification)", 1e5, 1e9)
+    pressure_delay_cycles: int = param(20, "cycles", "consecutive cycles above p1_max_pa / p2_max_pa before the fault latches", 1, 1_000_000)
+    force_max_n: float = param(1.05e5, "N", "largest pressing force A1 p1 - A2 p2 (+x, downwards): the tonnage limit; above latches OVER_FORCE", 0.0, 1e8)
+    force_min_n: float = param(-7.0e4, "N", "largest pulling force as a negative A1 p1 - A2 p2; below latches OVER_FORCE", -1e8, 0.0)
+    force_delay_cycles: int = param(20, "cycles", "consecutive cycles outside [force_min_n, force_max_n] before OVER_FORCE latches", 1, 1_000_000)
+    # velocity
+    velocity_max_mps: float = param(0.15, "m/s", "|x2_est| above this (while enabled) latches OVER_SPEED", 1e-4, 100.0)
+    velocity_delay_cycles: int = param(20, "cycles", "consecutive cycles above velocity_max_mps before OVER_SPEED latches", 1, 1_000_000)
+    # transducer plausibility
+    pressure_margin_pa: float = param(5e5, "Pa", "a pressure reading outside [-margin, sensors.pressure.range_pa + margin] is a transducer fault (broken wire < 4 mA, short / overrange > 20 mA)", 0.0, 1e8)
+    position_margin_m: float = param(5e-3, "m", "a position reading outside [-margin, press.stroke_m + margin] is a transducer fault", 0.0, 1.0)
+    transducer_delay_cycles: int = param(3, "cycles", "consecutive implausible readings before P1/P2/X1_TRANSDUCER latches", 1, 1000)
+    frozen_x1_cycles: int = param(100, "cycles", "fresh position samples unchanged by >= 1 LSB (sensors.position.resolution_m) while the ram should move that latch X1_FROZEN (0 = off)", 0, 1_000_000)
+    frozen_p_cycles: int = param(250, "cycles", "fresh pressure samples unchanged by >= 1 ADC LSB while the ram should move that latch P1/P2_FROZEN (0 = off; needs transducer noise above one LSB)", 0, 1_000_000)
+    frozen_v_min_mps: float = param(2e-3, "m/s", "the ram should move while |v1d| is at least this (the frozen-value rule counts only then)", 1e-5, 10.0)
+    frozen_u_min_v: float = param(0.0, "V", "the ram should also count as moving while |u| is at least this (0 = off: a ram pressing on a rigid part may stand with a large command)", 0.0, 100.0)
+    # reactions
+    feedback_lost_reaction: str = _reaction_fb("reaction to FEEDBACK_LOST (the loop's own)")
+    measurement_invalid_reaction: str = _reaction_fb("reaction to MEASUREMENT_INVALID (the loop's own)")
+    following_error_reaction: str = _reaction("reaction to FOLLOWING_ERROR")
+    p1_over_pressure_reaction: str = _reaction("reaction to P1_OVER_PRESSURE")
+    p2_over_pressure_reaction: str = _reaction("reaction to P2_OVER_PRESSURE")
+    over_force_reaction: str = _reaction("reaction to OVER_FORCE")
+    over_speed_reaction: str = _reaction("reaction to OVER_SPEED")
+    p1_transducer_reaction: str = _reaction_fb("reaction to P1_TRANSDUCER")
+    p2_transducer_reaction: str = _reaction_fb("reaction to P2_TRANSDUCER")
+    x1_transducer_reaction: str = _reaction_fb("reaction to X1_TRANSDUCER")
+    p1_frozen_reaction: str = _reaction_fb("reaction to P1_FROZEN")
+    p2_frozen_reaction: str = _reaction_fb("reaction to P2_FROZEN")
+    x1_frozen_reaction: str = _reaction_fb("reaction to X1_FROZEN")
+
+    def check(self):
+        return reaction_problems(self)
+
+
+def reaction_problems(sp) -> list:
+    """(key, value, expected) for every feedback fault asked to react 'hold' (ARCHITECTURE rule 4)."""
+    out = []
+    for f in fields(sp):
+        bit = REACTION_KEYS.get(f.name)
+        if bit is None:
+            continue
+        v = getattr(sp, f.name)
+        if v not in REACTIONS:
+            out.append((f.name, v, "one of " + ", ".join(repr(r) for r in REACTIONS)))
+        elif v != "safe" and bit & FEEDBACK_FAULTS:
+            out.append((f.name, v, "'safe': this fault takes away the feedback, so it can only map to valve null + holding valve closed"))
+    return out
+
+
+__all__ = ["SafetyParams", "reaction_problems"]
