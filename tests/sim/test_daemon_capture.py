@@ -126,7 +126,9 @@ def test_a_fault_writes_a_capture_around_the_latch(daemon):
     assert daemon.request({"cmd": "sim_fault", "fault": "p1_wire_break", "on": True})["ok"]
     ev = wait_for(lambda: [e for e in daemon.events() if e["event"] == "capture_written" and e["kind"] == "fault"],
                   15, "the fault capture")[0]
-    assert ev["faults"] == ["MEASUREMENT_INVALID"]
+    # the loop's own range check latches first; the safety monitor's transducer fault (3-cycle filter) may
+    # arrive in the same status record
+    assert ev["faults"][0] == "MEASUREMENT_INVALID" and set(ev["faults"]) <= {"MEASUREMENT_INVALID", "P1_TRANSDUCER"}
     path = Path(ev["path"])
     assert path.parent == daemon.record and "MEASUREMENT_INVALID" in path.name
     cols, data = read_csv(path)
@@ -140,7 +142,8 @@ def test_a_fault_writes_a_capture_around_the_latch(daemon):
     assert t[i] - t[0] >= 2.0 - 2 * PERIOD_S      # capture_pre_s before
     assert t[-1] - t[i] >= 0.5 - 2 * PERIOD_S     # capture_post_s after
     fl = [e for e in daemon.events() if e["event"] == "fault_latched"]
-    assert fl and fl[0]["faults"] == ["MEASUREMENT_INVALID"]
+    assert fl and fl[0]["faults"][0] == "MEASUREMENT_INVALID"
+    assert any("P1_TRANSDUCER" in e["faults"] for e in fl), fl   # the specific transducer fault is named too
 
 
 def test_capture_keep_removes_the_oldest(tmp_path):
