@@ -99,7 +99,11 @@ def run(args) -> int:
     backend = LoopbackIO("integrator", x0_m=0.125, stroke_m=cfg.press.stroke_m, period_s=T, frame_map=fmap)
     backend.open()
     n = int(args.seconds * lp.rate_hz) + lp.settle_cycles + 10
-    loop = RtLoop(backend, pipe, lp, auto_enable=True, ring_capacity=min(n, lp.ring_capacity_cycles))
+    from presscontrol.safety.monitor import safety_loop_kwargs
+
+    # the production cycle: the safety monitors run in the supervise stage as they do in pressd and run
+    loop = RtLoop(backend, pipe, lp, auto_enable=True, ring_capacity=min(n, lp.ring_capacity_cycles),
+                  **safety_loop_kwargs(cfg, pipe))
     report = apply_rt(lp, enabled=not args.no_rt)
     restore_handlers = install_stop_handlers(loop)
     try:

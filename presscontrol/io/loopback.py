@@ -146,6 +146,7 @@ class LoopbackIO(PlantIO):
         self.alive = 0
         self._open = False
         self._seq = 0
+        self._dither = 0
         self._next_tick = 0.0
         self.codecs = None
         self.codec_kind = "struct"
@@ -172,14 +173,21 @@ class LoopbackIO(PlantIO):
             fb.fresh = False
             return ST_CLOSED | ST_NO_NEW_DATA
         mode = self.mode
+        dp = 0.0
         if mode == "integrator":
             x = self.x1 + self.kv * self.u * self.period_s
             x = 0.0 if x < 0.0 else self.stroke if x > self.stroke else x
             self.x1 = x
+            # a live transducer's readings are never constant (noise >> 1 LSB): a deterministic +-2 kPa
+            # sawtooth stands in, so that the safety monitors' frozen-value checks see live pressures and the
+            # cycle measured is the production one (control included), not a latched fault's
+            d = self._dither + 1
+            self._dither = d = 0 if d >= 8 else d
+            dp = (d - 4) * 500.0
         elif mode == "echo":
             self.x1 = self.x0 + self.ke * self.u
         c = self.codecs
-        c.encode_sensor(self.x1, self.p1, self.p2)          # what the device does
+        c.encode_sensor(self.x1, self.p1 + dp, self.p2 - dp)   # what the device does
         if not c.decode_sensor(fb):                         # what the controller does
             self.health.decode_errors += 1.0
             fb.fresh = False

@@ -159,7 +159,9 @@ def test_pressctl_run_bad_input_exits_2(tmp_path, capsys):
 
 
 def test_pressctl_latency_json_keys(capsys):
-    rc = main(["latency", "--seconds", "0.2", "--json", "--no-rt", "--max-compute-p99-us", "1e9",
+    # 0.6 s: longer than the safety monitors' frozen-pressure filter (250 samples), so that a loopback whose
+    # readings never change would latch P1_FROZEN and the cycle measured would not be the production one
+    rc = main(["latency", "--seconds", "0.6", "--json", "--no-rt", "--max-compute-p99-us", "1e9",
                "--max-lateness-p50-us", "1e9"])
     out = json.loads(capsys.readouterr().out)
     assert rc == 0
