@@ -141,6 +141,9 @@ safety:
   pressure_margin_pa: 5.0e+5      # Pa, plausible reading in [-margin, range + margin] (broken wire reads -6.25 MPa)
   position_margin_m: 5.0e-3       # m, plausible reading in [-margin, stroke + margin]
   transducer_delay_cycles: 3      # cycles of implausible readings
+  x1_emcy_code: 0x7301            # -, EMCY code of a position transducer fault from the I/O node (0 = none)
+  p1_emcy_code: 0x7302            # -, EMCY code of a p1 transducer fault (broken wire, short)
+  p2_emcy_code: 0x7303            # -, EMCY code of a p2 transducer fault
   frozen_x1_cycles: 100           # fresh samples unchanged (< 1 LSB) while |v1d| >= frozen_v_min_mps (0 = off)
   frozen_p_cycles: 250            # likewise for p1, p2 (0 = off)
   frozen_v_min_mps: 2.0e-3        # m/s, the ram should move

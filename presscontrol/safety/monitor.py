@@ -27,7 +27,7 @@ class SafetyMonitor:
     names = dict(F.SAFETY_FAULT_NAMES)
 
     __slots__ = ("table", "hold_mask", "on", "a1", "a2", "i_e", "i_x1d", "i_v1d", "i_x2", "fe", "op1", "op2",
-                 "force", "speed", "tp1", "tp2", "tx1", "fz1", "fz2", "fzx", "v_min", "u_min", "last")
+                 "force", "speed", "tp1", "tp2", "tx1", "fz1", "fz2", "fzx", "v_min", "u_min", "last", "emcy_x1", "emcy_p1", "emcy_p2")
 
     def __init__(self, params, press, sensors, pipeline=None, columns=None):
         self.table = FaultTable(params)
@@ -65,6 +65,10 @@ class SafetyMonitor:
         self.fzx = Frozen(lsb_x, sp.frozen_x1_cycles)
         self.v_min = float(sp.frozen_v_min_mps)
         self.u_min = float(sp.frozen_u_min_v) if sp.frozen_u_min_v > 0.0 else math.inf
+        # the node's own diagnosis (EMCY codes; 0 = not used): -1 never matches a received code
+        self.emcy_x1 = int(sp.x1_emcy_code) or -1
+        self.emcy_p1 = int(sp.p1_emcy_code) or -1
+        self.emcy_p2 = int(sp.p2_emcy_code) or -1
         self.last = 0
 
     def __call__(self, loop) -> int:
@@ -88,6 +92,17 @@ class SafetyMonitor:
             bits |= F.P2_TRANSDUCER
         if badx:
             bits |= F.X1_TRANSDUCER
+        # the I/O node's own transducer diagnosis: over CAN a broken wire's reading is clamped to the frame's
+        # range and looks plausible, and the node's EMCY is what tells which transducer failed
+        health = getattr(loop.backend, "health", None)
+        code = int(health.emcy_code) if health is not None else 0
+        if code:
+            if code == self.emcy_p1:
+                bits |= F.P1_TRANSDUCER
+            elif code == self.emcy_p2:
+                bits |= F.P2_TRANSDUCER
+            elif code == self.emcy_x1:
+                bits |= F.X1_TRANSDUCER
         ok1 = self.tp1.count == 0
         ok2 = self.tp2.count == 0
         v1d = vals[self.i_v1d] if (enabled and self.i_v1d >= 0) else 0.0

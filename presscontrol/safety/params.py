@@ -71,6 +71,12 @@ class SafetyParams:
     pressure_margin_pa: float = param(5e5, "Pa", "a pressure reading outside [-margin, sensors.pressure.range_pa + margin] is a transducer fault (broken wire < 4 mA, short / overrange > 20 mA)", 0.0, 1e8)
     position_margin_m: float = param(5e-3, "m", "a position reading outside [-margin, press.stroke_m + margin] is a transducer fault", 0.0, 1.0)
     transducer_delay_cycles: int = param(3, "cycles", "consecutive implausible readings before P1/P2/X1_TRANSDUCER latches", 1, 1000)
+    # the I/O node's own transducer diagnosis (over CAN a 0 mA reading is clamped to the frame's range and looks
+    # plausible; the node reports the broken wire as EMCY): the codes of the default node, CiA 301 class 0x73xx
+    # "sensor", + 1 position, + 2 p1, + 3 p2 (presscontrol.frames.EMCY_SENSOR)
+    x1_emcy_code: int = param(0x7301, "-", "EMCY error code with which the I/O node reports a position transducer fault: latches X1_TRANSDUCER while it stands (0 = none)", 0, 0xFFFF)
+    p1_emcy_code: int = param(0x7302, "-", "EMCY error code with which the I/O node reports a p1 transducer fault (broken wire, short): latches P1_TRANSDUCER while it stands (0 = none)", 0, 0xFFFF)
+    p2_emcy_code: int = param(0x7303, "-", "EMCY error code with which the I/O node reports a p2 transducer fault: latches P2_TRANSDUCER while it stands (0 = none)", 0, 0xFFFF)
     frozen_x1_cycles: int = param(100, "cycles", "fresh position samples unchanged by >= 1 LSB (sensors.position.resolution_m) while the ram should move that latch X1_FROZEN (0 = off)", 0, 1_000_000)
     frozen_p_cycles: int = param(250, "cycles", "fresh pressure samples unchanged by >= 1 ADC LSB while the ram should move that latch P1/P2_FROZEN (0 = off; needs transducer noise above one LSB)", 0, 1_000_000)
     frozen_v_min_mps: float = param(2e-3, "m/s", "the ram should move while |v1d| is at least this (the frozen-value rule counts only then)", 1e-5, 10.0)

@@ -429,16 +429,18 @@ def test_plant_wire_break_latches_transducer_fault_goes_safe_and_reset_is_refuse
           f"{steps_open} and the valve off null {steps_u} plant steps; reset: exit {r_reset.returncode}, "
           f"{r_reset.stderr.strip() or r_reset.stdout.strip()}")
     # over CAN the node's own wire-break detection (EMCY 0x7302, status bit) is what reaches pressd: the p1
-    # value on the wire is clamped to 0 Pa by the frame's uint16 range, a plausible pressure (see the report)
+    # value on the wire is clamped to 0 Pa by the frame's uint16 range, a plausible pressure; the safety
+    # monitor maps the node's sensor EMCY to the transducer it names (safety.p1_emcy_code)
     assert "DEVICE_FAULT" in st["faults"], f"the node's sensor EMCY did not latch a fault: {st['faults']}"
+    assert "P1_TRANSDUCER" in st["faults"], f"the failed transducer is not named: {st['faults']}"
     assert emcy == EMCY_P1, f"status io_emcy_code 0x{emcy:04X}, expected 0x{EMCY_P1:04X} (p1 sensor)"
-    assert latched and any("DEVICE_FAULT" in (e.get("faults") or []) for e in latched), ev
+    assert latched and any("P1_TRANSDUCER" in (e.get("faults") or []) for e in latched), ev
     assert captures, f"no fault capture written: {ev}"
     assert st["u_v"] == 0.0 and not st["hold_open"], st
     assert ps["u_v"] == 0.0 and ps["hold_open"] is False and not ps["safe_state"], \
         f"the plant does not apply pressd's safe command (valve null, holding closed): {ps}"
     assert steps_open <= REACT_MAX_STEPS and steps_u <= REACT_MAX_STEPS, \
         f"outputs not safe {max(steps_open, steps_u)} plant steps after the wire break (limit {REACT_MAX_STEPS})"
-    assert r_reset.returncode == 1 and "DEVICE_FAULT" in r_reset.stderr, \
+    assert r_reset.returncode == 1 and "P1_TRANSDUCER" in r_reset.stderr, \
         f"reset while the wire is broken: exit {r_reset.returncode} {r_reset.stdout} {r_reset.stderr}"
     assert st2["state"] == "FAULT" and st2["faults"], st2

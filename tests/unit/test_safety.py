@@ -119,3 +119,30 @@ def test_safety_package_is_pure():
                 for m in mods:
                     assert m.split(".")[0] in ("presscontrol", "__future__", "math", "dataclasses"), (f.name, m)
                     assert not m.startswith(("presscontrol.io", "presscontrol.rt", "presscontrol.sim", "presscontrol.service")), (f.name, m)
+
+
+def test_the_nodes_transducer_emcy_names_the_transducer():
+    # over CAN a broken wire's 0 mA reading is clamped to the frame's range (0 Pa: plausible); the I/O node's
+    # EMCY (CiA 301 sensor class, + 2 for p1) is what says which transducer failed (HIL finding)
+    from types import SimpleNamespace
+
+    from presscontrol.config import load_press_config
+    from presscontrol.io.base import Feedback, Health
+    from presscontrol.safety.monitor import SafetyMonitor
+
+    cfg = load_press_config(ROOT / "config" / "press.yaml")
+    mon = SafetyMonitor(cfg.safety, cfg.press, cfg.sensors, columns=("x1d_m", "v1d_mps", "x2_est_mps", "e_m"))
+    fb = Feedback()
+    fb.x1_m, fb.p1_pa, fb.p2_pa, fb.fresh, fb.valid = 0.1, 0.0, 8e6, True, True
+    health = Health()
+    loop = SimpleNamespace(fb=fb, enabled=True, u_v=0.0, fault_bits=0, backend=SimpleNamespace(health=health),
+                           pipeline=SimpleNamespace(values=[0.1, 0.0, 0.0, 0.0], hold=lambda: None))
+    assert mon(loop) == 0
+    health.emcy_code = float(0x7302)
+    assert mon(loop) & F.P1_TRANSDUCER and not mon(loop) & F.P2_TRANSDUCER
+    health.emcy_code = float(0x7303)
+    assert mon(loop) & F.P2_TRANSDUCER
+    health.emcy_code = float(0x8250)          # not a transducer code: the loop's DEVICE_FAULT covers it
+    assert mon(loop) & (F.P1_TRANSDUCER | F.P2_TRANSDUCER | F.X1_TRANSDUCER) == 0
+    health.emcy_code = 0.0                    # the node's "no error" EMCY: the cause is gone
+    assert mon(loop) == 0
