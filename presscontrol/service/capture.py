@@ -84,8 +84,11 @@ class RingReader:
         t = rows[:, self.i_t]
         t_trig = float(t[i])
         eps = 0.25 / self.rate_hz
-        sel = (t >= t_trig - pre_s - eps) & (t <= t_trig + post_s + eps)
-        return t_trig, rows[sel]
+        # cover the whole window even across skipped slots (an overrun leaves a gap in t_s): from the last row
+        # at or before t_trig - pre_s to the first row at or after t_trig + post_s, where the ring has them
+        lo = max(int(np.searchsorted(t, t_trig - pre_s + eps, side="right")) - 1, 0)
+        hi = min(int(np.searchsorted(t, t_trig + post_s - eps, side="left")) + 1, t.shape[0])
+        return t_trig, rows[lo:hi]
 
     def close(self) -> None:
         self.view.release()

@@ -292,3 +292,24 @@ def test_supervisor_eof_latches_and_stops(rig):
     assert rig.svc.lost and rig.loop._stop
     assert rig.loop.fault_bits & (1 << 16)
     assert rig.backend.last_u_v == 0.0 and not rig.backend.last_hold_open
+
+
+def test_fault_capture_covers_its_window_across_skipped_slots():
+    # an overrun leaves a gap in t_s; the capture must still reach capture_post_s after the latch (CI saw a
+    # capture end 3 ms short where a 6 ms gap straddled the window's end)
+    import types
+
+    import numpy as np
+
+    from presscontrol.service.capture import RingReader
+
+    t = np.concatenate((np.arange(0.0, 3.0, 1e-3), np.arange(3.006, 4.0, 1e-3)))   # slots 3.000-3.005 skipped
+    fb = (t >= 2.5).astype(float)
+    rows = np.column_stack((t, fb))
+    rr = RingReader.__new__(RingReader)
+    rr.view = types.SimpleNamespace(snapshot=lambda: (None, rows))
+    rr.rate_hz, rr.i_t, rr.i_fb = 1000.0, 0, 1
+    t_trig, sel = rr.around_fault(1, 2.0, 0.5)
+    assert t_trig == t[np.flatnonzero(fb)[0]]
+    assert sel[0, 0] <= t_trig - 2.0 + 1e-9 and sel[-1, 0] >= t_trig + 0.5 - 1e-9
+    assert sel[-1, 0] - t_trig < 0.5 + 0.007      # and not much more
