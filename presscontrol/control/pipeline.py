@@ -216,8 +216,6 @@ class Pipeline:
                     v[k] = diag[i]
                 i += 1
 
-    _write = publish  # the former private name (kept for callers that look it up)
-
 
 def make_pipeline(press_config, controller_name: str | None, trajectory_params) -> Pipeline:
     """The cycle's non-I/O stages for ``press_config`` (a PressConfig), the controller ``controller_name``

@@ -49,7 +49,7 @@ preallocated histograms.
 
 The pipeline (``presscontrol.control.pipeline``) is anything with ``columns``, ``values`` (a list updated in
 place), ``reset(t_s, x1_m, p1_pa, p2_pa)``, ``estimate(t_s, dt_s, x1_m, p1_pa, p2_pa)``, ``reference(t_s)``,
-``control(dt_s) -> u_v``, ``limit(u_v) -> u_v`` and optionally ``publish(u_ctrl_v, u_v)`` (or ``_write``) which
+``control(dt_s) -> u_v``, ``limit(u_v) -> u_v`` and optionally ``publish(u_ctrl_v, u_v)`` which
 refreshes ``values`` after limit. ``t_s`` is the loop's time since :meth:`RtLoop.run`
 started; the pipeline's reference starts at the ``t_s`` given to ``reset`` (the enable cycle).
 
@@ -232,8 +232,8 @@ class RtLoop:
         self._row = [0.0] * len(self.columns)
         self._health_get = operator.attrgetter(*Health.NAMES)
         # the pipeline updates ``values`` in its step(); calling the stages one by one, the loop asks it to
-        # publish them after limit (``publish(u_ctrl, u_v)``; the present Pipeline names it ``_write``)
-        self._publish = getattr(pipeline, "publish", None) or getattr(pipeline, "_write", None)
+        # publish them after limit (``publish(u_ctrl, u_v)``)
+        self._publish = getattr(pipeline, "publish", None)
 
         self.stats = {s: TimingStat(s) for s in STAGES}
         self.lateness = TimingStat("lateness")

@@ -178,4 +178,3 @@ def test_publish_refreshes_values_after_the_stages_run_one_by_one():
         assert ub == ua
         assert b.values[i_u] == ub and b.values[i_ctrl] == u_ctrl
         assert b.values == a.values
-    assert b._write == b.publish  # the former private name still works
