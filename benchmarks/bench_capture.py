@@ -30,19 +30,10 @@ sys.path.insert(0, str(ROOT))
 from presscontrol.config import load_scenario  # noqa: E402
 from presscontrol.control.pipeline import make_pipeline  # noqa: E402
 from presscontrol.record import RingBuffer, SharedRingView, shared_nbytes  # noqa: E402
+from presscontrol.rt.clock import NoSleepClock  # noqa: E402
 from presscontrol.rt.loop import RtLoop  # noqa: E402
 
 SCENARIO = ROOT / "config" / "scenarios" / "paper-II.yaml"
-
-
-class NoSleepClock:
-    method = "no sleep"
-
-    def __init__(self):
-        self.now = time.monotonic
-
-    def sleep_until(self, deadline_s):
-        return self.now()
 
 
 def build(recorder_kind: str, capacity: int):

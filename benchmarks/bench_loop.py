@@ -25,20 +25,9 @@ from presscontrol.config import load_press_config, load_scenario  # noqa: E402
 from presscontrol.control.pipeline import make_pipeline  # noqa: E402
 from presscontrol.io.loopback import LoopbackIO  # noqa: E402
 from presscontrol.params import TrajectoryParams  # noqa: E402
+from presscontrol.rt.clock import NoSleepClock  # noqa: E402
 from presscontrol.rt.loop import RtLoop  # noqa: E402
 from presscontrol.rt.setup import apply_rt, restore_rt  # noqa: E402
-
-
-class NoSleepClock:
-    """The monotonic clock, but sleep_until returns at once: cycles back to back (cost measurement)."""
-
-    method = "no sleep"
-
-    def __init__(self):
-        self.now = time.monotonic
-
-    def sleep_until(self, deadline_s):
-        return self.now()
 
 
 def _fmt(s):

@@ -112,4 +112,16 @@ class FakeClock:
         return self.t
 
 
-__all__ = ["MonotonicClock", "FakeClock", "CLOCK_MONOTONIC", "TIMER_ABSTIME"]
+class NoSleepClock:
+    """The monotonic clock, but ``sleep_until`` returns at once: cycles run back to back (cost benchmarks)."""
+
+    method = "no sleep"
+
+    def __init__(self):
+        self.now = time.monotonic
+
+    def sleep_until(self, deadline_s: float) -> float:  # noqa: ARG002 - never waits
+        return self.now()
+
+
+__all__ = ["MonotonicClock", "FakeClock", "NoSleepClock", "CLOCK_MONOTONIC", "TIMER_ABSTIME"]
