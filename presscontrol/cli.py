@@ -30,14 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name in COMMANDS:
-        modname = f"presscontrol.commands.{name}"
-        try:
-            module = importlib.import_module(modname)
-        except ModuleNotFoundError as exc:
-            if exc.name != modname:  # a missing dependency inside the command is a real error
-                raise
-            continue  # tests/unit/test_cli.py asserts that every listed command exists
-        module.add_parser(sub)
+        importlib.import_module(f"presscontrol.commands.{name}").add_parser(sub)
     return parser
 
 
