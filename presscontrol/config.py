@@ -14,7 +14,9 @@ from pathlib import Path
 
 import yaml
 
+from presscontrol.control.gains import ControlParams
 from presscontrol.errors import ConfigError
+from presscontrol.io.can import CanParams
 from presscontrol.params import (
     PressParams,
     Scenario,
@@ -24,43 +26,23 @@ from presscontrol.params import (
     param,
     section,
 )
-
-
-def _optional_section(module: str, name: str):
-    """Records declared beside the code that uses them (gains in control/, loop settings in rt/)."""
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as exc:  # pragma: no cover - only while a subpackage is being written
-        if exc.name != module:
-            raise
-        return None
-    return getattr(mod, name, None)
-
-
-_ControlParams = _optional_section("presscontrol.control.gains", "ControlParams")
-_LoopParams = _optional_section("presscontrol.rt.params", "LoopParams")
-_ServiceParams = _optional_section("presscontrol.service.params", "ServiceParams")
-_CanParams = _optional_section("presscontrol.io.can", "CanParams")
-_SafetyParams = _optional_section("presscontrol.safety.params", "SafetyParams")
+from presscontrol.rt.params import LoopParams
+from presscontrol.safety.params import SafetyParams
+from presscontrol.service.params import ServiceParams
 
 
 def _press_config_fields():
-    fields = [
+    # records declared beside the code that uses them (gains in control/, loop settings in rt/, ...)
+    return [
         ("press", PressParams, section(PressParams, "the nominal model (Table 1 and what the paper leaves out)")),
         ("sensors", SensorParams, section(SensorParams, "the transducers' ranges, as the controller converts them")),
+        ("control", ControlParams, section(ControlParams, "controllers, gain sets and the velocity estimator")),
+        ("loop", LoopParams, section(LoopParams, "the real-time loop")),
+        ("service", ServiceParams, section(ServiceParams, "the daemon: operator socket, soft limits, jog, logs")),
+        ("can", CanParams, section(CanParams, "the CAN backend (python-can)")),
+        ("safety", SafetyParams, section(SafetyParams, "the safety monitors: limits, time filters, reaction per fault")),
+        ("frame_map", str, param("frames/canopen-aio.yaml", "-", "CAN frame map, relative to this file")),
     ]
-    if _ControlParams is not None:
-        fields.append(("control", _ControlParams, section(_ControlParams, "controllers, gain sets and the velocity estimator")))
-    if _LoopParams is not None:
-        fields.append(("loop", _LoopParams, section(_LoopParams, "the real-time loop")))
-    if _ServiceParams is not None:
-        fields.append(("service", _ServiceParams, section(_ServiceParams, "the daemon: operator socket, soft limits, jog, logs")))
-    if _CanParams is not None:
-        fields.append(("can", _CanParams, section(_CanParams, "the CAN backend (python-can)")))
-    if _SafetyParams is not None:
-        fields.append(("safety", _SafetyParams, section(_SafetyParams, "the safety monitors: limits, time filters, reaction per fault")))
-    fields.append(("frame_map", str, param("frames/canopen-aio.yaml", "-", "CAN frame map, relative to this file")))
-    return fields
 
 
 PressConfig = dataclasses.make_dataclass(

@@ -1,38 +1,17 @@
-"""Load the daemon's configuration: the press configuration plus its optional ``service:`` section.
-
-Until ``config.py`` knows the ``service:`` section (ask: ``_optional_section("presscontrol.service.params",
-"ServiceParams")``), the daemon takes it out of the mapping itself and validates both parts with the same
-declaration mechanism, so a mistake names the key path, the value and what was expected.
+"""Load the daemon's configuration: the press configuration, whose ``service:`` section holds the daemon's
+settings (:class:`~presscontrol.service.params.ServiceParams`); a mistake names the key path, the value and
+what was expected.
 """
 
 from __future__ import annotations
 
-from presscontrol.config import PressConfig, read_yaml
-from presscontrol.errors import ConfigError
-from presscontrol.params import from_mapping
-from presscontrol.service.params import ServiceParams
+from presscontrol.config import load_press_config
 
 
 def load_daemon_config(path):
     """(PressConfig, ServiceParams) from ``path``; ConfigError naming the file and key on any problem."""
-    data = dict(read_yaml(path))
-    svc = data.pop("service", None) or {}
-    problems = []
-    if "service" in {f for f in getattr(PressConfig, "__dataclass_fields__", {})}:
-        data["service"] = svc  # config.py already declares it
-    try:
-        cfg = from_mapping(PressConfig, data)
-    except ConfigError as exc:
-        problems.extend(exc.problems)
-        cfg = None
-    try:
-        sp = getattr(cfg, "service", None) if cfg is not None and hasattr(cfg, "service") else from_mapping(ServiceParams, svc, "service")
-    except ConfigError as exc:
-        problems.extend(exc.problems)
-        sp = None
-    if problems:
-        raise ConfigError(problems, source=str(path))
-    return cfg, sp
+    cfg = load_press_config(path)
+    return cfg, cfg.service
 
 
 def limits_of(cfg, sp):
