@@ -8,16 +8,18 @@ out-of-range or inconsistent value, a missing referenced file) is collected and 
 from __future__ import annotations
 
 import dataclasses
-import importlib
+import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
 from presscontrol.control.gains import ControlParams
-from presscontrol.errors import ConfigError
+from presscontrol.errors import ConfigError, show_value
+from presscontrol.frames import load_frame_map
+from presscontrol.hydraulics import HydraulicModel
 from presscontrol.io.can import CanParams
 from presscontrol.params import (
+    ContactLoad,
     PressParams,
     Scenario,
     SensorParams,
@@ -29,19 +31,20 @@ from presscontrol.params import (
 from presscontrol.rt.params import LoopParams
 from presscontrol.safety.params import SafetyParams
 from presscontrol.service.params import ServiceParams
+from presscontrol.yamlio import read_yaml  # noqa: F401 - re-exported: the one YAML reader
 
 
 def _press_config_fields():
     # records declared beside the code that uses them (gains in control/, loop settings in rt/, ...)
     return [
-        ("press", PressParams, section(PressParams, "the nominal model (Table 1 and what the paper leaves out)")),
-        ("sensors", SensorParams, section(SensorParams, "the transducers' ranges, as the controller converts them")),
-        ("control", ControlParams, section(ControlParams, "controllers, gain sets and the velocity estimator")),
-        ("loop", LoopParams, section(LoopParams, "the real-time loop")),
+        ("press", PressParams, section(PressParams, "the nominal model (Table 1 and what the paper leaves out)", complete=True)),
+        ("sensors", SensorParams, section(SensorParams, "the transducers' ranges, as the controller converts them", complete=True)),
+        ("control", ControlParams, section(ControlParams, "controllers, gain sets and the velocity estimator", required=True)),
+        ("loop", LoopParams, section(LoopParams, "the real-time loop", required=True)),
         ("service", ServiceParams, section(ServiceParams, "the daemon: operator socket, soft limits, jog, logs")),
         ("can", CanParams, section(CanParams, "the CAN backend (python-can)")),
-        ("safety", SafetyParams, section(SafetyParams, "the safety monitors: limits, time filters, reaction per fault")),
-        ("frame_map", str, param("frames/canopen-aio.yaml", "-", "CAN frame map, relative to this file")),
+        ("safety", SafetyParams, section(SafetyParams, "the safety monitors: limits, time filters, reaction per fault", complete=True)),
+        ("frame_map", str, param("frames/canopen-aio.yaml", "-", "CAN frame map, relative to this file (checked by pressctl config check and at pressd start-up)", required=True)),
     ]
 
 
@@ -53,38 +56,116 @@ PressConfig = dataclasses.make_dataclass(
 )
 
 
-def read_yaml(path) -> dict:
-    """Parse a YAML file into a mapping; syntax errors and missing files become ConfigError."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ConfigError([("", str(p), "an existing file")], source=str(p)) from None
-    except OSError as exc:
-        raise ConfigError([("", str(p), f"a readable file ({exc.strerror})")], source=str(p)) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "somewhere"
-        lines = text.splitlines()
-        near = lines[mark.line].strip() if mark and mark.line < len(lines) else "the end of the file"
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise ConfigError([(f"YAML syntax at {where}", near, f"valid YAML ({problem})")], source=str(p)) from None
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError([("", data, "a YAML mapping at the top level")], source=str(p))
-    return data
-
-
-def load_press_config(path):
-    """Load ``config/press.yaml`` (or another press configuration)."""
+def load_press_config(path, *, environment: bool = False):
+    """Load ``config/press.yaml`` (or another press configuration): every key validated, then the sections
+    checked against each other (:func:`press_config_problems`). ``environment``: also what the file names
+    outside itself (:func:`environment_problems`: the frame map, the socket group), as ``pressctl config
+    check`` and pressd's start-up do."""
     data = read_yaml(path)
     try:
-        return from_mapping(PressConfig, data)
+        cfg = from_mapping(PressConfig, data)
     except ConfigError as exc:
         raise ConfigError(exc.problems, source=str(path)) from None
+    problems = press_config_problems(cfg)
+    if environment and not problems:
+        problems = environment_problems(cfg, path)
+    if problems:
+        raise ConfigError(problems, source=str(path))
+    return cfg
+
+
+#: a broken 4-20 mA wire (0 mA) reads this fraction of the transducer range below zero: (0 - 4) / 16
+_BROKEN_WIRE_READING = -0.25
+_GROUP_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.-]{0,31}$")
+
+
+def press_config_problems(cfg) -> list:
+    """(key path, value, expected) for values that are each in range but contradict each other: limits a
+    transducer cannot see, ranges shorter than the stroke, an operator speed the safety monitor would trip
+    on, a world-writable operator socket. (The frame map and the socket group: :func:`environment_problems`.)"""
+    out = []
+    press, pos, pr, sf, sv, loop = cfg.press, cfg.sensors.position, cfg.sensors.pressure, cfg.safety, cfg.service, cfg.loop
+    stroke = press.stroke_m
+    # the transducers must cover what is measured
+    if pos.range_min_m > 0.0:
+        out.append(("sensors.position.range_min_m", pos.range_min_m, "at most 0 m: the transducer must read the whole stroke from the top end stop"))
+    if pos.range_max_m < stroke:
+        out.append(("sensors.position.range_max_m", pos.range_max_m, f"at least press.stroke_m ({stroke:g} m): a position range shorter than the stroke"))
+    lo, hi = -sf.position_margin_m, stroke + sf.position_margin_m
+    if pos.range_min_m <= 0.0 <= stroke <= pos.range_max_m and not (pos.range_min_m < lo and hi < pos.range_max_m):
+        out.append(("safety.position_margin_m", sf.position_margin_m, f"a margin whose window [{lo:g}, {hi:g}] m lies inside the transducer's range ({pos.range_min_m:g}, {pos.range_max_m:g}) m, so that a reading pinned at an end of the range is implausible"))
+    rng = pr.range_pa
+    for key in ("p1_max_pa", "p2_max_pa"):
+        v = getattr(sf, key)
+        if v > rng:
+            out.append((f"safety.{key}", v, f"at most sensors.pressure.range_pa ({rng:g} Pa): a limit above the transducer range is never seen"))
+    if sf.force_max_n > press.area_cap_m2 * rng:
+        out.append(("safety.force_max_n", sf.force_max_n, f"at most A1 x range_pa = {press.area_cap_m2 * rng:g} N: the largest force the transducers can show"))
+    if sf.force_min_n < -press.area_rod_m2 * rng:
+        out.append(("safety.force_min_n", sf.force_min_n, f"at least -A2 x range_pa = {-press.area_rod_m2 * rng:g} N: the largest pulling force the transducers can show"))
+    if sf.pressure_margin_pa >= -_BROKEN_WIRE_READING * rng:
+        out.append(("safety.pressure_margin_pa", sf.pressure_margin_pa, f"less than range_pa / 4 = {-_BROKEN_WIRE_READING * rng:g} Pa: a broken wire (0 mA) reads {_BROKEN_WIRE_READING * rng:g} Pa and must fall outside the window"))
+    if sf.frozen_u_min_v >= press.valve_max_v:
+        out.append(("safety.frozen_u_min_v", sf.frozen_u_min_v, f"less than press.valve_max_v ({press.valve_max_v:g} V), or 0 = off"))
+    # the operator's limits inside the stroke and below the monitors' trip points
+    if 2.0 * sv.soft_limit_margin_m >= stroke:
+        out.append(("service.soft_limit_margin_m", sv.soft_limit_margin_m, f"less than half the stroke ({stroke / 2:g} m): the soft limits [margin, stroke - margin] must leave room to move"))
+    if sf.enabled and sv.move_speed_max_mps >= sf.velocity_max_mps:
+        out.append(("service.move_speed_max_mps", sv.move_speed_max_mps, f"less than safety.velocity_max_mps ({sf.velocity_max_mps:g} m/s): an operator move at full speed would latch OVER_SPEED"))
+    if sv.jog_speed_max_mps > sv.move_speed_max_mps:
+        out.append(("service.jog_speed_max_mps", sv.jog_speed_max_mps, f"at most service.move_speed_max_mps ({sv.move_speed_max_mps:g} m/s)"))
+    if sv.jog_lease_s > sv.jog_lease_max_s:
+        out.append(("service.jog_lease_s", sv.jog_lease_s, f"at most service.jog_lease_max_s ({sv.jog_lease_max_s:g} s)"))
+    if sv.capture_pre_s + sv.capture_post_s > sv.capture_ring_s:
+        out.append(("service.capture_post_s", sv.capture_post_s, f"at most capture_ring_s - capture_pre_s ({sv.capture_ring_s - sv.capture_pre_s:g} s): a fault capture must fit in the ring"))
+    mode = sv.socket_mode
+    if mode & 0o007:
+        out.append(("service.socket_mode", f"0{mode:o}", "a mode without access for others (e.g. 0660): anyone on the machine could command the press"))
+    if mode & 0o600 != 0o600:
+        out.append(("service.socket_mode", f"0{mode:o}", "a mode that lets the owner read and write (0600 at least)"))
+    if sv.socket_group and not _GROUP_RE.match(sv.socket_group):
+        out.append(("service.socket_group", sv.socket_group, "a group name (letters, digits, _ . -; at most 32 characters) or ''"))
+    # the loop: timings inside the cycle
+    period_us = 1e6 / loop.rate_hz
+    if loop.spin_us >= period_us:
+        out.append(("loop.spin_us", loop.spin_us, f"less than the period ({period_us:g} us at {loop.rate_hz:g} Hz)"))
+    if loop.pacing == "bus" and loop.bus_timeout_s * 1e6 < period_us:
+        out.append(("loop.bus_timeout_s", loop.bus_timeout_s, f"at least the period ({period_us / 1e6:g} s): the sensor frame comes once per cycle"))
+    if cfg.control.velocity_filter_hz >= 0.5 * loop.rate_hz:
+        out.append(("control.velocity_filter_hz", cfg.control.velocity_filter_hz, f"below the Nyquist frequency of the loop ({0.5 * loop.rate_hz:g} Hz)"))
+    return out
+
+
+def frame_map_path(cfg, path) -> Path:
+    """The frame map a press configuration names, relative to the configuration file."""
+    return (Path(path).parent / cfg.frame_map).resolve()
+
+
+def environment_problems(cfg, path, *, frame_map: bool = True) -> list:
+    """What a press configuration names outside itself: the frame map (it must exist and validate, its SYNC
+    period must be the loop's and its node-id the CAN section's; skipped with ``frame_map=False``, for the
+    simulated backend) and the operator socket's group."""
+    import grp
+
+    out = []
+    fm_path = frame_map_path(cfg, path)
+    try:
+        fm = load_frame_map(fm_path) if frame_map else None
+    except ConfigError as exc:
+        for where, value, expected in exc.problems:
+            inner = f"{where}: " if where else ""
+            out.append(("frame_map", cfg.frame_map, f"a valid frame map file ({fm_path}: {inner}got {show_value(value)}, expected {expected})"))
+    if frame_map and not out:
+        cycle = fm.cycle_s
+        if cycle and abs(cycle * cfg.loop.rate_hz - 1.0) > 1e-6:
+            out.append(("loop.rate_hz", cfg.loop.rate_hz, f"1 / the frame map's SYNC period = {1.0 / cycle:g} Hz ({fm_path})"))
+        out.extend((f"can.{k}", v, e) for k, v, e in cfg.can.check_against(fm))
+    if cfg.service.socket_group:
+        try:
+            grp.getgrnam(cfg.service.socket_group)
+        except KeyError:
+            out.append(("service.socket_group", cfg.service.socket_group, "a group that exists on this machine (getent group NAME), or '' for the daemon's own"))
+    return out
 
 
 @dataclass(frozen=True)
@@ -115,7 +196,7 @@ def load_scenario(path) -> LoadedScenario:
     if not press_path.is_file():
         raise ConfigError([("press_config", scn.press_config, f"a press configuration file (looked for {press_path})")], source=str(path))
     cfg = load_press_config(press_path)
-    problems = check_scenario_against_press(scn, cfg.press)
+    problems = check_scenario_against_press(scn, cfg.press) + plant_step_problems(scn, cfg.press)
     for i, load in enumerate(scn.loads):
         if getattr(load, "TYPE", "") == "csv" and not (path.parent / load.file).is_file():
             problems.append((f"loads[{i}].file", load.file, f"an existing CSV file (looked for {(path.parent / load.file).resolve()})"))
@@ -124,13 +205,58 @@ def load_scenario(path) -> LoadedScenario:
     return LoadedScenario(path=path, scenario=scn, press_path=press_path, config=cfg)
 
 
+#: RK4 is stable for h |lambda| up to 2.785 on the negative real axis and 2.828 on the imaginary axis; the
+#: plant's fastest mode must stay below this (a margin of about 10 %)
+RK4_STEP_LIMIT = 2.5
+
+
+def plant_step_problems(scn, press) -> list:
+    """The simulated plant's fastest modes against its fixed RK4 step ``plant.substep_s``: a stiffer contact,
+    a stiffer oil column or a faster pressure mode than the step resolves makes the simulation diverge.
+
+    Bounds of the linearised plant (conservative; docs/model.md has the model): the mechanical mode, mass m on
+    the oil columns of both chambers at their smallest volumes plus every contact spring, damped by the
+    viscous and contact damping, |lambda| <= a + sqrt(a^2 + k/m) with a = c / 2m; the pressure mode of the
+    smallest chamber, |lambda| = beta / V dQ/dp, with the valve's laminar slope at full opening, the null
+    leakage and the relief valve's flow gain. (Friction is left out: its force is bounded, so a too-steep
+    tanh makes the simulation chatter but not diverge.)"""
+    plant = scn.plant
+    hm = HydraulicModel.with_factors(press, plant.deviations)
+    h = plant.substep_s
+    k_hyd = hm.beta * (hm.A1 ** 2 / hm.V01 + hm.A2 ** 2 / hm.V02)
+    contacts = [(i, ld) for i, ld in enumerate(scn.loads) if isinstance(ld, ContactLoad)]
+    k_c = sum(ld.stiffness_npm for _, ld in contacts)
+    c = hm.b + sum(ld.damping_nspm for _, ld in contacts)
+    a = c / (2.0 * hm.m)
+    lam = a + math.sqrt(a * a + (k_hyd + k_c) / hm.m)
+    out = []
+    if lam * h > RK4_STEP_LIMIT:
+        what = (f"|lambda| h = {lam * h:.3g} > {RK4_STEP_LIMIT} (the mechanical mode: stiffness {k_c:g} N/m contact + "
+                f"{k_hyd:g} N/m oil, damping {c:g} N s/m, plant mass {hm.m:g} kg, step {h:g} s)")
+        if contacts and k_c >= k_hyd:
+            i, ld = max(contacts, key=lambda il: il[1].stiffness_npm)
+            out.append((f"loads[{i}].stiffness_npm", ld.stiffness_npm, f"a stiffness the plant's RK4 step resolves: {what}; lower it or plant.substep_s"))
+        else:
+            out.append(("plant.substep_s", h, f"a step that resolves the plant: {what}"))
+    v = plant.valve
+    slope = hm.kqv * hm.u_max * max(v.gain_a_factor, v.gain_b_factor) * hm.inv_sqrt_lin + 2.0 * v.null_leakage
+    if plant.relief.chamber != "none":
+        slope += plant.relief.flow_gain
+    lam_p = hm.beta / min(hm.V01, hm.V02) * slope
+    if lam_p * h > RK4_STEP_LIMIT:
+        what = (f"|lambda| h = {lam_p * h:.3g} > {RK4_STEP_LIMIT} (the pressure mode of the smaller dead volume: beta / V x "
+                f"dQ/dp = {hm.beta:g} Pa / {min(hm.V01, hm.V02):g} m^3 x {slope:g} m^3/(s Pa), step {h:g} s)")
+        key, val = ("plant.relief.flow_gain", plant.relief.flow_gain) if plant.relief.chamber != "none" and plant.relief.flow_gain > 0.5 * slope else ("plant.substep_s", h)
+        out.append((key, val, f"a value the plant's RK4 step resolves: {what}"))
+    return out
+
+
 def load_any(path):
     """Load a file as whatever it is (used by ``pressctl config check``): a scenario if it has scenario keys,
     a frame map if it has ``frames``, otherwise a press configuration. Returns (kind, object)."""
     data = read_yaml(path)
     if "frames" in data:
-        frames = importlib.import_module("presscontrol.frames")
-        return "frame map", frames.load_frame_map(path)
+        return "frame map", load_frame_map(path)
     if {"trajectory", "plant", "loads", "duration_s", "press_config"} & set(data):
         return "scenario", load_scenario(path)
-    return "press configuration", load_press_config(path)
+    return "press configuration", load_press_config(path, environment=True)

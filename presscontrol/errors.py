@@ -6,6 +6,8 @@ was found and *what was expected*, so that a maintenance engineer can fix the fi
 
 from __future__ import annotations
 
+import reprlib
+
 
 class PressControlError(Exception):
     """Base class of the project's own errors."""
@@ -28,7 +30,7 @@ class ConfigError(PressControlError):
         prefix = f"{self.source}: " if self.source else ""
         lines = []
         for path, value, expected in self.problems:
-            lines.append(f"{prefix}{path or '<top>'}: got {_show(value)}, expected {expected}")
+            lines.append(f"{prefix}{path or '<top>'}: got {show_value(value)}, expected {expected}")
         return "\n".join(lines)
 
 
@@ -40,8 +42,40 @@ class _Missing:
 MISSING = _Missing()
 
 
-def _show(value) -> str:
+def join_path(path: str, key) -> str:
+    """The key path of ``key`` inside ``path``: ``a.b``, ``a[1]``."""
+    if isinstance(key, int) and not isinstance(key, bool):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else str(key)
+
+
+class _BoundedRepr(reprlib.Repr):
+    """repr() that looks at a bounded part of a value, however large or deeply nested it is (a value from a
+    file may be an expanded alias bomb or a 5000-digit integer): a few items per level, a few levels."""
+
+    def __init__(self):
+        super().__init__()
+        self.maxlevel, self.maxlist, self.maxtuple, self.maxdict, self.maxset = 3, 5, 5, 5, 5
+        self.maxstring, self.maxother, self.maxlong = 70, 70, 40
+
+    def repr_int(self, x, level):
+        if x.bit_length() > 128:  # repr() of a huge int is slow and may be refused (sys.int_info)
+            return f"<an integer of about {int(x.bit_length() * 0.30103) + 1} digits>"
+        return super().repr_int(x, level)
+
+
+_repr = _BoundedRepr().repr
+MAX_SHOWN = 80
+
+
+def show_value(value) -> str:
+    """The value as shown in an error: bounded work, at most MAX_SHOWN characters."""
     if value is MISSING:
         return "nothing (key missing)"
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
+    try:
+        text = _repr(value)
+    except Exception:  # noqa: BLE001 - a value's own __repr__ must not turn an error into a crash
+        text = f"<a {type(value).__name__}>"
+    return text if len(text) <= MAX_SHOWN else text[:MAX_SHOWN - 3] + "..."
+
+_show = show_value

@@ -37,6 +37,7 @@ from pathlib import Path
 
 from presscontrol.errors import ConfigError
 from presscontrol.params import from_mapping, param
+from presscontrol.yamlio import read_yaml
 
 # --------------------------------------------------------------------------------------------------
 # constants
@@ -99,29 +100,29 @@ _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,31}$")
 class SignalParams:
     """One signal in a frame: where it sits, its wire type and its scaling to SI units."""
 
-    name: str = param("", "-", "signal name (a C identifier, unique in the map); the controller needs x1_m, p1_pa, p2_pa (rx) and u_v, hold_open, alive (tx)")
+    name: str = param("", "-", "signal name (a C identifier, unique in the map); the controller needs x1_m, p1_pa, p2_pa (rx) and u_v, hold_open, alive (tx)", required=True)
     start_byte: int = param(0, "byte", "first payload byte of the signal (0 = first)", 0, 7)
     bit: int = param(0, "bit", "bool signals: bit within start_byte (0 = least significant); must be 0 for other types", 0, 7)
-    type: str = param("uint8", "-", "wire type", choices=tuple(SIGNAL_TYPES))
+    type: str = param("uint8", "-", "wire type", choices=tuple(SIGNAL_TYPES), required=True)
     byte_order: str = param("little", "-", "byte order of multi-byte types (CANopen: little)", choices=("little", "big"))
-    scale: float = param(1.0, "unit/LSB", "physical = raw * scale + offset (not 0)")
-    offset: float = param(0.0, "unit", "physical value of raw 0")
+    scale: float = param(1.0, "unit/LSB", "physical = raw * scale + offset; |scale| in [1e-12, 1e12]", -1e12, 1e12)
+    offset: float = param(0.0, "unit", "physical value of raw 0", -1e12, 1e12)
     unit: str = param("-", "-", "physical (SI) unit, for documentation and the DBC file")
-    min: float | None = param(None, "unit", "lowest physical value (encoding clamps to it; null: what the type allows)")
-    max: float | None = param(None, "unit", "highest physical value (encoding clamps to it; null: what the type allows)")
+    min: float | None = param(None, "unit", "lowest physical value (encoding clamps to it; null: what the type allows)", -1e15, 1e15)
+    max: float | None = param(None, "unit", "highest physical value (encoding clamps to it; null: what the type allows)", -1e15, 1e15)
     doc: str = param("", "-", "one-line description")
 
     def check(self):
         out = []
         if not _NAME_RE.match(self.name):
             out.append(("name", self.name, "a signal name: a letter or _, then letters, digits or _ (at most 32)"))
-        if self.scale == 0.0:
-            out.append(("scale", self.scale, "a non-zero number (physical = raw * scale + offset)"))
+        if abs(self.scale) < 1e-12:
+            out.append(("scale", self.scale, "a number with |scale| in [1e-12, 1e12] (physical = raw * scale + offset)"))
         if self.type != "bool" and self.bit != 0:
             out.append(("bit", self.bit, f"0 (a bit offset applies to bool signals only; this one is {self.type})"))
         if self.min is not None and self.max is not None and self.max <= self.min:
             out.append(("max", self.max, f"greater than min ({self.min:g})"))
-        if self.scale != 0.0:
+        if abs(self.scale) >= 1e-12:
             lo, hi = _physical_range(self)
             for key, v in (("min", self.min), ("max", self.max)):
                 if v is not None and not (lo - abs(self.scale) * 1e-6 <= v <= hi + abs(self.scale) * 1e-6):
@@ -133,11 +134,11 @@ class SignalParams:
 class FrameParams:
     """One CAN frame (classic CAN, 11-bit identifier). ``rx``/``tx`` are from the controller's point of view."""
 
-    name: str = param("", "-", "frame name (a C identifier, unique in the map)")
-    id: int = param(-1, "-", "11-bit COB-ID, 0x000..0x7FF (YAML accepts 0x190)")
-    direction: str = param("rx", "-", "rx: the controller receives it (sensors, heartbeat, EMCY); tx: the controller sends it", choices=("rx", "tx"))
+    name: str = param("", "-", "frame name (a C identifier, unique in the map)", required=True)
+    id: int = param(-1, "-", "11-bit COB-ID, 0x000..0x7FF (YAML accepts 0x190)", required=True)
+    direction: str = param("rx", "-", "rx: the controller receives it (sensors, heartbeat, EMCY); tx: the controller sends it", choices=("rx", "tx"), required=True)
     kind: str = param("pdo", "-", "pdo (process data) or the CANopen service it is", choices=FRAME_KINDS)
-    dlc: int = param(8, "byte", "payload length; a received frame of another length is dropped and counted", 0, 8)
+    dlc: int = param(8, "byte", "payload length; a received frame of another length is dropped and counted", 0, 8, required=True)
     period_s: float | None = param(None, "s", "transmission period (null: event-driven; not counted in the bus load)", 1e-4, 100.0)
     timeout_s: float | None = param(None, "s", "the receiver treats the frame as lost when none came for this long (>= period_s); required for sensor frames", 1e-4, 100.0)
     signals: tuple[SignalParams, ...] = param([], "-", "the signals in the payload")
@@ -174,9 +175,9 @@ class FrameMapParams:
     worst-case bus load (maximal bit stuffing) exceeds 70 % of the bitrate is refused."""
 
     description: str = param("", "-", "one line shown by pressctl config check")
-    bitrate_bps: int = param(1_000_000, "bit/s", "the segment's bitrate (set with ip link ... bitrate; checked at open where the system shows it)", 10_000, 1_000_000)
-    node_id: int = param(0x10, "-", "CANopen node-id of the I/O node (1..127); heartbeat is 0x700 + node_id", 1, 127)
-    frames: tuple[FrameParams, ...] = param([], "-", "the frames")
+    bitrate_bps: int = param(1_000_000, "bit/s", "the segment's bitrate (set with ip link ... bitrate; checked at open where the system shows it)", 10_000, 1_000_000, required=True)
+    node_id: int = param(0x10, "-", "CANopen node-id of the I/O node (1..127); heartbeat is 0x700 + node_id", 1, 127, required=True)
+    frames: tuple[FrameParams, ...] = param([], "-", "the frames", required=True)
 
     def check(self):
         return _check_map(self)
@@ -560,8 +561,6 @@ def parse_frame_map(data, source: str | None = None) -> FrameMap:
 
 def load_frame_map(path=None) -> FrameMap:
     """Load, validate and compile a frame map file (default: ``config/frames/canopen-aio.yaml``)."""
-    from presscontrol.config import read_yaml
-
     path = Path(path) if path is not None else DEFAULT_FRAME_MAP
     data = read_yaml(path)
     return parse_frame_map(data, source=str(path))

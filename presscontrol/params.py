@@ -26,16 +26,22 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from presscontrol.errors import MISSING, ConfigError
+from presscontrol.errors import MISSING, ConfigError, join_path
 
 # --------------------------------------------------------------------------------------------------
 # the declaration mechanism
 
 
-def param(default, unit: str, doc: str, lo=None, hi=None, *, lo_open=False, hi_open=False, choices=None):
+def param(default, unit: str, doc: str, lo=None, hi=None, *, lo_open=False, hi_open=False, choices=None,
+          zero_ok=False, required=False):
     """Declare one parameter: default, SI unit ('-' for none), description, allowed closed range [lo, hi]
-    (``lo_open``/``hi_open`` make an end open), and for strings the allowed ``choices``."""
-    meta = dict(unit=unit, doc=doc, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices)
+    (``lo_open``/``hi_open`` make an end open), and for strings the allowed ``choices``.
+
+    ``zero_ok``: 0 is allowed besides [lo, hi] (a key where 0 means "none" or "off" but a tiny positive value
+    is physical nonsense, e.g. a sensor resolution of 5e-324 m). ``required``: a file must give the key (the
+    default is only for records built in code); a record class may instead set ``ALL_REQUIRED = True``."""
+    meta = dict(unit=unit, doc=doc, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices,
+                zero_ok=zero_ok, required=required)
     if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
         factory = default if callable(default) and not dataclasses.is_dataclass(default) else None
         if factory is None:
@@ -52,9 +58,17 @@ def param(default, unit: str, doc: str, lo=None, hi=None, *, lo_open=False, hi_o
     return field(default=default, metadata=meta)
 
 
-def section(cls, doc: str):
-    """Declare a nested record (a YAML mapping) with its default instance."""
-    return field(default_factory=cls, metadata=dict(unit="", doc=doc, section=True))
+def section(cls, doc: str, *, required=False, complete=False):
+    """Declare a nested record (a YAML mapping) with its default instance. ``required``: a file must have the
+    section; ``complete``: it must also give every key in it, nested sections included (the description of
+    the press itself and of its protection: a default there is the paper's press, not yours)."""
+    return field(default_factory=cls, metadata=dict(unit="", doc=doc, section=True, required=required or complete,
+                                                    complete=complete))
+
+
+def is_required(cls, f, complete: bool = False) -> bool:
+    """Whether a file must give field ``f`` of record ``cls`` (``complete``: inside a complete section)."""
+    return complete or bool(f.metadata.get("required")) or bool(getattr(cls, "ALL_REQUIRED", False))
 
 
 def _range_text(meta) -> str:
@@ -65,7 +79,8 @@ def _range_text(meta) -> str:
         return ""
     left = "(" if meta.get("lo_open") else "["
     right = ")" if meta.get("hi_open") else "]"
-    return f"{left}{_num(lo) if lo is not None else '-inf'}, {_num(hi) if hi is not None else 'inf'}{right}"
+    text = f"{left}{_num(lo) if lo is not None else '-inf'}, {_num(hi) if hi is not None else 'inf'}{right}"
+    return "0 or " + text if meta.get("zero_ok") else text
 
 
 def _num(v) -> str:
@@ -106,7 +121,10 @@ def _type_name(tp) -> str:
         args = typing.get_args(tp)
         return f"a list of {_type_name(args[0])}" if args else "a list"
     if origin in (typing.Union, types.UnionType):
-        return " or ".join(_type_name(a) for a in typing.get_args(tp) if a is not type(None)) + " or null"
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if all(dataclasses.is_dataclass(a) for a in args):
+            return "a mapping with 'type' one of " + ", ".join(repr(getattr(a, "TYPE", a.__name__)) for a in args)
+        return " or ".join(_type_name(a) for a in args) + " or null"
     if dataclasses.is_dataclass(tp):
         return f"a mapping ({tp.__name__})"
     return getattr(tp, "__name__", str(tp))
@@ -116,10 +134,7 @@ def _type_name(tp) -> str:
 # loading YAML mappings into records
 
 
-def _join(path: str, key) -> str:
-    if isinstance(key, int):
-        return f"{path}[{key}]"
-    return f"{path}.{key}" if path else str(key)
+_join = join_path
 
 
 def from_mapping(cls, data, path: str = "", problems: list | None = None):
@@ -139,13 +154,18 @@ def _hints(cls):
     return typing.get_type_hints(cls)
 
 
-def _load_record(cls, data, path, problems):
+def _load_record(cls, data, path, problems, complete=False):
     if data is None:
         data = {}
     if not isinstance(data, dict):
         problems.append((path, data, f"a mapping of {cls.__name__} keys ({', '.join(f.name for f in dataclasses.fields(cls))})"))
         return None
     hints = _hints(cls)
+    n_before = len(problems)
+    for f in dataclasses.fields(cls):
+        if f.init and f.name not in data and is_required(cls, f, complete):
+            what = "a mapping (the section)" if dataclasses.is_dataclass(hints[f.name]) else _expected(hints[f.name], f.metadata)
+            problems.append((_join(path, f.name), MISSING, f"{what}: a required key, a configuration must declare it"))
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     kwargs = {}
     for key in data:
@@ -153,11 +173,11 @@ def _load_record(cls, data, path, problems):
             close = _close_match(str(key), fields)
             hint = f" (did you mean {close!r}?)" if close else ""
             problems.append((_join(path, key), data[key], f"no such key here; known keys: {', '.join(fields)}{hint}"))
-    n_before = len(problems)
     for name, f in fields.items():
         if name not in data:
             continue
-        value = _load_value(hints[name], data[name], _join(path, name), f.metadata, problems)
+        meta = dict(f.metadata, complete=True) if complete else f.metadata
+        value = _load_value(hints[name], data[name], _join(path, name), meta, problems)
         kwargs[name] = value
     if len(problems) != n_before:
         return None
@@ -194,7 +214,7 @@ def _load_value(tp, value, path, meta, problems):
         problems.append((path, value, _expected(tp, meta)))
         return None
     if dataclasses.is_dataclass(tp):
-        return _load_record(tp, value, path, problems)
+        return _load_record(tp, value, path, problems, bool((meta or {}).get("complete")))
     if origin in (tuple, list):
         (item_tp, *rest) = typing.get_args(tp) or (Any,)
         if not isinstance(value, list):
@@ -235,7 +255,10 @@ def _load_value(tp, value, path, meta, problems):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             problems.append((path, value, _expected(tp, meta)))
             return None
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond the float range
+            value = math.inf
         if not math.isfinite(value):
             problems.append((path, value, "a finite " + _expected(tp, meta)[2:]))
             return None
@@ -260,6 +283,8 @@ def _load_value(tp, value, path, meta, problems):
 def _check_range(value, path, meta, problems, tp):
     meta = meta or {}
     lo, hi = meta.get("lo"), meta.get("hi")
+    if value == 0 and meta.get("zero_ok"):
+        return value
     bad = False
     if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
         bad = True
@@ -277,7 +302,7 @@ def _load_tagged(classes, value, path, problems):
         problems.append((path, value, f"a mapping with 'type' one of {', '.join(map(repr, tags))}"))
         return None
     tag = value.get("type", MISSING)
-    if tag not in tags:
+    if not isinstance(tag, str) or tag not in tags:
         problems.append((_join(path, "type"), tag, "one of " + ", ".join(repr(t) for t in tags)))
         return None
     rest = {k: v for k, v in value.items() if k != "type"}
@@ -307,16 +332,20 @@ def _to_plain(v):
 # the configuration reference, generated from the declarations
 
 
-def reference_rows(cls, path: str = ""):
-    """(key path, type, default, unit, range, description) for every parameter of ``cls``, recursively."""
+def reference_rows(cls, path: str = "", complete: bool = False):
+    """(key path, type, default, unit, range, description) for every parameter of ``cls``, recursively; the
+    default of a key a file must give reads ``required``."""
     hints = _hints(cls)
     for f in dataclasses.fields(cls):
         tp = hints[f.name]
         key = _join(path, f.name)
         meta = f.metadata
+        required = is_required(cls, f, complete)
         if meta.get("section") or dataclasses.is_dataclass(tp):
-            yield (key, "section", "", "", "", meta.get("doc", ""))
-            yield from reference_rows(tp, key)
+            inner = complete or bool(meta.get("complete"))
+            yield (key, "section", ("required, every key" if inner else "required") if required else "", "", "",
+                   meta.get("doc", ""))
+            yield from reference_rows(tp, key, inner)
             continue
         if f.default is not dataclasses.MISSING:
             default = f.default
@@ -324,7 +353,8 @@ def reference_rows(cls, path: str = ""):
             default = f.default_factory()  # type: ignore[misc]
         else:
             default = "(required)"
-        yield (key, _type_name(tp), _plain_default(default), meta.get("unit", ""), _range_text(meta), meta.get("doc", ""))
+        shown = "required" if required else _plain_default(default)
+        yield (key, _type_name(tp), shown, meta.get("unit", ""), _range_text(meta), meta.get("doc", ""))
         origin = typing.get_origin(tp)
         if origin in (tuple, list):
             item = typing.get_args(tp)[0]
@@ -360,7 +390,7 @@ def reference_markdown(records: list[tuple[str, type]]) -> str:
         lines.append("|---|---|---|---|---|---|")
         for key, tp, default, unit, rng, desc in reference_rows(cls):
             if tp == "section":
-                lines.append(f"| **{key}** | section | | | | {desc} |")
+                lines.append(f"| **{key}** | section | {default} | | | {desc} |")
             else:
                 lines.append(f"| `{key}` | {tp} | {default} | {unit} | {rng} | {desc} |")
         lines.append("")
@@ -418,8 +448,8 @@ class ValveParams:
 
     bandwidth_hz: float = param(80.0, "Hz", "natural frequency of the 2nd-order spool dynamics (paper: above 80 Hz)", 1.0, 2000.0)
     damping: float = param(0.7, "-", "damping ratio of the spool dynamics", 0.05, 5.0)
-    null_leakage: float = param(3e-13, "m^3/(s Pa)", "null leakage per edge, laminar (3e-13: about 0.2 L/min at 10 MPa)", 0.0, 1e-9)
-    overlap_v: float = param(0.0, "V", "spool overlap (dead band) in command volts: no flow for |spool| below it", 0.0, 5.0)
+    null_leakage: float = param(3e-13, "m^3/(s Pa)", "null leakage per edge, laminar (3e-13: about 0.2 L/min at 10 MPa)", 1e-18, 1e-9, zero_ok=True)
+    overlap_v: float = param(0.0, "V", "spool overlap (dead band) in command volts: no flow for |spool| below it", 1e-4, 5.0, zero_ok=True)
     gain_a_factor: float = param(1.0, "-", "flow-gain factor of the edges to/from chamber 1 (P->A, A->T)", 0.1, 3.0)
     gain_b_factor: float = param(1.0, "-", "flow-gain factor of the edges to/from chamber 2 (P->B, B->T)", 0.1, 3.0)
     fail_safe: str = param("center", "-", "the spool position the valve takes BY ITSELF when its enable is "
@@ -451,7 +481,7 @@ class FrictionExtras:
 
     stribeck_ratio: float = param(1.0, "-", "static/Coulomb friction ratio Fs/Fco (1 = no Stribeck effect)", 1.0, 5.0)
     stribeck_velocity_mps: float = param(1e-3, "m/s", "Stribeck velocity v_st", 1e-6, 1.0)
-    seal_coefficient: float = param(0.0, "-", "seal friction as a fraction of (p1 A1 + p2 A2), acting like Coulomb friction", 0.0, 0.1)
+    seal_coefficient: float = param(0.0, "-", "seal friction as a fraction of (p1 A1 + p2 A2), acting like Coulomb friction", 1e-6, 0.1, zero_ok=True)
 
 
 @dataclass(frozen=True)
@@ -470,8 +500,8 @@ class Deviations:
 class PositionSensor:
     """Displacement transducer (e.g. magnetostrictive, SSI/CANopen CiA 406)."""
 
-    resolution_m: float = param(1e-6, "m", "quantisation step of the reading", 0.0, 1e-3)
-    noise_rms_m: float = param(0.3e-6, "m", "white noise before quantisation", 0.0, 1e-3)
+    resolution_m: float = param(1e-6, "m", "quantisation step of the reading (0: none)", 1e-9, 1e-3, zero_ok=True)
+    noise_rms_m: float = param(0.3e-6, "m", "white noise before quantisation", 1e-10, 1e-3, zero_ok=True)
     offset_m: float = param(0.0, "m", "reading minus true position", -0.01, 0.01)
     range_min_m: float = param(-0.01, "m", "lowest reading the transducer can report", -10.0, 10.0)
     range_max_m: float = param(0.25, "m", "highest reading the transducer can report", -10.0, 10.0)
@@ -488,7 +518,7 @@ class PressureSensor:
 
     range_pa: float = param(25e6, "Pa", "pressure at 20 mA (4 mA = 0 Pa)", 1e5, 1e9)
     adc_bits: int = param(16, "bit", "resolution of the reading over the transducer range", 8, 24)
-    noise_rms_pa: float = param(2.5e3, "Pa", "white noise on the reading", 0.0, 1e6)
+    noise_rms_pa: float = param(2.5e3, "Pa", "white noise on the reading", 0.1, 1e6, zero_ok=True)
     offset_p1_pa: float = param(0.0, "Pa", "zero offset of the cap-side transducer", -1e6, 1e6)
     offset_p2_pa: float = param(0.0, "Pa", "zero offset of the rod-side transducer", -1e6, 1e6)
     current_min_ma: float = param(3.6, "mA", "below this loop current the reading is a broken wire (NAMUR NE 43)", 0.0, 4.0)
@@ -522,7 +552,7 @@ class SineLoad:
 
     TYPE = "sine"
     amplitude_n: float = param(1000.0, "N", "amplitude; positive opposes +x", 0.0, 1e7)
-    frequency_hz: float = param(0.05, "Hz", "frequency", 0.0, 1000.0)
+    frequency_hz: float = param(0.05, "Hz", "frequency (0: a constant force)", 1e-6, 1000.0, zero_ok=True)
     phase_rad: float = param(0.0, "rad", "phase at t = 0", -10.0, 10.0)
     offset_n: float = param(0.0, "N", "constant part", -1e7, 1e7)
 
@@ -533,8 +563,8 @@ class ContactLoad:
 
     TYPE = "contact"
     onset_m: float = param(0.1, "m", "position where the tool touches the workpiece", 0.0, 10.0)
-    stiffness_npm: float = param(5e7, "N/m", "workpiece stiffness", 0.0, 1e11)
-    damping_nspm: float = param(0.0, "N s/m", "workpiece damping (acts only while in contact and compressing)", 0.0, 1e9)
+    stiffness_npm: float = param(5e7, "N/m", "workpiece stiffness (the plant's RK4 step must resolve it: checked against plant.substep_s)", 1.0, 1e11, zero_ok=True)
+    damping_nspm: float = param(0.0, "N s/m", "workpiece damping (acts only while in contact and compressing)", 1e-3, 1e9, zero_ok=True)
 
 
 @dataclass(frozen=True)

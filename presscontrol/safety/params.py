@@ -80,7 +80,7 @@ class SafetyParams:
     frozen_x1_cycles: int = param(100, "cycles", "fresh position samples unchanged by >= 1 LSB (sensors.position.resolution_m) while the ram should move that latch X1_FROZEN (0 = off)", 0, 1_000_000)
     frozen_p_cycles: int = param(250, "cycles", "fresh pressure samples unchanged by >= 1 ADC LSB while the ram should move that latch P1/P2_FROZEN (0 = off; needs transducer noise above one LSB)", 0, 1_000_000)
     frozen_v_min_mps: float = param(2e-3, "m/s", "the ram should move while |v1d| is at least this (the frozen-value rule counts only then)", 1e-5, 10.0)
-    frozen_u_min_v: float = param(0.0, "V", "the ram should also count as moving while |u| is at least this (0 = off: a ram pressing on a rigid part may stand with a large command)", 0.0, 100.0)
+    frozen_u_min_v: float = param(0.0, "V", "the ram should also count as moving while |u| is at least this (0 = off: a ram pressing on a rigid part may stand with a large command)", 1e-3, 100.0, zero_ok=True)
     # reactions
     feedback_lost_reaction: str = _reaction_fb("reaction to FEEDBACK_LOST (the loop's own)")
     measurement_invalid_reaction: str = _reaction_fb("reaction to MEASUREMENT_INVALID (the loop's own)")

@@ -32,12 +32,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from presscontrol.errors import ConfigError
-    from presscontrol.service.settings import limits_of, load_daemon_config
+    from presscontrol.service.settings import limits_of, load_daemon_config, startup_problems
     from presscontrol.service.supervisor import EXIT_SETUP, Supervisor, make_logger
 
     log = make_logger()
     try:
-        cfg, sp = load_daemon_config(args.config)
+        cfg, sp = load_daemon_config(args.config, backend=args.backend)
+        if startup_problems(args.socket, args.record_dir):
+            raise ConfigError(startup_problems(args.socket, args.record_dir))
         if args.backend == "inprocess":
             if not args.scenario:
                 raise ConfigError([("--scenario", None, "a scenario file with --backend inprocess")])

@@ -28,7 +28,10 @@ def test_config_check_good_file(capsys):
 
 def test_config_check_bad_file_exits_2_naming_key(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("press:\n  supply_pressure_pa: 1.0e+6\n  tank_pressure_pa: 2.0e+6\n")
+    text = (ROOT / "config" / "press.yaml").read_text()
+    bad.write_text(text.replace("supply_pressure_pa: 2.0e+7", "supply_pressure_pa: 1.0e+6")
+                   .replace("tank_pressure_pa: 0.0 ", "tank_pressure_pa: 2.0e+6 ")
+                   .replace("frame_map: frames/", f"frame_map: {ROOT}/config/frames/"))
     assert main(["config", "check", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "press.tank_pressure_pa" in err and "2000000.0" in err

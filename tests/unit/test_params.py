@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from presscontrol.config import PressConfig, load_press_config
+from presscontrol.config import PressConfig, load_press_config, read_yaml
 from presscontrol.errors import ConfigError
 from presscontrol.params import PressParams, Scenario, from_mapping, reference_rows
 
@@ -17,6 +17,21 @@ def problems(cls, data):
     with pytest.raises(ConfigError) as info:
         from_mapping(cls, data)
     return info.value.problems, str(info.value)
+
+
+def shipped(changes: dict) -> dict:
+    """config/press.yaml as a mapping with ``changes`` (nested mappings) applied: a complete configuration
+    with the values under test."""
+    data = read_yaml(ROOT / "config" / "press.yaml")
+
+    def merge(into, new):
+        for k, v in new.items():
+            if isinstance(v, dict) and isinstance(into.get(k), dict):
+                merge(into[k], v)
+            else:
+                into[k] = v
+    merge(data, changes)
+    return data
 
 
 def test_defaults_are_the_paper_press():
@@ -32,7 +47,7 @@ def test_config_press_yaml_equals_declared_defaults():
 
 
 def test_unknown_key_named_with_suggestion():
-    probs, text = problems(PressConfig, {"press": {"mass_kgg": 10}})
+    probs, text = problems(PressConfig, shipped({"press": {"mass_kgg": 10}}))
     assert probs[0][0] == "press.mass_kgg"
     assert "did you mean 'mass_kg'" in text
 
@@ -52,7 +67,7 @@ def test_unknown_key_named_with_suggestion():
     ],
 )
 def test_each_class_of_error_names_key_and_value(data, path, value):
-    probs, text = problems(PressConfig, data)
+    probs, text = problems(PressConfig, shipped(data))
     assert [p[0] for p in probs] == [path]
     got = probs[0][1]
     assert got == value or (got != got and value != value)  # NaN
@@ -60,7 +75,7 @@ def test_each_class_of_error_names_key_and_value(data, path, value):
 
 
 def test_all_problems_reported_at_once():
-    probs, _ = problems(PressConfig, {"press": {"mass_kg": -1, "stroke_m": "long", "nope": 1}})
+    probs, _ = problems(PressConfig, shipped({"press": {"mass_kg": -1, "stroke_m": "long", "nope": 1}}))
     assert {p[0] for p in probs} == {"press.mass_kg", "press.stroke_m", "press.nope"}
 
 
@@ -73,7 +88,7 @@ def test_tagged_union_loads_and_names_bad_type():
 
 def test_yaml_one_point_one_exponent_strings_are_numbers():
     # PyYAML reads 2e7 (no dot) as a string; a press file written that way must still load
-    cfg = from_mapping(PressConfig, {"press": {"supply_pressure_pa": "2e7"}})
+    cfg = from_mapping(PressConfig, shipped({"press": {"supply_pressure_pa": "2e7"}}))
     assert cfg.press.supply_pressure_pa == 2e7
 
 
