@@ -138,7 +138,11 @@ def press_config_problems(cfg) -> list:
 
 def frame_map_path(cfg, path) -> Path:
     """The frame map a press configuration names, relative to the configuration file."""
-    return (Path(path).parent / cfg.frame_map).resolve()
+    p = Path(path).parent / cfg.frame_map
+    try:
+        return p.resolve()
+    except (OSError, ValueError):
+        return p
 
 
 def environment_problems(cfg, path, *, frame_map: bool = True) -> list:
@@ -184,6 +188,17 @@ class LoadedScenario:
         return (self.path.parent / relative).resolve()
 
 
+def _named_file(base: Path, relative: str):
+    """(resolved path, None) for an existing regular file named relative to ``base``, else (None, why)."""
+    try:
+        p = (base / relative).resolve()
+        if p.is_file():
+            return p, None
+        return None, f"looked for {show_value(str(p))}"
+    except (OSError, ValueError) as exc:  # a name too long, a NUL byte, a symlink loop
+        return None, f"a usable file name: {type(exc).__name__}"
+
+
 def load_scenario(path) -> LoadedScenario:
     """Load a scenario and the press configuration it names; check them against each other."""
     path = Path(path)
@@ -192,14 +207,16 @@ def load_scenario(path) -> LoadedScenario:
         scn = from_mapping(Scenario, data)
     except ConfigError as exc:
         raise ConfigError(exc.problems, source=str(path)) from None
-    press_path = (path.parent / scn.press_config).resolve()
-    if not press_path.is_file():
-        raise ConfigError([("press_config", scn.press_config, f"a press configuration file (looked for {press_path})")], source=str(path))
+    press_path, why = _named_file(path.parent, scn.press_config)
+    if why:
+        raise ConfigError([("press_config", scn.press_config, f"a press configuration file ({why})")], source=str(path))
     cfg = load_press_config(press_path)
     problems = check_scenario_against_press(scn, cfg.press) + plant_step_problems(scn, cfg.press)
     for i, load in enumerate(scn.loads):
-        if getattr(load, "TYPE", "") == "csv" and not (path.parent / load.file).is_file():
-            problems.append((f"loads[{i}].file", load.file, f"an existing CSV file (looked for {(path.parent / load.file).resolve()})"))
+        if getattr(load, "TYPE", "") == "csv":
+            _, why = _named_file(path.parent, load.file)
+            if why:
+                problems.append((f"loads[{i}].file", load.file, f"an existing CSV file ({why})"))
     if problems:
         raise ConfigError(problems, source=str(path))
     return LoadedScenario(path=path, scenario=scn, press_path=press_path, config=cfg)

@@ -30,7 +30,9 @@ class ConfigError(PressControlError):
         prefix = f"{self.source}: " if self.source else ""
         lines = []
         for path, value, expected in self.problems:
-            lines.append(f"{prefix}{path or '<top>'}: got {show_value(value)}, expected {expected}")
+            where = path if len(path) <= MAX_PATH else path[:MAX_PATH - 3] + "..."
+            said = expected if len(expected) <= MAX_EXPECTED else expected[:MAX_EXPECTED - 3] + "..."
+            lines.append(f"{prefix}{where or '<top>'}: got {show_value(value)}, expected {said}")
         return "\n".join(lines)
 
 
@@ -65,7 +67,10 @@ class _BoundedRepr(reprlib.Repr):
 
 
 _repr = _BoundedRepr().repr
+#: the longest value, key path and expectation shown in one problem line (they may quote the input)
 MAX_SHOWN = 80
+MAX_PATH = 160
+MAX_EXPECTED = 480
 
 
 def show_value(value) -> str:

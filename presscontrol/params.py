@@ -489,9 +489,9 @@ class Deviations:
     """The simulated plant's parameters as factors of the nominal press (1 = the controllers' model is right)."""
 
     mass_factor: float = param(1.0, "-", "plant mass / nominal", 0.1, 10.0)
-    damping_factor: float = param(1.0, "-", "plant viscous damping / nominal", 0.0, 10.0)
+    damping_factor: float = param(1.0, "-", "plant viscous damping / nominal", 0.01, 10.0, zero_ok=True)
     bulk_modulus_factor: float = param(1.0, "-", "plant bulk modulus / nominal", 0.1, 10.0)
-    coulomb_factor: float = param(1.0, "-", "plant Coulomb friction / nominal", 0.0, 10.0)
+    coulomb_factor: float = param(1.0, "-", "plant Coulomb friction / nominal", 0.01, 10.0, zero_ok=True)
     flow_gain_factor: float = param(1.0, "-", "plant valve flow gain / nominal (both edges)", 0.1, 10.0)
     supply_pressure_factor: float = param(1.0, "-", "plant supply pressure / nominal", 0.1, 2.0)
 

@@ -20,6 +20,7 @@ expected; nothing in a file can make it raise anything else, run for long or all
 from __future__ import annotations
 
 import os
+import re
 import stat
 from pathlib import Path
 
@@ -148,6 +149,8 @@ def _build_int(loader, node):
     return _guarded(yaml.constructor.SafeConstructor.construct_yaml_int, "an integer")(loader, node)
 
 
+# YAML 1.2's octal 0o660 as well as YAML 1.1's 0660 (file modes)
+_Loader.add_implicit_resolver("tag:yaml.org,2002:int", re.compile(r"^[-+]?0o[0-7_]+$"), list("-+0"))
 _Loader.add_constructor(None, _Loader.construct_undefined)
 _Loader.add_constructor("tag:yaml.org,2002:int", _build_int)
 _Loader.add_constructor("tag:yaml.org,2002:float", _guarded(yaml.constructor.SafeConstructor.construct_yaml_float, "a number"))
@@ -240,8 +243,8 @@ def read_text(path) -> str:
             data = fh.read(MAX_BYTES + 1)
     except FileNotFoundError:
         raise ConfigError([("", src, "an existing file")], source=src) from None
-    except OSError as exc:
-        raise ConfigError([("", src, f"a readable file ({exc.strerror or exc})")], source=src) from None
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the name
+        raise ConfigError([("", src, f"a readable file ({getattr(exc, 'strerror', None) or exc})")], source=src) from None
     if len(data) > MAX_BYTES:
         raise ConfigError([("", f"more than {MAX_BYTES} bytes", f"a configuration file of at most {MAX_BYTES} bytes")], source=src)
     nul = data.find(b"\0")
