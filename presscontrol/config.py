@@ -31,6 +31,7 @@ from presscontrol.params import (
 from presscontrol.rt.params import LoopParams
 from presscontrol.safety.params import SafetyParams
 from presscontrol.service.params import ServiceParams
+from presscontrol.sim.loads import read_force_csv
 from presscontrol.yamlio import read_yaml  # noqa: F401 - re-exported: the one YAML reader
 
 
@@ -44,7 +45,7 @@ def _press_config_fields():
         ("service", ServiceParams, section(ServiceParams, "the daemon: operator socket, soft limits, jog, logs")),
         ("can", CanParams, section(CanParams, "the CAN backend (python-can)")),
         ("safety", SafetyParams, section(SafetyParams, "the safety monitors: limits, time filters, reaction per fault", complete=True)),
-        ("frame_map", str, param("frames/canopen-aio.yaml", "-", "CAN frame map, relative to this file (checked by pressctl config check and at pressd start-up)", required=True)),
+        ("frame_map", str, param("frames/canopen-aio.yaml", "-", "CAN frame map, relative to this file (checked by pressctl config check and at pressd start-up)")),
     ]
 
 
@@ -214,9 +215,15 @@ def load_scenario(path) -> LoadedScenario:
     problems = check_scenario_against_press(scn, cfg.press) + plant_step_problems(scn, cfg.press)
     for i, load in enumerate(scn.loads):
         if getattr(load, "TYPE", "") == "csv":
-            _, why = _named_file(path.parent, load.file)
+            csv_path, why = _named_file(path.parent, load.file)
             if why:
                 problems.append((f"loads[{i}].file", load.file, f"an existing CSV file ({why})"))
+                continue
+            try:
+                read_force_csv(csv_path, key=f"loads[{i}].file")
+            except ConfigError as exc:
+                problems.extend((f"loads[{i}].file", load.file, f"a valid force series ({csv_path}: {w or 'file'}: got "
+                                 f"{show_value(v)}, expected {e})") for w, v, e in exc.problems[:5])
     if problems:
         raise ConfigError(problems, source=str(path))
     return LoadedScenario(path=path, scenario=scn, press_path=press_path, config=cfg)

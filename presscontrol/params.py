@@ -135,6 +135,9 @@ def _type_name(tp) -> str:
 
 
 _join = join_path
+#: the longest string and list a file may give for any key (paths included: PATH_MAX is 4096)
+MAX_STRING = 4096
+MAX_ITEMS = 1000
 
 
 def from_mapping(cls, data, path: str = "", problems: list | None = None):
@@ -220,6 +223,10 @@ def _load_value(tp, value, path, meta, problems):
         if not isinstance(value, list):
             problems.append((path, value, f"a list (YAML sequence) of {_type_name(item_tp)}"))
             return None
+        limit = (meta or {}).get("max_items") or MAX_ITEMS
+        if len(value) > limit:
+            problems.append((path, f"{len(value)} items", f"a list of at most {limit} items"))
+            return None
         n_before = len(problems)
         items = [_load_value(item_tp, v, _join(path, i), meta, problems) for i, v in enumerate(value)]
         if len(problems) != n_before:
@@ -266,6 +273,9 @@ def _load_value(tp, value, path, meta, problems):
     if tp is str:
         if not isinstance(value, str):
             problems.append((path, value, _expected(tp, meta)))
+            return None
+        if len(value) > MAX_STRING:
+            problems.append((path, value, f"a string of at most {MAX_STRING} characters (it has {len(value)})"))
             return None
         choices = (meta or {}).get("choices")
         if choices and value not in choices:

@@ -228,8 +228,8 @@ def parse_yaml(text: str, source: str | None = None):
             loader.dispose()
 
 
-def read_text(path) -> str:
-    """The text of a configuration file: a regular file of at most MAX_BYTES bytes of UTF-8 (a BOM is
+def read_text(path, max_bytes: int = MAX_BYTES) -> str:
+    """The text of a configuration file: a regular file of at most max_bytes bytes of UTF-8 (a BOM is
     allowed) without NUL bytes."""
     p = Path(path)
     src = str(p)
@@ -237,16 +237,16 @@ def read_text(path) -> str:
         st = os.stat(p)
         if not stat.S_ISREG(st.st_mode):
             raise ConfigError([("", src, "a regular file (this is a directory, device, socket or pipe)")], source=src)
-        if st.st_size > MAX_BYTES:
-            raise ConfigError([("", f"{st.st_size} bytes", f"a configuration file of at most {MAX_BYTES} bytes")], source=src)
+        if st.st_size > max_bytes:
+            raise ConfigError([("", f"{st.st_size} bytes", f"a configuration file of at most {max_bytes} bytes")], source=src)
         with open(p, "rb") as fh:
-            data = fh.read(MAX_BYTES + 1)
+            data = fh.read(max_bytes + 1)
     except FileNotFoundError:
         raise ConfigError([("", src, "an existing file")], source=src) from None
     except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the name
         raise ConfigError([("", src, f"a readable file ({getattr(exc, 'strerror', None) or exc})")], source=src) from None
-    if len(data) > MAX_BYTES:
-        raise ConfigError([("", f"more than {MAX_BYTES} bytes", f"a configuration file of at most {MAX_BYTES} bytes")], source=src)
+    if len(data) > max_bytes:
+        raise ConfigError([("", f"more than {max_bytes} bytes", f"a configuration file of at most {max_bytes} bytes")], source=src)
     nul = data.find(b"\0")
     if nul >= 0:
         line = data.count(b"\n", 0, nul) + 1

@@ -77,7 +77,12 @@ def reference_text() -> str:
         "Generated from the parameter declarations (`presscontrol/params.py` and the records beside the code that\n"
         "uses them) by `pressctl config reference --out docs/configuration.md`; a test keeps it current.\n"
         "SI units throughout; a key's unit is also the end of its name. Ranges are inclusive unless shown with\n"
-        "a parenthesis. Check a file with `pressctl config check FILE...` before using it.\n\n"
+        "a parenthesis; \"0 or [a, b]\" allows 0 (none, off) besides the physical range. A key whose default reads\n"
+        "**required** must be in the file, and so must every key of a section marked \"required, every key\": a\n"
+        "press configuration describes its own press and its protection in full (a truncated or empty file is\n"
+        "refused, not read as the paper's press). Strings are at most 4096 characters, lists at most 1000 items.\n"
+        "Check a file with `pressctl config check FILE...` before using it (it also checks the frame map the\n"
+        "file names and the socket group; the YAML reader's limits are in `presscontrol/yamlio.py`).\n\n"
     )
     return head + reference_markdown(reference_records())
 

@@ -9,11 +9,16 @@ from __future__ import annotations
 
 import bisect
 import csv
+import io
 import math
 from pathlib import Path
 
 from presscontrol.errors import ConfigError
 from presscontrol.params import ContactLoad, CsvLoad, SineLoad, StepLoad
+from presscontrol.yamlio import read_text
+
+#: the largest force series read (about 2.5 million rows)
+MAX_CSV_BYTES = 64 << 20
 
 _sin = math.sin
 
@@ -103,10 +108,17 @@ def read_force_csv(path, key: str = "file") -> tuple[list[float], list[float]]:
     """Read and validate a force series; problems name the file, line and column."""
     path = Path(path)
     src = str(path)
-    if not path.is_file():
+    try:
+        exists = path.is_file()
+    except (OSError, ValueError):
+        exists = False
+    if not exists:
         raise ConfigError([(key, str(path), "an existing CSV file with columns t_s, force_n")])
-    with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
+    text = read_text(path, max_bytes=MAX_CSV_BYTES)  # UTF-8, no NUL, bounded: ConfigError naming the file
+    try:
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as exc:  # a field over the csv module's limit, a bad quote
+        raise ConfigError([("", src, f"a CSV file with columns t_s, force_n ({exc})")], source=src) from None
     if not rows:
         raise ConfigError([("line 1", "", "a header with columns t_s, force_n")], source=src)
     header = [h.strip() for h in rows[0]]

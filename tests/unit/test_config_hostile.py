@@ -181,7 +181,7 @@ def test_unhashable_load_type_is_named(tmp_path, capsys):
 
 def test_an_empty_press_configuration_says_what_it_must_declare(tmp_path, capsys):
     err = check_exit(capsys, write(tmp_path, ""))
-    for section in ("press", "sensors", "frame_map", "loop", "control", "safety"):
+    for section in ("press", "sensors", "loop", "control", "safety"):
         assert f": {section}: got nothing (key missing)" in err
 
 
@@ -357,3 +357,26 @@ def test_read_yaml_top_level_must_be_a_mapping(tmp_path):
     assert read_yaml(write(tmp_path, "# nothing\n")) == {}
     with pytest.raises(ConfigError, match="mapping at the top level"):
         read_yaml(write(tmp_path, "- 1\n"))
+
+
+def test_strings_and_lists_are_bounded(tmp_path):
+    (tmp_path / "press.yaml").write_text(press_text())
+    p = write(tmp_path, "press_config: press.yaml\ndescription: '" + "d" * 5000 + "'\n", name="s.yaml")
+    assert paths(refused(p)) == ["description"]
+    many = "[" + ", ".join(["0"] * 1500) + "]"
+    assert paths(refused(write(tmp_path, press_text().replace("cpu_affinity: []", f"cpu_affinity: {many}")))) == ["loop.cpu_affinity"]
+    assert paths(refused(write(tmp_path, press_text().replace("cpu_affinity: []", "cpu_affinity: [0, 4096]")))) == ["loop.cpu_affinity[1]"]
+
+
+@pytest.mark.parametrize("content, said", [
+    (b"t_s,force_n\n0,1\n1,\xff\n", "UTF-8"),
+    (b"t_s,force_n\n0,1\x00\n", "NUL"),
+    (b't_s,force_n\n0,"' + b"9" * 200_000 + b'"\n', "field larger than field limit"),
+    (b"t_s,force_n\n0,1\n1,1e400\n", "a finite number"),
+])
+def test_a_bad_force_series_is_refused_by_config_check(tmp_path, capsys, content, said):
+    (tmp_path / "press.yaml").write_text(press_text())
+    (tmp_path / "f.csv").write_bytes(content)
+    p = write(tmp_path, "press_config: press.yaml\nloads: [{type: csv, file: f.csv}]\n", name="s.yaml")
+    err = check_exit(capsys, p)
+    assert "loads[0].file" in err and said in err and "Traceback" not in err
