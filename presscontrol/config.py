@@ -146,6 +146,22 @@ def frame_map_path(cfg, path) -> Path:
         return p
 
 
+def _frame_range_problems(cfg, fm, fm_path) -> list:
+    """What the frame map's sensor signals can carry must contain what the monitors look for: a pressure
+    limit above the p1/p2 signal's largest value, or a stroke beyond the x1 signal's, is never seen over CAN
+    (the I/O node clamps to the signal's range)."""
+    out = []
+    for sig, key in (("p1_pa", "p1_max_pa"), ("p2_pa", "p2_max_pa")):
+        limit = getattr(cfg.safety, key)
+        hi = fm.signal(sig).physical_limits()[1]
+        if limit >= hi:
+            out.append((f"safety.{key}", limit, f"less than the largest value the frame map's {sig} signal carries ({hi:g} Pa, {fm_path})"))
+    lo, hi = fm.signal("x1_m").physical_limits()
+    if lo > 0.0 or hi < cfg.press.stroke_m:
+        out.append(("frame_map", cfg.frame_map, f"a frame map whose x1_m signal carries the whole stroke [0, {cfg.press.stroke_m:g}] m (it carries [{lo:g}, {hi:g}] m)"))
+    return out
+
+
 def environment_problems(cfg, path, *, frame_map: bool = True) -> list:
     """What a press configuration names outside itself: the frame map (it must exist and validate, its SYNC
     period must be the loop's and its node-id the CAN section's; skipped with ``frame_map=False``, for the
@@ -165,6 +181,7 @@ def environment_problems(cfg, path, *, frame_map: bool = True) -> list:
         if cycle and abs(cycle * cfg.loop.rate_hz - 1.0) > 1e-6:
             out.append(("loop.rate_hz", cfg.loop.rate_hz, f"1 / the frame map's SYNC period = {1.0 / cycle:g} Hz ({fm_path})"))
         out.extend((f"can.{k}", v, e) for k, v, e in cfg.can.check_against(fm))
+        out.extend(_frame_range_problems(cfg, fm, fm_path))
     if cfg.service.socket_group:
         try:
             grp.getgrnam(cfg.service.socket_group)

@@ -33,15 +33,16 @@ from presscontrol.errors import MISSING, ConfigError, join_path
 
 
 def param(default, unit: str, doc: str, lo=None, hi=None, *, lo_open=False, hi_open=False, choices=None,
-          zero_ok=False, required=False):
+          zero_ok=False, required=False, octal=False):
     """Declare one parameter: default, SI unit ('-' for none), description, allowed closed range [lo, hi]
     (``lo_open``/``hi_open`` make an end open), and for strings the allowed ``choices``.
 
     ``zero_ok``: 0 is allowed besides [lo, hi] (a key where 0 means "none" or "off" but a tiny positive value
     is physical nonsense, e.g. a sensor resolution of 5e-324 m). ``required``: a file must give the key (the
-    default is only for records built in code); a record class may instead set ``ALL_REQUIRED = True``."""
+    default is only for records built in code); a record class may instead set ``ALL_REQUIRED = True``.
+    ``octal``: the reference shows the default and range in octal (file modes)."""
     meta = dict(unit=unit, doc=doc, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices,
-                zero_ok=zero_ok, required=required)
+                zero_ok=zero_ok, required=required, octal=octal)
     if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
         factory = default if callable(default) and not dataclasses.is_dataclass(default) else None
         if factory is None:
@@ -79,7 +80,8 @@ def _range_text(meta) -> str:
         return ""
     left = "(" if meta.get("lo_open") else "["
     right = ")" if meta.get("hi_open") else "]"
-    text = f"{left}{_num(lo) if lo is not None else '-inf'}, {_num(hi) if hi is not None else 'inf'}{right}"
+    num = (lambda v: f"0o{v:o}") if meta.get("octal") else _num
+    text = f"{left}{num(lo) if lo is not None else '-inf'}, {num(hi) if hi is not None else 'inf'}{right}"
     return "0 or " + text if meta.get("zero_ok") else text
 
 
@@ -363,7 +365,7 @@ def reference_rows(cls, path: str = "", complete: bool = False):
             default = f.default_factory()  # type: ignore[misc]
         else:
             default = "(required)"
-        shown = "required" if required else _plain_default(default)
+        shown = "required" if required else (f"0o{default:o}" if meta.get("octal") else _plain_default(default))
         yield (key, _type_name(tp), shown, meta.get("unit", ""), _range_text(meta), meta.get("doc", ""))
         origin = typing.get_origin(tp)
         if origin in (tuple, list):
@@ -687,4 +689,8 @@ def check_scenario_against_press(scn: Scenario, press: PressParams) -> list:
     x0 = scn.plant.initial_position_m
     if x0 is not None and x0 > press.stroke_m:
         out.append(("plant.initial_position_m", x0, f"within the stroke [0, {press.stroke_m:g}] m"))
+    pos = scn.sensors.position
+    if pos.range_min_m > 0.0 or pos.range_max_m < press.stroke_m:
+        key = "sensors.position.range_min_m" if pos.range_min_m > 0.0 else "sensors.position.range_max_m"
+        out.append((key, getattr(pos, key.rsplit(".", 1)[1]), f"a transducer range covering the stroke [0, {press.stroke_m:g}] m (the simulated reading is clamped to it)"))
     return out

@@ -29,7 +29,7 @@ class ServiceParams:
     ready_after_cycles: int = param(20, "cycles", "READY=1 is sent to systemd once the RT child reports this many cycles", 1, 100000)
     stall_timeout_s: float = param(0.5, "s", "no status from the RT child for this long = a stalled loop: WATCHDOG=1 pings stop", 0.01, 60.0)
     command_timeout_s: float = param(1.0, "s", "longest wait for the RT child's answer to a command", 0.01, 60.0)
-    socket_mode: int = param(0o660, "-", "file mode of the operator socket, octal (0660 or 0o660: owner and group may connect; others may not)", 0o600, 0o777)
+    socket_mode: int = param(0o660, "-", "file mode of the operator socket, octal (0660 or 0o660: owner and group may connect; others may not)", 0o600, 0o777, octal=True)
     socket_group: str = param("", "-", "group given to the operator socket ('' = the daemon's group)")
     capture_ring_s: float = param(30.0, "s", "per-cycle capture: the RT child records every cycle into a shared-memory ring of this many seconds (at the loop rate), which the supervisor reads for fault and on-demand captures; the longest pressctl capture", 1.0, 600.0)
     capture_pre_s: float = param(2.0, "s", "fault capture: cycles from this long before the latch of a fault", 0.0, 600.0)

@@ -380,3 +380,19 @@ def test_a_bad_force_series_is_refused_by_config_check(tmp_path, capsys, content
     p = write(tmp_path, "press_config: press.yaml\nloads: [{type: csv, file: f.csv}]\n", name="s.yaml")
     err = check_exit(capsys, p)
     assert "loads[0].file" in err and said in err and "Traceback" not in err
+
+
+def test_the_frame_map_must_carry_what_the_monitors_look_for(tmp_path):
+    # over CAN the node clamps a reading to the signal's range: a limit at or above it is never seen
+    fm = write(tmp_path, FRAMES.read_text().replace("max: 2.6e+7,\n         doc: \"cap-side", "max: 2.0e+7,\n         doc: \"cap-side"), name="fm.yaml")
+    assert "max: 2.0e+7" in fm.read_text()
+    p = write(tmp_path, press_text().replace(str(FRAMES), str(fm)))
+    assert paths(refused(p)) == ["safety.p1_max_pa"]
+    fm2 = write(tmp_path, FRAMES.read_text().replace("min: -0.05, max: 1.0", "min: -0.05, max: 0.1"), name="fm2.yaml")
+    assert paths(refused(write(tmp_path, press_text().replace(str(FRAMES), str(fm2))))) == ["frame_map"]
+
+
+def test_a_simulated_position_transducer_must_cover_the_stroke(tmp_path):
+    (tmp_path / "press.yaml").write_text(press_text())
+    p = write(tmp_path, "press_config: press.yaml\nsensors: {position: {range_max_m: 0.1}}\n", name="s.yaml")
+    assert paths(refused(p)) == ["sensors.position.range_max_m"]
