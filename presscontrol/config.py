@@ -296,7 +296,7 @@ def load_any(path):
     """Load a file as whatever it is (used by ``pressctl config check``): a scenario if it has scenario keys,
     a frame map if it has ``frames``, otherwise a press configuration. Returns (kind, object)."""
     data = read_yaml(path)
-    if "frames" in data:
+    if {"frames", "bitrate_bps", "node_id"} & set(data):  # also a frame map truncated before its frames
         return "frame map", load_frame_map(path)
     if {"trajectory", "plant", "loads", "duration_s", "press_config"} & set(data):
         return "scenario", load_scenario(path)

@@ -240,7 +240,7 @@ def read_text(path, max_bytes: int = MAX_BYTES) -> str:
         if st.st_size > max_bytes:
             raise ConfigError([("", f"{st.st_size} bytes", f"a configuration file of at most {max_bytes} bytes")], source=src)
         with open(p, "rb") as fh:
-            data = fh.read(max_bytes + 1)
+            data = fh.read((min(st.st_size, max_bytes) if st.st_size else max_bytes) + 1)
     except FileNotFoundError:
         raise ConfigError([("", src, "an existing file")], source=src) from None
     except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the name

@@ -396,3 +396,10 @@ def test_a_simulated_position_transducer_must_cover_the_stroke(tmp_path):
     (tmp_path / "press.yaml").write_text(press_text())
     p = write(tmp_path, "press_config: press.yaml\nsensors: {position: {range_max_m: 0.1}}\n", name="s.yaml")
     assert paths(refused(p)) == ["sensors.position.range_max_m"]
+
+
+def test_a_frame_map_truncated_before_its_frames_is_checked_as_a_frame_map(tmp_path, capsys):
+    text = FRAMES.read_text()
+    p = write(tmp_path, text[: text.index("frames:")], name="fm.yaml")
+    err = check_exit(capsys, p)
+    assert "frames: got nothing (key missing)" in err and "press" not in err.split("\n", 1)[1]
