@@ -49,7 +49,13 @@ class Connection:
         except OSError as exc:
             raise Unreachable(f"pressd at {self.path}: {exc}") from None
         line, self.buf = self.buf.split(b"\n", 1)
-        return json.loads(line)
+        try:
+            rep = json.loads(line)
+        except ValueError:
+            raise Unreachable(f"pressd at {self.path} answered something that is not a JSON line") from None
+        if not isinstance(rep, dict):
+            raise Unreachable(f"pressd at {self.path} answered something that is not a JSON object")
+        return rep
 
     def close(self):
         self.sock.close()
@@ -143,8 +149,10 @@ def cmd_jog(args) -> int:
     if args.seconds is not None and not (args.seconds > 0):
         return _usage("jog", f"--seconds {args.seconds} must be > 0")
     # continuous jog: renew the lease while running; Ctrl-C, SIGTERM or --seconds end it (jog_end), and if
-    # this process dies the lease runs out in the loop by itself
+    # this process dies the lease runs out in the loop by itself. The renewals say so ("renew"): once the
+    # lease has run out (this process was frozen, the daemon stalled) a renewal is refused, never a restart.
     req = {"cmd": "jog", "velocity_mps": args.velocity * 1e-3, "lease_s": args.lease}
+    renew = dict(req, renew=True)
     stop = {"flag": False}
 
     def _term(signum, frame):  # noqa: ARG001
@@ -166,7 +174,7 @@ def cmd_jog(args) -> int:
         period = args.lease / 3.0
         while not stop["flag"] and (t_end is None or time.monotonic() < t_end):
             time.sleep(period)
-            rep = c.request(req)
+            rep = c.request(renew)
             if not rep.get("ok"):
                 print(f"pressctl jog: ended by the daemon: {rep.get('error')}", file=sys.stderr)
                 rc = EXIT_REFUSED
@@ -192,7 +200,9 @@ def cmd_capture(args) -> int:
     if args.seconds is not None:
         req["seconds"] = args.seconds
     if args.out is not None:
-        req["out"] = os.path.abspath(args.out)  # the daemon's working directory is not ours
+        # a bare name is a file in the daemon's record directory; a path must be that directory's, absolute
+        # (the daemon's working directory is not ours)
+        req["out"] = os.path.abspath(args.out) if "/" in args.out else args.out
     try:
         c = Connection(args.socket, timeout_s=args.timeout)
         try:
@@ -246,8 +256,9 @@ def add_parser(sub) -> None:
                                        "to a CSV now; prints its path")
     p.add_argument("--seconds", type=float, default=None, metavar="S",
                    help="how much [s] (default 10, at most the daemon's capture_ring_s)")
-    p.add_argument("--out", default=None, metavar="FILE",
-                   help="where (written by pressd, so it must be able to write there; default: a capture-<time>-ondemand.csv in its record directory)")
+    p.add_argument("--out", default=None, metavar="NAME",
+                   help="a NEW file name in pressd's record directory (letters, digits, '._+-', ending in .csv; or its "
+                        "path there); never overwritten (default: capture-<time>-ondemand.csv there)")
     p.add_argument("--timeout", type=float, default=60.0, metavar="S", help="longest wait for the file [s] (default 60)")
     common(p)
     p.set_defaults(func=cmd_capture)

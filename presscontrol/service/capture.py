@@ -10,14 +10,15 @@ supervisor maps the segment READ-ONLY (it cannot disturb the loop's ring) and ta
   child is gone), finds the latch cycle (the newest row where the new fault bits go 0 -> 1 in ``fault_bits``)
   and writes the rows from ``capture_pre_s`` before it to ``capture_post_s`` after it to
   ``<record dir>/capture-<UTC time>-<FAULT+FAULT>.csv``.
-* On demand (``capture`` request, ``pressctl capture``): the last ``seconds`` to ``out`` or to
-  ``<record dir>/capture-<UTC time>-ondemand.csv``.
+* On demand (``capture`` request, ``pressctl capture``): the last ``seconds`` to ``<record dir>/<out>`` (a
+  new file name there) or to ``<record dir>/capture-<UTC time>-ondemand.csv``. Captures go into the record
+  directory only, never replace a file and never follow a link (:func:`write_rows`).
 
 Files have the columns of ``pressctl run``'s file (the loop's columns, same names and units, same number
 format); ``t_s`` is the RT child's loop time (s since its loop started). The writing runs in one worker
 thread of the supervisor (not the RT process): a 30 s file takes seconds to format and must not hold up the
-operator socket or the watchdog. At most ``capture_keep`` ``capture-*.csv`` files stay in the record
-directory (the oldest are removed after each write); files written to an explicit ``out`` are not counted.
+operator socket or the watchdog. At most ``capture_keep`` captures (``*.csv``, named or not) stay in the
+record directory (the oldest are removed after each write).
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from __future__ import annotations
 import mmap
 import os
 import re
+import secrets
+import stat
 import time
 from pathlib import Path
 
@@ -144,48 +147,98 @@ def capture_name(wall_s: float, what: str) -> str:
     return f"capture-{stamp(wall_s)}-{what}.csv"
 
 
-def check_request(fields: dict, ring: RingReader | None, record_dir, default_s: float = 10.0) -> tuple[float, Path]:
-    """(seconds, path) of a valid capture request; CaptureError naming the field and value otherwise."""
+NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+\-]{0,199}\.csv")
+RESERVED = ("events.jsonl",)
+
+
+def check_request(fields: dict, ring: RingReader | None, record_dir, default_s: float = 10.0,
+                  min_s: float = 1e-3) -> tuple[float, Path]:
+    """(seconds, path) of a valid capture request; CaptureError naming the field and value otherwise.
+
+    ``out`` is a NEW file in the record directory: a bare name (``before-change.csv``) or its absolute path
+    there. Names are letters, digits, ``. _ + -``, end in ``.csv`` and start with a letter or digit (no
+    hidden files, no ``..``); an existing name is refused (a capture never overwrites anything)."""
+    from presscontrol.service.protocol import show
+
     if ring is None:
         raise CaptureError("field 'cmd': capture is not available (the RT child has no shared ring yet)")
     cap_s = ring.capacity_s
     seconds = fields.get("seconds", min(default_s, cap_s))
     if not seconds > 0.0:
         raise CaptureError(f"field 'seconds': {seconds:g} s must be > 0")
+    if seconds < min_s:
+        raise CaptureError(f"field 'seconds': {seconds:g} s is shorter than one cycle ({min_s:g} s)")
     if seconds > cap_s + 1e-9:
         raise CaptureError(f"field 'seconds': {seconds:g} s is longer than the capture ring ({cap_s:g} s, capture_ring_s)")
+    if not record_dir:
+        raise CaptureError("field 'out': pressd has no --record-dir to write captures to")
     out = fields.get("out")
+    rec = Path(os.path.realpath(record_dir))
     if out is None:
-        if not record_dir:
-            raise CaptureError("field 'out': missing, and pressd has no --record-dir to write captures to")
-        return seconds, Path(record_dir) / capture_name(time.time(), "ondemand")
+        return seconds, rec / capture_name(time.time(), "ondemand")
     if not out or "\0" in out:
-        raise CaptureError(f"field 'out': {out!r} is not a file path")
-    p = Path(out)
-    if not p.is_absolute():
-        raise CaptureError(f"field 'out': {out!r} is not an absolute path (pressd's working directory is not yours)")
-    if p.is_dir():
-        raise CaptureError(f"field 'out': {out!r} is a directory")
-    if not p.parent.is_dir():
-        raise CaptureError(f"field 'out': {out!r}: the directory {str(p.parent)!r} does not exist")
-    if not os.access(p.parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise CaptureError(f"field 'out': {out!r} is not writable by pressd")
-    return seconds, p
+        raise CaptureError(f"field 'out': {show(out)} is not a file name")
+    if "/" in out:
+        p = Path(out)
+        if not p.is_absolute():
+            raise CaptureError(f"field 'out': {show(out)} is not an absolute path (pressd's working directory is not yours)")
+        if os.path.realpath(p.parent) != str(rec):
+            raise CaptureError(f"field 'out': {show(out)} is outside the record directory {str(rec)!r} "
+                               "(captures are written there only)")
+        name = p.name
+    else:
+        name = out
+    if not NAME_RE.fullmatch(name) or name in RESERVED:
+        raise CaptureError(f"field 'out': {show(name)} is not a capture file name (letters, digits, '._+-', "
+                           "starting with a letter or digit, ending in .csv)")
+    if os.path.lexists(rec / name):
+        raise CaptureError(f"field 'out': {show(name)} already exists in {str(rec)!r} (a capture never overwrites a file)")
+    return seconds, rec / name
 
 
 def write_rows(path: Path, columns, rows: np.ndarray) -> None:
-    tmp = path.with_name("." + path.name + ".part")
-    write_csv(tmp, columns, rows)
-    os.replace(tmp, path)
+    """Write a capture as a NEW file: a hidden ``.part`` file of a fresh random name created with
+    O_EXCL|O_NOFOLLOW (a planted file or link is never opened), synced, then hard-linked to its name (which
+    fails if the name exists: nothing is replaced, no link is followed) and the ``.part`` removed.
+    FileExistsError if ``path`` exists; the ``.part`` file is removed on every failure."""
+    path = Path(path)
+    dfd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    try:
+        tmp = f".{path.name}.{os.getpid()}.{secrets.token_hex(6)}.part"
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o640, dir_fd=dfd)
+        try:
+            write_csv(fd, columns, rows)  # (open() takes the descriptor and closes it)
+            fd = os.open(tmp, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=dfd)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.link(tmp, path.name, src_dir_fd=dfd, dst_dir_fd=dfd, follow_symlinks=False)
+        finally:
+            try:
+                os.unlink(tmp, dir_fd=dfd)
+            except OSError:
+                pass
+    finally:
+        os.close(dfd)
 
 
 def prune(record_dir, keep: int) -> list[str]:
-    """Remove the oldest ``capture-*.csv`` beyond ``keep`` (names sort by their UTC time)."""
+    """Remove the oldest captures (regular ``*.csv`` files of the record directory, named by pressd or by
+    ``out``) beyond ``keep``; links and other files are left alone."""
     if not record_dir:
         return []
-    files = sorted(Path(record_dir).glob("capture-*.csv"))
+    files = []
+    for f in Path(record_dir).glob("*.csv"):
+        try:
+            st = f.lstat()
+        except OSError:
+            continue
+        if stat.S_ISREG(st.st_mode) and NAME_RE.fullmatch(f.name):
+            files.append((st.st_mtime_ns, f.name, f))
+    files.sort()
     gone = []
-    for f in files[: max(0, len(files) - int(keep))]:
+    for _, _, f in files[: max(0, len(files) - int(keep))]:
         try:
             f.unlink()
             gone.append(str(f))

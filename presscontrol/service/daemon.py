@@ -5,13 +5,16 @@ for journald, the event log, sd_notify), and the RT child (``presscontrol.servic
 loop in one Python thread), connected by a socketpair that the child polls without blocking each cycle.
 The axis comes up DISABLED (valve null, holding valve closed). States and commands: docs/operating.md.
 
-Exit status: 0 stopped by SIGTERM/SIGINT; 1 the RT child died (systemd's Restart= brings the service back,
-disabled); 2 bad configuration or arguments.
+Exit status: 0 stopped by SIGTERM/SIGINT/SIGQUIT; 1 the RT child died or the supervisor failed (systemd's
+Restart= brings the service back, disabled); 2 it could not start: bad configuration or arguments, another
+pressd on the same socket, a socket path that is taken or too long, an unknown group, a record directory
+it cannot write, an unwritable stderr (one line naming the cause, never a traceback).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 DEFAULT_SOCKET = "/run/presscontrol/pressd.sock"
@@ -29,13 +32,69 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _preflight(args) -> None:
+    """Start-up checks that need no configuration: StartupError (one line, exit 2) instead of a traceback."""
+    from presscontrol.service.supervisor import SUN_PATH_MAX, StartupError
+
+    n = len(os.fsencode(args.socket))
+    if n > SUN_PATH_MAX:
+        raise StartupError(f"--socket {args.socket[:60]}...: {n} bytes, a UNIX socket path has at most {SUN_PATH_MAX}")
+    if args.record_dir:
+        d = args.record_dir
+        try:
+            os.makedirs(d, exist_ok=True)
+        except OSError as exc:
+            raise StartupError(f"--record-dir {d}: cannot create it ({exc.strerror or exc})") from None
+        if not os.path.isdir(d):
+            raise StartupError(f"--record-dir {d}: not a directory")
+        probe = os.path.join(d, f".pressd-probe-{os.getpid()}")
+        try:
+            fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+            os.close(fd)
+            os.unlink(probe)
+        except OSError as exc:
+            raise StartupError(f"--record-dir {d}: not writable ({exc.strerror or exc})") from None
+
+
+def _stderr_broken(log_stream) -> str | None:
+    """Why stderr (the journal) cannot be written, or None. A daemon without its log does not start."""
+    if sys.stderr is None:
+        return "stderr is closed"
+    before = log_stream.failures
+    log_stream.write("")
+    try:
+        os.fstat(sys.stderr.fileno())
+        sys.stderr.flush()
+    except (OSError, ValueError) as exc:
+        return f"stderr is not usable ({exc})"
+    return log_stream.last_error if log_stream.failures > before else None
+
+
+def _say(text: str) -> None:
+    """One line to stderr, or to stdout when stderr is what failed; nothing raises."""
+    for stream in (sys.stderr, sys.stdout):
+        if stream is None:
+            continue
+        try:
+            stream.write(text + "\n")
+            stream.flush()
+            return
+        except (OSError, ValueError):
+            continue
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from presscontrol.errors import ConfigError
     from presscontrol.service.settings import limits_of, load_daemon_config
-    from presscontrol.service.supervisor import EXIT_SETUP, Supervisor, make_logger
+    from presscontrol.service.supervisor import EXIT_SETUP, LOG_STREAM, StartupError, Supervisor, group_id, make_logger
 
     log = make_logger()
+    log.info("starting", pid=os.getpid(), socket=args.socket, backend=args.backend)
+    broken = _stderr_broken(LOG_STREAM) if LOG_STREAM.failures == 0 else (LOG_STREAM.last_error or "stderr failed")
+    if broken:
+        _say(f"pressd: error: cannot write the log to stderr ({broken}); not starting")
+        return EXIT_SETUP
     try:
         cfg, sp = load_daemon_config(args.config)
         if args.backend == "inprocess":
@@ -51,9 +110,18 @@ def main(argv: list[str] | None = None) -> int:
                 raise ConfigError([("--backend", "can", f"an installed CAN backend (presscontrol.io.can: {exc})")]) from None
     except ConfigError as exc:
         log.error("config_error", error=str(exc))
-        print(f"pressd: error: {exc}", file=sys.stderr)
+        _say(f"pressd: error: {exc}")
         return EXIT_SETUP
-    return Supervisor(args, cfg, sp, limits_of(cfg, sp), log).run()
+    try:
+        _preflight(args)
+        group_id(sp.socket_group, "socket_group")
+        group_id(sp.control_group, "control_group")
+        sup = Supervisor(args, cfg, sp, limits_of(cfg, sp), log)
+    except StartupError as exc:
+        log.error("startup_error", error=str(exc))
+        _say(f"pressd: error: {exc}")
+        return EXIT_SETUP
+    return sup.run()
 
 
 if __name__ == "__main__":

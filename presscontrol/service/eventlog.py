@@ -1,5 +1,12 @@
 """The persistent event/fault log: JSON lines with wall-clock and monotonic timestamps, appended and
-flushed per event (``events.jsonl`` in the record directory). Supervisor process only."""
+flushed per event (``events.jsonl`` in the record directory). Supervisor process only.
+
+Bounded on disk: when the next line would take the file beyond ``max_bytes`` it is rotated
+(``events.jsonl`` -> ``events.jsonl.1`` -> ... -> ``events.jsonl.<keep>``, the oldest dropped), so no
+client, however many requests it sends, can fill the disk through it. Opened with ``O_NOFOLLOW``: a planted
+symbolic link is refused, never written through. A failed write is counted (``failures``, ``last_error``),
+never raised: the daemon keeps running the axis.
+"""
 
 from __future__ import annotations
 
@@ -8,37 +15,89 @@ import os
 import time
 from pathlib import Path
 
+_FLAGS = os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC
+
 
 class EventLog:
-    def __init__(self, directory: str | os.PathLike | None, name: str = "events.jsonl"):
+    def __init__(self, directory: str | os.PathLike | None, name: str = "events.jsonl",
+                 max_bytes: int = 16 << 20, keep: int = 4):
+        """OSError if the directory cannot be made or the log opened (pressd: a start-up error, exit 2)."""
         self.path = None
-        self._f = None
+        self._fd = -1
+        self._size = 0
+        self.max_bytes = int(max_bytes)
+        self.keep = int(keep)
+        self.failures = 0
+        self.last_error = ""
+        self.rotations = 0
         if directory:
             d = Path(directory)
             d.mkdir(parents=True, exist_ok=True)
             self.path = d / name
-            self._f = open(self.path, "a", buffering=1, encoding="utf-8")
+            self._open()
+
+    def _open(self) -> None:
+        self._fd = os.open(self.path, _FLAGS, 0o640)
+        self._size = os.fstat(self._fd).st_size
+
+    def reopen(self) -> None:
+        """Close and open again (SIGHUP: after an outside log rotation)."""
+        if self.path is None:
+            return
+        self._close_fd()
+        try:
+            self._open()
+        except OSError as exc:
+            self._fail(exc)
+
+    def _fail(self, exc: OSError) -> None:
+        self.failures += 1
+        self.last_error = f"{type(exc).__name__}: {exc}"
+
+    def _rotate(self) -> None:
+        self._close_fd()
+        base = str(self.path)
+        for i in range(self.keep - 1, 0, -1):
+            try:
+                os.replace(f"{base}.{i}", f"{base}.{i + 1}")
+            except FileNotFoundError:
+                pass
+        os.replace(base, base + ".1")
+        self.rotations += 1
+        self._open()
 
     def write(self, event: str, **fields) -> dict:
         rec = {"ts": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()) + f".{int(time.time() * 1000) % 1000:03d}Z",
                "mono_s": round(time.monotonic(), 6), "event": event}
         rec.update(fields)
-        if self._f is not None:
+        if self.path is not None:
+            data = (json.dumps(rec, default=str) + "\n").encode()
             try:
-                self._f.write(json.dumps(rec, default=str) + "\n")
-                self._f.flush()
-            except OSError:
-                pass
+                if self._fd < 0:
+                    self._open()
+                if self._size and self._size + len(data) > self.max_bytes:
+                    self._rotate()
+                n = os.write(self._fd, data)
+                self._size += n
+            except OSError as exc:
+                self._fail(exc)
         return rec
 
-    def close(self) -> None:
-        if self._f is not None:
+    def _close_fd(self) -> None:
+        if self._fd >= 0:
             try:
-                os.fsync(self._f.fileno())
+                os.close(self._fd)
             except OSError:
                 pass
-            self._f.close()
-            self._f = None
+            self._fd = -1
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            try:
+                os.fsync(self._fd)
+            except OSError:
+                pass
+        self._close_fd()
 
 
 def read_events(path) -> list[dict]:

@@ -10,40 +10,55 @@ Operator protocol (the UNIX stream socket, JSON lines)
     status     -
     enable     -
     disable    -
-    start      ``to_m`` (number, within the soft limits), ``speed_mps`` (number in (0, move max])
+    start      ``to_m`` (number, within the soft limits), ``speed_mps`` (number in [move min, move max])
     stop       -
-    jog        ``velocity_mps`` (non-zero number, ``|v| <=`` jog max); optional ``distance_m`` (number
-               > 0: incremental jog of that length in the velocity's direction); optional ``lease_s``
-               (continuous jog: the deadman lease; renew by sending the same request again)
-    jog_end    -
+    jog        ``velocity_mps`` (``jog min <= |v| <= jog max``); optional ``distance_m`` (number in
+               [jog_distance_min_m, stroke]: incremental jog of that length in the velocity's direction);
+               optional ``lease_s`` (continuous jog: the deadman lease, in [jog_lease_min_s,
+               jog_lease_max_s]); optional ``renew`` (true: renew THIS connection's running continuous jog;
+               refused, never a restart, once its lease ran out or it was stopped)
+    jog_end    - (ends this connection's continuous jog; only the connection that started it may)
     reset      -
     sim_fault  ``fault`` (a simulated sensor fault name), ``on`` (true/false); inprocess backend only
     capture    optional ``seconds`` (number in (0, capture_ring_s]; default 10 or the ring),
-               optional ``out`` (an absolute file path; default the record directory): the
-               supervisor writes the last ``seconds`` of per-cycle rows as CSV, replies ``path``
+               optional ``out`` (a new file name in the record directory, or its absolute path there):
+               the supervisor writes the last ``seconds`` of per-cycle rows as CSV, replies ``path``
     =========  ===================================================================================
 
     Replies: ``{"ok": true, ...}`` or ``{"ok": false, "error": "..."}``; the error names the field and the
-    value. A refused request leaves the loop's state unchanged.
+    value (or ``request line`` for a line that is not a JSON object at all). A refused request leaves the
+    loop's state unchanged. A line is at most :data:`MAX_LINE` bytes of UTF-8, nested at most
+    :data:`MAX_DEPTH` deep, with integer literals of at most :data:`MAX_INT_DIGITS` digits: anything else is
+    refused before the JSON parser could recurse or convert it.
+
+    Access (:data:`LEVELS`): ``status`` needs the read level, everything else the control level.
 
 RT link (the socketpair between the supervisor and the RT child, SOCK_SEQPACKET)
     Fixed-size little-endian records packed with :mod:`struct` into preallocated buffers: commands one
     way, acknowledgements and status the other. Nothing here allocates per cycle on the RT side except
     the unpacking of a command when one arrives.
+
+    Every command carries a DEADLINE (``time.monotonic()``, CLOCK_MONOTONIC, the same clock in both
+    processes): the RT child refuses a command it reads after its deadline (``R_EXPIRED``) without acting
+    on it. The supervisor sets the deadline to half its own answer timeout, so a command it answered "did
+    not answer in time" can never run later (a stalled child that resumes finds it expired). Jog renewals
+    and jog ends carry the TOKEN of the jog they belong to (the request id of its start): a renewal of a jog
+    that is no longer running is refused, never a new start.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
 import struct
 
 # ------------------------------------------------------------------------------------------ RT link
 C_ENABLE, C_DISABLE, C_START, C_STOP, C_JOG, C_JOG_END, C_RESET, C_SIM_FAULT = 1, 2, 3, 4, 5, 6, 7, 8
 CMD_CODES = {"enable": C_ENABLE, "disable": C_DISABLE, "start": C_START, "stop": C_STOP, "jog": C_JOG,
              "jog_end": C_JOG_END, "reset": C_RESET, "sim_fault": C_SIM_FAULT}
-# kind, request id, four numbers (meaning per command)
-CMD = struct.Struct("<BxxxIdddd")
+# kind, request id, jog token, three numbers (meaning per command), deadline (time.monotonic() s)
+CMD = struct.Struct("<BxxxIIxxxxdddd")
 
 M_ACK, M_STATUS, M_BYE, M_HELLO = 1, 2, 3, 4
 # kind, request id, code, extra (bits still latched for a refused reset)
@@ -60,8 +75,13 @@ REFUSALS = {
     6: "the cause of the fault is still present",
     7: "not available with this backend",
     8: "unknown command",
+    9: "the command reached the RT loop after its deadline and was NOT carried out (the loop was stalled)",
+    10: "a value is outside its physical range (refused by the RT loop)",
+    11: "no such jog is running (its lease ran out, or it was stopped or ended): a renewal never restarts "
+        "motion, start a new jog",
 }
-R_FAULT, R_FEEDBACK, R_NOT_ENABLED, R_BUSY, R_SOFT_LIMIT, R_CAUSE_PRESENT, R_NOT_SIM, R_UNKNOWN = range(1, 9)
+(R_FAULT, R_FEEDBACK, R_NOT_ENABLED, R_BUSY, R_SOFT_LIMIT, R_CAUSE_PRESENT, R_NOT_SIM, R_UNKNOWN,
+ R_EXPIRED, R_BAD_VALUE, R_NO_JOG) = range(1, 12)
 
 # RT child states
 S_DISABLED, S_ENABLING, S_HOLDING, S_MOVING, S_JOGGING, S_STOPPING, S_FAULT = range(7)
@@ -101,16 +121,46 @@ def decode_status(buf) -> dict:
 
 
 # ------------------------------------------------------------------------------------------ operator side
+MAX_LINE = 65536        # bytes of one request line (without its newline)
+MAX_DEPTH = 4           # nesting of JSON arrays/objects in a request (a request is one flat object)
+MAX_INT_DIGITS = 20     # digits of an integer literal (the largest id is 2**63)
+MAX_STR = 4096          # characters of a string value (a path, a fault name, an id)
+MAX_ID = 128            # characters of a string id
+
+# who may send what: "read" = members of service.socket_group, "control" = members of service.control_group
+LEVELS = {"status": "read"}
+READ, CONTROL = "read", "control"
+
+
+def level_of(cmd: str) -> str:
+    return LEVELS.get(cmd, CONTROL)
+
+
 class ProtocolError(ValueError):
     """A request that is refused before it reaches the loop (the message names the field and value)."""
 
 
+def show(v, n: int = 60) -> str:
+    """A value for an error message, cut to ``n`` characters (the log and the reply stay bounded)."""
+    try:
+        t = json.dumps(v)
+    except (TypeError, ValueError):
+        t = repr(v)
+    return t if len(t) <= n else t[: n - 3] + "..."
+
+
 def _num(field, v):
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ProtocolError(f"field {field!r}: expected a number, got {json.dumps(v)}")
-    v = float(v)
+        raise ProtocolError(f"field {field!r}: expected a number, got {show(v)}")
+    v = float(v)  # integers are at most MAX_INT_DIGITS digits here: no OverflowError
     if not math.isfinite(v):
         raise ProtocolError(f"field {field!r}: expected a finite number, got {v}")
+    return v
+
+
+def _in_range(field, v, lo, hi, unit):
+    if not (lo <= v <= hi):
+        raise ProtocolError(f"field {field!r}: {v:g} {unit} is outside [{lo:g}, {hi:g}] {unit}")
     return v
 
 
@@ -121,7 +171,8 @@ SCHEMA = {
     "disable": {},
     "start": {"to_m": (True, "num"), "speed_mps": (True, "num")},
     "stop": {},
-    "jog": {"velocity_mps": (True, "num"), "distance_m": (False, "num"), "lease_s": (False, "num")},
+    "jog": {"velocity_mps": (True, "num"), "distance_m": (False, "num"), "lease_s": (False, "num"),
+            "renew": (False, "bool")},
     "jog_end": {},
     "reset": {},
     "sim_fault": {"fault": (True, "str"), "on": (True, "bool")},
@@ -130,30 +181,87 @@ SCHEMA = {
 
 
 class Limits:
-    """What a request's values are checked against (from the press configuration and ServiceParams)."""
+    """What a request's values are checked against (from the press configuration and ServiceParams): every
+    number has a physical minimum and maximum, checked by the supervisor and again by the RT child."""
 
     def __init__(self, soft_min_m, soft_max_m, move_speed_max_mps, jog_speed_max_mps, jog_lease_s, jog_lease_max_s,
-                 stroke_m, sim_faults=()):
+                 stroke_m, sim_faults=(), move_speed_min_mps=1e-4, jog_speed_min_mps=1e-4, jog_distance_min_m=1e-5,
+                 jog_lease_min_s=0.02):
         self.soft_min_m = float(soft_min_m)
         self.soft_max_m = float(soft_max_m)
+        self.move_speed_min_mps = float(move_speed_min_mps)
         self.move_speed_max_mps = float(move_speed_max_mps)
+        self.jog_speed_min_mps = float(jog_speed_min_mps)
         self.jog_speed_max_mps = float(jog_speed_max_mps)
+        self.jog_distance_min_m = float(jog_distance_min_m)
+        self.jog_lease_min_s = float(jog_lease_min_s)
         self.jog_lease_s = float(jog_lease_s)
         self.jog_lease_max_s = float(jog_lease_max_s)
         self.stroke_m = float(stroke_m)
         self.sim_faults = tuple(sim_faults)
 
 
+_TOKENS = re.compile(r'["\\\[\]{}]')
+
+
+def _check_depth(text: str) -> None:
+    """Refuse nesting deeper than MAX_DEPTH before json.loads recurses: one linear pass over the structural
+    characters, skipping string contents and escapes."""
+    depth = 0
+    in_str = False
+    skip = -1
+    for m in _TOKENS.finditer(text):
+        i = m.start()
+        if i <= skip:
+            continue
+        ch = text[i]
+        if in_str:
+            if ch == "\\":
+                skip = i + 1
+            elif ch == '"':
+                in_str = False
+        elif ch == '"':
+            in_str = True
+        elif ch in "[{":
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise ProtocolError(f"request line: nested deeper than {MAX_DEPTH} (a request is one flat JSON object)")
+        elif ch in "]}":
+            depth -= 1
+
+
+def _parse_int(s: str):
+    digits = len(s.lstrip("-"))
+    if digits > MAX_INT_DIGITS:
+        raise ProtocolError(f"request line: an integer literal of {digits} digits (at most {MAX_INT_DIGITS}): "
+                            f"{s[:12]}...")
+    return int(s)
+
+
+def _parse_float(s: str):
+    if len(s) > 64:
+        raise ProtocolError(f"request line: a number literal of {len(s)} characters (at most 64): {s[:12]}...")
+    return float(s)
+
+
 def parse_line(line: bytes | str) -> dict:
-    """One request line -> a JSON object (ProtocolError for anything else)."""
-    try:
-        if isinstance(line, bytes):
+    """One request line -> a JSON object (ProtocolError for anything else; never another exception)."""
+    if len(line) > MAX_LINE:
+        raise ProtocolError(f"request line: {len(line)} bytes, longer than {MAX_LINE}")
+    if isinstance(line, bytes):
+        try:
             line = line.decode("utf-8")
-        req = json.loads(line)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ProtocolError(f"not a JSON line ({exc})") from None
+        except UnicodeDecodeError as exc:
+            raise ProtocolError(f"request line: not UTF-8 (byte 0x{line[exc.start]:02x} at offset {exc.start})") from None
+    _check_depth(line)
+    try:
+        req = json.loads(line, parse_int=_parse_int, parse_float=_parse_float)
+    except json.JSONDecodeError as exc:
+        raise ProtocolError(f"request line: not a JSON line ({exc.msg} at column {exc.colno})") from None
+    except RecursionError:  # pragma: no cover - _check_depth refuses it first
+        raise ProtocolError("request line: nested too deep") from None
     if not isinstance(req, dict):
-        raise ProtocolError(f"expected a JSON object with a 'cmd' field, got {json.dumps(req)[:80]}")
+        raise ProtocolError(f"request line: expected a JSON object with a 'cmd' field, got {show(req)}")
     return req
 
 
@@ -163,14 +271,19 @@ def validate(req: dict, lim: Limits) -> tuple[str, dict]:
         raise ProtocolError("missing field 'cmd' (one of " + ", ".join(SCHEMA) + ")")
     cmd = req["cmd"]
     if not isinstance(cmd, str) or cmd not in SCHEMA:
-        raise ProtocolError(f"field 'cmd': unknown command {json.dumps(cmd)} (one of " + ", ".join(SCHEMA) + ")")
-    if "id" in req and (isinstance(req["id"], bool) or not isinstance(req["id"], (str, int))):
-        raise ProtocolError(f"field 'id': expected a string or an integer, got {json.dumps(req['id'])}")
+        raise ProtocolError(f"field 'cmd': unknown command {show(cmd)} (one of " + ", ".join(SCHEMA) + ")")
+    if "id" in req:
+        i = req["id"]
+        if isinstance(i, bool) or not isinstance(i, (str, int)):
+            raise ProtocolError(f"field 'id': expected a string or an integer, got {show(i)}")
+        if isinstance(i, str) and len(i) > MAX_ID:
+            raise ProtocolError(f"field 'id': a string of {len(i)} characters (at most {MAX_ID})")
     schema = SCHEMA[cmd]
     extra = [k for k in req if k not in schema and k not in ("cmd", "id")]
     if extra:
         allowed = ", ".join(schema) or "none"
-        raise ProtocolError(f"field {extra[0]!r}: not a field of {cmd!r} (its fields: {allowed})")
+        k = extra[0]
+        raise ProtocolError(f"field {(k if len(k) <= 40 else k[:37] + '...')!r}: not a field of {cmd!r} (its fields: {allowed})")
     out = {}
     for name, (required, kind) in schema.items():
         if name not in req:
@@ -182,37 +295,41 @@ def validate(req: dict, lim: Limits) -> tuple[str, dict]:
             out[name] = _num(name, v)
         elif kind == "str":
             if not isinstance(v, str):
-                raise ProtocolError(f"field {name!r}: expected a string, got {json.dumps(v)}")
+                raise ProtocolError(f"field {name!r}: expected a string, got {show(v)}")
+            if len(v) > MAX_STR:
+                raise ProtocolError(f"field {name!r}: a string of {len(v)} characters (at most {MAX_STR})")
             out[name] = v
         elif kind == "bool":
             if not isinstance(v, bool):
-                raise ProtocolError(f"field {name!r}: expected true or false, got {json.dumps(v)}")
+                raise ProtocolError(f"field {name!r}: expected true or false, got {show(v)}")
             out[name] = v
     if cmd == "start":
         if not (lim.soft_min_m <= out["to_m"] <= lim.soft_max_m):
             raise ProtocolError(f"field 'to_m': {out['to_m']:g} m is outside the soft limits [{lim.soft_min_m:g}, {lim.soft_max_m:g}] m")
-        if not (0.0 < out["speed_mps"] <= lim.move_speed_max_mps):
-            raise ProtocolError(f"field 'speed_mps': {out['speed_mps']:g} m/s is outside (0, {lim.move_speed_max_mps:g}] m/s")
+        _in_range("speed_mps", out["speed_mps"], lim.move_speed_min_mps, lim.move_speed_max_mps, "m/s")
     elif cmd == "jog":
         v = out["velocity_mps"]
-        if v == 0.0 or abs(v) > lim.jog_speed_max_mps:
-            raise ProtocolError(f"field 'velocity_mps': {v:g} m/s must be non-zero with |v| <= {lim.jog_speed_max_mps:g} m/s")
-        if "distance_m" in out and not (0.0 < out["distance_m"] <= lim.stroke_m):
-            raise ProtocolError(f"field 'distance_m': {out['distance_m']:g} m is outside (0, {lim.stroke_m:g}] m")
+        if not (lim.jog_speed_min_mps <= abs(v) <= lim.jog_speed_max_mps):
+            raise ProtocolError(f"field 'velocity_mps': {v:g} m/s must have {lim.jog_speed_min_mps:g} <= |v| <= "
+                                f"{lim.jog_speed_max_mps:g} m/s")
+        if "distance_m" in out:
+            _in_range("distance_m", out["distance_m"], lim.jog_distance_min_m, lim.stroke_m, "m")
+            for k in ("lease_s", "renew"):
+                if k in out:
+                    raise ProtocolError(f"field {k!r}: only for a continuous jog (without 'distance_m')")
         if "lease_s" in out:
-            if "distance_m" in out:
-                raise ProtocolError("field 'lease_s': only for a continuous jog (without 'distance_m')")
-            if not (0.02 <= out["lease_s"] <= lim.jog_lease_max_s):
-                raise ProtocolError(f"field 'lease_s': {out['lease_s']:g} s is outside [0.02, {lim.jog_lease_max_s:g}] s")
+            _in_range("lease_s", out["lease_s"], lim.jog_lease_min_s, lim.jog_lease_max_s, "s")
     elif cmd == "sim_fault":
         if out["fault"] not in lim.sim_faults:
-            raise ProtocolError(f"field 'fault': unknown fault {json.dumps(out['fault'])} (one of " + ", ".join(lim.sim_faults) + ")")
+            raise ProtocolError(f"field 'fault': unknown fault {show(out['fault'])} (one of " + ", ".join(lim.sim_faults) + ")")
     return cmd, out
 
 
-def encode_command(code: int, req_id: int, cmd: str, f: dict, lim: Limits, sim_faults=()) -> bytes:
-    """The RT-link record of a validated request."""
-    a = b = c = d = math.nan
+def encode_command(code: int, req_id: int, cmd: str, f: dict, lim: Limits, token: int = 0,
+                   deadline: float = math.nan) -> bytes:
+    """The RT-link record of a validated request (``deadline``: time.monotonic() after which the RT child
+    must not act on it; ``token``: the jog a renewal or a jog_end belongs to)."""
+    a = b = c = math.nan
     if cmd == "start":
         a, b = f["to_m"], f["speed_mps"]
     elif cmd == "jog":
@@ -222,7 +339,8 @@ def encode_command(code: int, req_id: int, cmd: str, f: dict, lim: Limits, sim_f
     elif cmd == "sim_fault":
         a = float(lim.sim_faults.index(f["fault"]))
         b = 1.0 if f["on"] else 0.0
-    return CMD.pack(code, req_id, a, b, c, d)
+    return CMD.pack(code, req_id, token, a, b, c, deadline)
 
 
-__all__ = [n for n in dir() if n.isupper() or n in ("decode_status", "ProtocolError", "Limits", "parse_line", "validate", "encode_command")]
+__all__ = [n for n in dir() if n.isupper() or n in ("decode_status", "ProtocolError", "Limits", "parse_line", "validate",
+                                                    "encode_command", "level_of", "show")]

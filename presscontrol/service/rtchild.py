@@ -5,7 +5,11 @@ SOCK_SEQPACKET socketpair. :class:`RtService` is one of the loop's ``monitors``,
 the supervise stage, before the enable check and the reference stage:
 
 1. drain the socketpair with non-blocking ``recv_into`` a preallocated buffer (commands, see
-   :mod:`presscontrol.service.protocol`), act on each and answer with a non-blocking ACK;
+   :mod:`presscontrol.service.protocol`), act on each and answer with a non-blocking ACK. A command read
+   after its deadline is refused (``R_EXPIRED``) WITHOUT acting on it, so a command the supervisor already
+   answered "did not answer in time" never runs after a stall; every number is checked against its
+   physical range again here (``R_BAD_VALUE``), and an ACK that does not fit into the socket is kept and
+   re-sent before any further command is read (never dropped: the supervisor's answer must be the truth);
 2. run the state machine (move finished -> HOLDING, jog lease expired or soft limit ahead -> controlled
    stop, stop finished -> HOLDING; while disabled the hold reference follows the measured position so that
    the enable is bumpless);
@@ -104,10 +108,14 @@ class RtService:
         self.move_end_s = 0.0
         self.target_m = math.nan
         self.limit_hit = 0  # +1/-1: a jog was stopped by the upper/lower soft limit (no more jogs that way)
+        self.jog_token = 0  # the request id of the running continuous jog's start (renewals must carry it)
         self.lost = False
         self.dropped = 0
         self._rx = bytearray(max(P.CMD.size, 64))
         self._ack = bytearray(P.ACK.size)
+        self._ack_pending = False
+        self.expired = 0
+        self.clock = time.monotonic  # the deadlines' clock (CLOCK_MONOTONIC, shared with the supervisor)
         self._st = bytearray(P.STATUS.size)
         self._vals = [0] * (len(P.STATUS_INTS) + len(P.STATUS_FLOATS) + 3)
         self._vals[0] = P.M_STATUS
@@ -123,7 +131,11 @@ class RtService:
             return SUPERVISOR_LOST
         sock = self.sock
         rx = self._rx
+        if self._ack_pending:
+            self._send_ack()
         for _ in range(8):  # at most a few commands per cycle
+            if self._ack_pending:  # the supervisor is not reading: no new command until it has our answer
+                break
             try:
                 n = sock.recv_into(rx)
             except (BlockingIOError, InterruptedError):
@@ -134,6 +146,7 @@ class RtService:
                 return self._lose(loop)
             if n == P.CMD.size:
                 self._command(loop, *P.CMD.unpack_from(rx))
+            # (a record of another size is not a command of this protocol: ignored)
         self._step(loop)
         dt_us = loop.dt_s * 1e6
         if dt_us > self._pmax:
@@ -214,17 +227,51 @@ class RtService:
         return P.S_HOLDING
 
     # ------------------------------------------------------------------ commands (when one arrives)
-    def _command(self, loop, code, req_id, a, b, c, d) -> None:
-        r, extra = self._do(loop, code, a, b, c)
+    def _command(self, loop, code, req_id, token, a, b, c, deadline) -> None:
+        if not (self.clock() <= deadline):  # also NaN: a command without a deadline is not carried out
+            self.expired += 1
+            r, extra = P.R_EXPIRED, 0
+        else:
+            try:
+                r, extra = self._do(loop, code, a, b, c, token, req_id)
+            except (ArithmeticError, ValueError):  # a value the checks let through: refused, the loop goes on
+                r, extra = P.R_BAD_VALUE, 0
         P.ACK.pack_into(self._ack, 0, P.M_ACK, req_id, r, extra)
-        self._send(self._ack)
+        self._ack_pending = True
+        self._send_ack()
+
+    def _send_ack(self) -> None:
+        try:
+            self.sock.send(self._ack)
+            self._ack_pending = False
+        except (BlockingIOError, InterruptedError):
+            pass  # kept; re-sent next cycle before any further command is read
+        except OSError:
+            self._ack_pending = False
+            self.lost = True
+
+    def _values_ok(self, code, a, b, c) -> bool:
+        """Every number in its physical range (the supervisor checked them already; this is the RT side's own
+        check, so that no record can reach the move profile with a value that overflows it)."""
+        lim = self.lim
+        if code == P.C_START:
+            return -1e3 < a < 1e3 and lim.move_speed_min_mps <= b <= lim.move_speed_max_mps  # (soft limits: below)
+        if code == P.C_JOG:
+            if not (lim.jog_speed_min_mps <= abs(a) <= lim.jog_speed_max_mps):
+                return False
+            if c != c:
+                return lim.jog_lease_min_s <= b <= lim.jog_lease_max_s
+            return lim.jog_distance_min_m <= c <= lim.stroke_m
+        return True
 
     def _feedback_ok(self, loop) -> bool:
         return loop.armed and loop.fb.valid and loop.stale_cycles == 0 and not loop.active_bits
 
-    def _do(self, loop, code, a, b, c):
+    def _do(self, loop, code, a, b, c, token=0, req_id=0):
         pipe = self.pipe
         active = loop.enabled and not loop.fault_bits
+        if not self._values_ok(code, a, b, c):
+            return P.R_BAD_VALUE, 0
         if code == P.C_ENABLE:
             if loop.fault_bits:
                 return P.R_FAULT, loop.fault_bits
@@ -254,6 +301,8 @@ class RtService:
                                  self.move_j if self.mode == M_MOVE else self.jog_j)
             return P.R_OK, 0
         if code == P.C_JOG_END:
+            if token == 0 or token != self.jog_token:
+                return P.R_NO_JOG, 0  # only the jog's own client (its token) may end it; stop always works
             if active and self.mode == M_JOG:
                 self.profile.target_v = 0.0
                 self.mode = M_STOP
@@ -275,12 +324,16 @@ class RtService:
                 return P.R_NOT_ENABLED, 0
             lo, hi = self.lim.soft_min_m, self.lim.soft_max_m
             if code == P.C_JOG and c != c:  # continuous jog (distance NaN)
-                if self.limit_hit and (a > 0.0) == (self.limit_hit > 0):
-                    return P.R_SOFT_LIMIT, 0
-                if self.mode == M_JOG:
+                if token:  # a renewal: only of the running jog it belongs to, never a (re)start
+                    if self.mode != M_JOG or token != self.jog_token or loop.t_s >= self.lease_until:
+                        return P.R_NO_JOG, 0
+                    if self.limit_hit and (a > 0.0) == (self.limit_hit > 0):
+                        return P.R_SOFT_LIMIT, 0
                     self.profile.target_v = a
                     self.lease_until = loop.t_s + b
                     return P.R_OK, 0
+                if self.limit_hit and (a > 0.0) == (self.limit_hit > 0):
+                    return P.R_SOFT_LIMIT, 0
                 if self.mode != M_HOLD:
                     return P.R_BUSY, 0
                 x = pipe.x1d
@@ -294,6 +347,7 @@ class RtService:
                 pipe.set_trajectory(pr, loop.t_s)
                 self.lease_until = loop.t_s + b
                 self.mode = M_JOG
+                self.jog_token = req_id
                 self.limit_hit = 0
                 self.target_m = math.nan
                 return P.R_OK, 0
@@ -569,8 +623,11 @@ def _serve(args, sock, cfg, loop, svc, backend) -> int:
 
     parent_pid = os.getppid()
     rep = apply_rt(cfg.loop, enabled=not args.no_rt)
-    restore_sig = install_stop_handlers(loop)
-    signal.signal(signal.SIGPIPE, signal.SIG_IGN)
+    # SIGQUIT stops the loop like SIGTERM (safe outputs on the way out); SIGHUP (a hang-up of the terminal
+    # pressd was started from) and SIGUSR1/2 are the supervisor's business: they must not kill the loop
+    restore_sig = install_stop_handlers(loop, signals=(signal.SIGINT, signal.SIGTERM, signal.SIGQUIT))
+    for s in (signal.SIGHUP, signal.SIGUSR1, signal.SIGUSR2, signal.SIGPIPE):
+        signal.signal(s, signal.SIG_IGN)
     # the RT report goes to the supervisor (it logs it); then the cycle
     ring = loop.shared_ring.hello() if loop.shared_ring is not None else None
     hello = json.dumps({"rt": rep.as_json(), "pid": os.getpid(), "ring": ring,
@@ -585,8 +642,8 @@ def _serve(args, sock, cfg, loop, svc, backend) -> int:
     # the outputs are safe now; a late SIGTERM (PR_SET_PDEATHSIG arriving just after the socketpair's EOF
     # already stopped the loop) must not kill the process before it has reported why it stopped, so the
     # stop handlers give way to SIG_IGN, not to the default action
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for s in (signal.SIGTERM, signal.SIGINT, signal.SIGQUIT):
+        signal.signal(s, signal.SIG_IGN)
     del restore_sig
     if not svc.lost:
         svc.lost = _supervisor_gone(sock, parent_pid)
@@ -595,7 +652,7 @@ def _serve(args, sock, cfg, loop, svc, backend) -> int:
     except Exception:  # noqa: BLE001
         pass
     bye = {"summary": summary, "last_u_v": backend.last_u_v, "last_hold_open": backend.last_hold_open,
-           "supervisor_lost": svc.lost, "status_dropped": svc.dropped,
+           "supervisor_lost": svc.lost, "status_dropped": svc.dropped, "commands_expired": svc.expired,
            "error_text": loop.error_text[-4000:] if loop.error_text else ""}
     if not svc.lost:
         try:

@@ -28,6 +28,10 @@ def limits_of(cfg, sp):
         jog_lease_max_s=sp.jog_lease_max_s,
         stroke_m=stroke,
         sim_faults=_sim_faults(),
+        move_speed_min_mps=sp.move_speed_min_mps,
+        jog_speed_min_mps=sp.jog_speed_min_mps,
+        jog_distance_min_m=sp.jog_distance_min_m,
+        jog_lease_min_s=sp.jog_lease_min_s,
     )
 
 

@@ -3,26 +3,46 @@
 One thread, one ``selectors`` loop (the supervisor is not real-time; it only must never make the RT child
 wait: it reads the child's records as they come, and the child never blocks on it).
 
+* One daemon per press: an exclusive ``flock`` on ``<socket>.lock`` (beside the socket) is taken before
+  anything else; a second pressd on the same socket exits 2 naming the first one's pid. A socket path that
+  answers, or that is not a socket at all (a regular file, a link, ...), is never removed.
 * Operator socket: a UNIX stream socket, mode ``socket_mode`` (0660), JSON lines
   (:mod:`presscontrol.service.protocol`). Each request is validated here (unknown command, missing/extra
   field, wrong type, out-of-range value -> ``{"ok": false, "error": ...}`` naming the field and value, and
   nothing reaches the loop); a valid one goes to the RT child, whose ACK decides the reply. Who asked
   (SO_PEERCRED pid/uid/gid) is logged with every command.
-* Jog deadman: a client that disconnects with a continuous jog running gets a ``jog_end`` sent for it (the
-  lease in the RT child would stop it anyway).
+* Access, checked here with SO_PEERCRED/SO_PEERGROUPS (not only by the socket's file mode): READ (status)
+  for root, the daemon's user and members of ``socket_group``; CONTROL (every other command) for root, the
+  daemon's user and members of ``control_group``. Anyone else gets one error line and is disconnected.
+* Bounded clients: at most ``max_clients`` connections (at the limit the longest-idle one, never a running
+  jog's, makes room), lines of at most ``protocol.MAX_LINE`` bytes (one error for a longer line, the rest of
+  it discarded), at most ``LINES_PER_TURN`` requests per connection per turn, no more reading from a
+  connection whose unsent replies exceed ``client_buffer_bytes``, and a connection whose replies have
+  waited unread for ``client_timeout_s`` is closed. ``accept`` failing (EMFILE, ...) pauses accepting
+  briefly. Between any two events the periodic work (RT link, timeouts, watchdog) runs when it is due, so
+  the watchdog is served whatever the clients do.
+* Jog deadman: only the connection that started a continuous jog may renew or end it (``stop`` always
+  works); a connection that disconnects with a jog running gets a ``jog_end`` sent for it (the lease in the
+  RT child would stop it anyway), and a renewal after the lease ran out is refused in the RT child.
+* Commands carry a deadline (half of ``command_timeout_s``) checked by the RT child: what is answered "did
+  not answer in time" here is never carried out later.
 * sd_notify: READY=1 once the RT child has reported ``ready_after_cycles`` cycles; WATCHDOG=1 every half
   ``WATCHDOG_USEC`` ONLY while the child's status records keep arriving (none for ``stall_timeout_s`` = a
   stalled loop: the pings stop and systemd restarts the service); STATUS=<state> on every change;
-  STOPPING=1 on SIGTERM/SIGINT.
+  STOPPING=1 on SIGTERM/SIGINT/SIGQUIT. SIGHUP reopens the event log, SIGUSR1 logs a report.
+* Logs are bounded: bad requests and refused connections are logged at most ``log_rate_per_s`` per second
+  with their values cut (the rest counted), and the event log rotates at ``event_log_max_bytes``.
 * Per-cycle captures (:mod:`presscontrol.service.capture`): the RT child's ring in shared memory, mapped
   read-only; a CSV around every latched fault and on request (``capture``), written by one worker thread.
 * The RT child exiting by itself is logged and ends the supervisor with a non-zero status: it is never
-  restarted here (systemd's Restart= brings the whole service back, disabled).
+  restarted here (systemd's Restart= brings the whole service back, disabled). A crash of the supervisor
+  itself is logged (``crash``, with the traceback), the RT child is stopped safely, and the exit is 1.
 """
 
 from __future__ import annotations
 
 import errno
+import fcntl
 import grp
 import json
 import os
@@ -30,11 +50,13 @@ import queue
 import selectors
 import signal
 import socket
+import stat
 import struct
 import subprocess
 import sys
 import threading
 import time
+import traceback
 
 from pathlib import Path
 
@@ -47,6 +69,47 @@ from presscontrol.service.eventlog import EventLog
 from presscontrol.service.sdnotify import Notifier, watchdog_interval_s
 
 EXIT_OK, EXIT_CHILD_DIED, EXIT_SETUP = 0, 1, 2
+EXIT_CRASH = 1  # the supervisor itself failed (a 'crash' event with the traceback); systemd restarts it
+
+SUN_PATH_MAX = 107        # bytes of a UNIX socket path (sun_path is 108 with its NUL)
+LINES_PER_TURN = 16       # requests served per connection before the others (and the watchdog) get a turn
+TICK_S = 0.02             # the periodic work (RT link, timeouts, watchdog) runs at least this often
+SO_PEERGROUPS = getattr(socket, "SO_PEERGROUPS", 59)
+
+
+class StartupError(Exception):
+    """pressd cannot start (another daemon holds the press, the socket path is taken, ...): one line, exit 2."""
+
+
+class _SafeStream:
+    """stderr for the structured log that never raises: a write that fails (journald gone, a full disk,
+    stderr closed) is counted, and the daemon goes on running the axis."""
+
+    def __init__(self, stream=None):
+        self.stream = stream
+        self.failures = 0
+        self.last_error = ""
+
+    def write(self, text):
+        st = self.stream if self.stream is not None else sys.stderr
+        if st is None:
+            self.failures += 1
+            self.last_error = "stderr is closed"
+            return 0
+        try:
+            n = st.write(text)
+            st.flush()
+            return n
+        except (OSError, ValueError) as exc:
+            self.failures += 1
+            self.last_error = f"{type(exc).__name__}: {exc}"
+            return 0
+
+    def flush(self):
+        pass
+
+
+LOG_STREAM = _SafeStream()
 
 
 def make_logger():
@@ -54,25 +117,92 @@ def make_logger():
         processors=[
             structlog.processors.add_log_level,
             structlog.processors.TimeStamper(fmt="iso", utc=True),
-            structlog.processors.JSONRenderer(),
+            structlog.processors.JSONRenderer(default=str),
         ],
-        logger_factory=structlog.PrintLoggerFactory(file=sys.stderr),
+        logger_factory=structlog.PrintLoggerFactory(file=LOG_STREAM),
         cache_logger_on_first_use=True,
     )
     return structlog.get_logger("pressd")
 
 
+class RateLimit:
+    """At most ``rate`` records per second (bursts of ``burst``); :meth:`take` says whether to log this one
+    and how many were suppressed since the last one logged."""
+
+    def __init__(self, rate: float, burst: float | None = None):
+        self.rate = float(rate)
+        self.burst = float(burst if burst is not None else max(1.0, 2.0 * rate))
+        self.tokens = self.burst
+        self.t = time.monotonic()
+        self.suppressed = 0
+        self.suppressed_total = 0
+
+    def take(self) -> int | None:
+        """None: suppress this record; else the number suppressed before it (log it with the record)."""
+        now = time.monotonic()
+        self.tokens = min(self.burst, self.tokens + (now - self.t) * self.rate)
+        self.t = now
+        if self.tokens < 1.0:
+            self.suppressed += 1
+            self.suppressed_total += 1
+            return None
+        self.tokens -= 1.0
+        n, self.suppressed = self.suppressed, 0
+        return n
+
+
+def peer_credentials(sock: socket.socket) -> tuple[int, int, int, tuple[int, ...]]:
+    """(pid, uid, gid, groups) of the peer: SO_PEERCRED, and SO_PEERGROUPS for its supplementary groups
+    (Linux >= 4.13; else its primary group only)."""
+    try:
+        cred = sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
+        pid, uid, gid = struct.unpack("3i", cred)
+    except OSError:
+        return -1, -1, -1, ()
+    groups = {gid}
+    try:
+        raw = sock.getsockopt(socket.SOL_SOCKET, SO_PEERGROUPS, 4 * 1024)
+        groups.update(struct.unpack(f"{len(raw) // 4}I", raw[: len(raw) // 4 * 4]))
+    except OSError:
+        pass
+    return pid, uid, gid, tuple(sorted(groups))
+
+
+def access_level(uid: int, groups, daemon_uid: int, read_gid: int | None, control_gid: int | None) -> str | None:
+    """P.CONTROL, P.READ or None (no access) for a peer."""
+    if uid == 0 or uid == daemon_uid:
+        return P.CONTROL
+    if control_gid is not None and control_gid in groups:
+        return P.CONTROL
+    if read_gid is not None and read_gid in groups:
+        return P.READ
+    return None
+
+
+def group_id(name: str, key: str) -> int | None:
+    """The gid of a configured group name ('' -> None); StartupError naming the setting otherwise."""
+    if not name:
+        return None
+    try:
+        return grp.getgrnam(name).gr_gid
+    except KeyError:
+        raise StartupError(f"service.{key}: {name!r}: no such group on this machine") from None
+
+
 class Client:
-    def __init__(self, sock: socket.socket):
+    def __init__(self, sock: socket.socket, now: float = 0.0):
         self.sock = sock
-        self.buf = b""
-        self.out = b""
-        self.jogging = False
-        try:
-            cred = sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
-            self.pid, self.uid, self.gid = struct.unpack("3i", cred)
-        except OSError:
-            self.pid = self.uid = self.gid = -1
+        self.fd = sock.fileno()
+        self.buf = bytearray()
+        self.out = bytearray()
+        self.discarding = False   # inside a line that was too long: dropped up to its newline
+        self.jog_token = 0        # the continuous jog this connection started (its request id), 0 = none
+        self.level = None
+        self.last_active = now
+        self.out_since = None     # unsent replies waiting (and no progress) since
+        self.events = 0           # the selector mask registered
+        self.closed = False
+        self.pid, self.uid, self.gid, self.groups = peer_credentials(sock)
 
     @property
     def peer(self) -> dict:
@@ -86,7 +216,11 @@ class Supervisor:
         self.sp = sp
         self.lim = limits
         self.log = log or make_logger()
-        self.events = EventLog(args.record_dir)
+        try:
+            self.events = EventLog(args.record_dir, max_bytes=sp.event_log_max_bytes, keep=sp.event_log_keep)
+        except OSError as exc:
+            raise StartupError(f"--record-dir {args.record_dir}: cannot write the event log there "
+                               f"({exc.strerror or exc})") from None
         self.notifier = Notifier()
         self.wd_interval = watchdog_interval_s()
         self.sel = selectors.DefaultSelector()
@@ -99,17 +233,32 @@ class Supervisor:
         self.pending: dict[int, tuple] = {}
         self.next_id = 1
         self.clients: dict[int, Client] = {}
+        self.backlog: set[Client] = set()   # connections with complete request lines not served yet
         self.last_state = None
         self.last_faults = 0
         self.last_wd = 0.0
+        self.last_tick = 0.0
+        self.last_sweep = 0.0
         self.wd_sent = 0
+        self.wd_max_gap_s = 0.0
         self.stalled = False
         self.child = None
         self.link = None
         self.listener = None
+        self.sock_ino = None
+        self.lock_fd = -1
+        self.accept_paused_until = 0.0
         self.bye = None
         self.rt_report = None
-        self._sig = False
+        self._sig = 0
+        self._hup = False
+        self._usr1 = False
+        self._linkbuf = bytearray(65536)
+        self.rate = {k: RateLimit(sp.log_rate_per_s) for k in ("bad_request", "connection", "late_ack")}
+        self.cmd_rate = RateLimit(5.0 * sp.log_rate_per_s)
+        self.out_max = int(sp.client_buffer_bytes)
+        self.daemon_uid = os.geteuid()
+        self.read_gid = self.control_gid = None
         self.ring: CAP.RingReader | None = None
         self.fault_captures: list[dict] = []   # latched faults waiting for their post-trigger rows
         self._jobs: queue.SimpleQueue = queue.SimpleQueue()
@@ -118,6 +267,16 @@ class Supervisor:
         self._wake_r = self._wake_w = None
 
     # ------------------------------------------------------------------ set-up
+    def prepare(self) -> None:
+        """What can refuse the start (StartupError, exit 2), before the RT child exists: the groups, the
+        press's lock, the socket."""
+        self.read_gid = group_id(self.sp.socket_group, "socket_group")
+        if self.read_gid is None:
+            self.read_gid = os.getegid()
+        self.control_gid = group_id(self.sp.control_group, "control_group")
+        self._lock()
+        self._listen()
+
     def start(self) -> None:
         removed = CAP.sweep_stale()
         if removed:
@@ -140,49 +299,132 @@ class Supervisor:
         self.sel.register(self._wake_r, selectors.EVENT_READ, ("wake", None))
         self._worker = threading.Thread(target=self._capture_worker, name="capture", daemon=True)
         self._worker.start()
-        self._listen()
+        self.sel.register(self.listener, selectors.EVENT_READ, ("listen", None))
         self.events.write("start", pid=os.getpid(), rt_pid=self.child.pid, backend=self.args.backend,
                           config=str(self.args.config), socket=str(self.args.socket))
         self.log.info("started", rt_pid=self.child.pid, socket=str(self.args.socket), backend=self.args.backend,
                       notify=self.notifier.address, watchdog_interval_s=self.wd_interval)
 
+    def _lock(self) -> None:
+        """One daemon per press: an exclusive flock on ``<socket>.lock``, held for the daemon's life."""
+        path = str(self.args.socket) + ".lock"
+        d = os.path.dirname(path)
+        try:
+            if d:
+                os.makedirs(d, exist_ok=True)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+        except OSError as exc:
+            raise StartupError(f"--socket {self.args.socket}: cannot open the lock file {path} ({exc.strerror or exc})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            other = b""
+            try:
+                other = os.pread(fd, 32, 0).strip()
+            except OSError:
+                pass
+            os.close(fd)
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+                raise StartupError(f"--socket {self.args.socket}: another pressd (pid {other.decode(errors='replace') or '?'}) "
+                                   f"runs this press (it holds {path})") from None
+            raise StartupError(f"--socket {self.args.socket}: cannot lock {path} ({exc.strerror or exc})") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self.lock_fd = fd
+
     def _listen(self) -> None:
         path = str(self.args.socket)
-        d = os.path.dirname(path)
-        if d:
-            os.makedirs(d, exist_ok=True)
+        if len(os.fsencode(path)) > SUN_PATH_MAX:
+            raise StartupError(f"--socket {path[:60]}...: {len(os.fsencode(path))} bytes, a UNIX socket path has at most "
+                               f"{SUN_PATH_MAX}")
         try:
-            os.unlink(path)
+            st = os.lstat(path)
         except FileNotFoundError:
-            pass
+            st = None
+        except OSError as exc:
+            raise StartupError(f"--socket {path}: {exc.strerror or exc}") from None
+        if st is not None:
+            if not stat.S_ISSOCK(st.st_mode):
+                raise StartupError(f"--socket {path}: exists and is not a socket; not removed (choose another path)")
+            probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
+            probe.settimeout(0.5)
+            try:
+                probe.connect(path)
+                live = True
+            except OSError:
+                live = False
+            finally:
+                probe.close()
+            if live:
+                raise StartupError(f"--socket {path}: another process answers on this socket; not removed")
+            os.unlink(path)  # a stale socket of a pressd that is gone (we hold the press's lock)
         ls = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
         old = os.umask(0o177)
         try:
             ls.bind(path)
+        except OSError as exc:
+            ls.close()
+            raise StartupError(f"--socket {path}: cannot bind ({exc.strerror or exc})") from None
         finally:
             os.umask(old)
-        os.chmod(path, int(self.sp.socket_mode))
-        if self.sp.socket_group:
-            os.chown(path, -1, grp.getgrnam(self.sp.socket_group).gr_gid)
-        ls.listen(16)
+        self.sock_ino = os.lstat(path).st_ino
+        try:
+            os.chmod(path, int(self.sp.socket_mode))
+            if self.sp.socket_group:
+                os.chown(path, -1, self.read_gid)
+        except OSError as exc:
+            ls.close()
+            self._unlink_socket()
+            raise StartupError(f"--socket {path}: cannot set its mode/group ({exc.strerror or exc})") from None
+        ls.listen(max(socket.SOMAXCONN, 128))  # a burst of pressctl calls must not be refused by the kernel
         ls.setblocking(False)
         self.listener = ls
-        self.sel.register(ls, selectors.EVENT_READ, ("listen", None))
+
+    def _unlink_socket(self) -> None:
+        """Remove the socket path only if it still is OUR socket."""
+        path = str(self.args.socket)
+        try:
+            st = os.lstat(path)
+            if self.sock_ino is not None and st.st_ino == self.sock_ino and stat.S_ISSOCK(st.st_mode):
+                os.unlink(path)
+        except OSError:
+            pass
+        self.sock_ino = None
 
     # ------------------------------------------------------------------ main loop
     def _on_signal(self, signum, frame):  # noqa: ARG002
-        self._sig = True
+        self._sig = signum
+
+    def _on_hup(self, signum, frame):  # noqa: ARG002
+        self._hup = True
+
+    def _on_usr1(self, signum, frame):  # noqa: ARG002
+        self._usr1 = True
 
     def run(self) -> int:
-        signal.signal(signal.SIGTERM, self._on_signal)
-        signal.signal(signal.SIGINT, self._on_signal)
+        for s in (signal.SIGTERM, signal.SIGINT, signal.SIGQUIT):
+            signal.signal(s, self._on_signal)
+        signal.signal(signal.SIGHUP, self._on_hup)
+        signal.signal(signal.SIGUSR1, self._on_usr1)
+        signal.signal(signal.SIGUSR2, signal.SIG_IGN)
         signal.signal(signal.SIGPIPE, signal.SIG_IGN)
-        self.start()
         try:
+            self.prepare()
+        except StartupError as exc:
+            self.log.error("startup_error", error=str(exc))
+            self.events.write("startup_error", error=str(exc))
+            self.events.close()
+            print(f"pressd: error: {exc}", file=LOG_STREAM)
+            self._release()
+            return EXIT_SETUP
+        try:
+            self.start()
             while True:
                 if self._sig and not self.stopping:
-                    self._begin_stop("signal")
-                timeout = 0.05
+                    self._begin_stop("signal " + signal.Signals(self._sig).name)
+                if self._hup or self._usr1:
+                    self._on_user_signals()
+                timeout = 0.0 if self.backlog else TICK_S
                 for key, mask in self.sel.select(timeout):
                     kind, obj = key.data
                     if kind == "link":
@@ -190,25 +432,61 @@ class Supervisor:
                     elif kind == "listen":
                         self._accept()
                     elif kind == "client":
-                        self._on_client(obj, mask)
+                        if not obj.closed:
+                            self._on_client(obj, mask)
                     elif kind == "wake":
                         self._on_capture_done()
                     if self.link is None:
                         break
+                    if time.monotonic() - self.last_tick >= TICK_S:
+                        self._tick()  # between events too: many busy clients never delay the watchdog
                 if self.link is None:
                     break
+                self._serve_backlog()
                 self._tick()
+        except BaseException as exc:  # noqa: BLE001 - logged, the RT child stopped safely, exit non-zero
+            self.exit_code = EXIT_CRASH
+            tb = traceback.format_exc()
+            try:
+                self.log.critical("crash", error=f"{type(exc).__name__}: {exc}"[:500], traceback=tb[-8000:])
+                self.events.write("crash", error=f"{type(exc).__name__}: {exc}"[:500], traceback=tb[-8000:])
+            except Exception:  # noqa: BLE001
+                pass
         finally:
             self._shutdown()
         return self.exit_code
 
+    def _on_user_signals(self) -> None:
+        if self._hup:
+            self._hup = False
+            self.events.reopen()
+            self.log.info("sighup", note="event log reopened", path=str(self.events.path))
+            self.events.write("sighup", note="event log reopened")
+        if self._usr1:
+            self._usr1 = False
+            rep = self.report()
+            self.log.info("report", **rep)
+            self.events.write("report", **rep)
+
+    def report(self) -> dict:
+        return {"state": (self.status or {}).get("state"), "clients": len(self.clients), "pending": len(self.pending),
+                "statuses": self.statuses, "watchdog_pings": self.wd_sent, "watchdog_max_gap_s": round(self.wd_max_gap_s, 3),
+                "suppressed_logs": {k: r.suppressed_total for k, r in self.rate.items()},
+                "event_log_failures": self.events.failures, "log_failures": LOG_STREAM.failures}
+
     def _tick(self) -> None:
         now = time.monotonic()
-        # commands the RT child did not answer in time
-        for rid, (cl, cmd, deadline, _req) in list(self.pending.items()):
+        self.last_tick = now
+        if self.link is not None:
+            self._on_link()  # what the RT child said first: an answer in the socket is not a timeout
+            if self.link is None:
+                return
+        # commands the RT child did not answer in time (their deadline in the child has passed: never run)
+        for rid, (cl, cmd, deadline, req, _f) in list(self.pending.items()):
             if now > deadline:
                 del self.pending[rid]
-                self._reply(cl, {"ok": False, "cmd": cmd, "error": "the RT loop did not answer in time (stalled?)"}, _req)
+                self._reply(cl, {"ok": False, "cmd": cmd, "error": "the RT loop did not answer in time (stalled?); "
+                                 "the command was not carried out and will not be (its deadline has passed)"}, req)
         alive = self.status_mono > 0 and now - self.status_mono < self.sp.stall_timeout_s
         if self.status_mono > 0 and not alive and not self.stalled:
             self.stalled = True
@@ -222,13 +500,29 @@ class Supervisor:
         if self.fault_captures:
             self._due_fault_captures(now)
         if self.wd_interval and alive and self.ready and not self.stopping and now - self.last_wd >= self.wd_interval:
+            if self.last_wd > 0.0:
+                self.wd_max_gap_s = max(self.wd_max_gap_s, now - self.last_wd)
             self.last_wd = now
             if self.notifier.notify("WATCHDOG=1"):
                 self.wd_sent += 1
+        if self.accept_paused_until and now >= self.accept_paused_until and self.listener is not None:
+            self.accept_paused_until = 0.0
+            try:
+                self.sel.register(self.listener, selectors.EVENT_READ, ("listen", None))
+            except (KeyError, ValueError):
+                pass
+        if now - self.last_sweep >= 0.5:
+            self.last_sweep = now
+            limit = float(self.sp.client_timeout_s)
+            for cl in list(self.clients.values()):
+                if cl.out and cl.out_since is not None and now - cl.out_since > limit:
+                    self._note("connection", "client_stalled", cl, unsent_bytes=len(cl.out),
+                               note=f"replies unread for more than {limit:g} s (client_timeout_s): closed")
+                    self._close_client(cl)
 
     # ------------------------------------------------------------------ the RT link
     def _on_link(self) -> None:
-        buf = bytearray(65536)
+        buf = self._linkbuf
         while self.link is not None:
             try:
                 n = self.link.recv_into(buf)
@@ -291,9 +585,14 @@ class Supervisor:
 
     def _on_ack(self, rid: int, code: int, extra: int) -> None:
         item = self.pending.pop(rid, None)
-        if item is None:
+        if item is None:  # the answer to a command already answered "did not answer in time"
+            if code == P.R_OK:  # cannot happen with the deadlines; said loudly if it ever does
+                self.log.error("late_ack_ok", rid=rid, note="a command answered as timed out was carried out")
+                self.events.write("late_ack_ok", rid=rid)
+            else:
+                self._note("late_ack", "late_ack", None, rid=rid, code=code, reason=P.REFUSALS.get(code))
             return
-        cl, cmd, _deadline, req = item
+        cl, cmd, _deadline, req, fields = item
         if code == P.R_OK:
             rep = {"ok": True, "cmd": cmd}
         else:
@@ -305,26 +604,37 @@ class Supervisor:
             rep = {"ok": False, "cmd": cmd, "error": reason}
             if code == P.R_CAUSE_PRESENT:
                 rep["faults"] = fault_names(extra)
-        self.log.info("command", cmd=cmd, ok=rep["ok"], error=rep.get("error"), **(cl.peer if cl else {}))
-        self.events.write("command", cmd=cmd, ok=rep["ok"], error=rep.get("error"), request=req,
-                          **(cl.peer if cl else {}))
+        peer = cl.peer if cl else {}
+        n = self.cmd_rate.take()
+        if n is not None:
+            self.log.info("command", cmd=cmd, ok=rep["ok"], error=rep.get("error"), suppressed=n or None, **peer)
+        self.events.write("command", cmd=cmd, ok=rep["ok"], error=rep.get("error"), request=req, **peer)
         if cl is not None:
-            if cmd == "jog" and rep["ok"] and "distance_m" not in req:
-                cl.jogging = True
-            if cmd in ("jog_end", "stop", "disable"):
-                cl.jogging = False
+            if cmd == "jog" and "distance_m" not in fields:
+                if rep["ok"] and not fields.get("renew"):
+                    cl.jog_token = rid  # this connection's jog: only it may renew or end it
+                    rep["jog"] = rid
+                elif code == P.R_NO_JOG:
+                    cl.jog_token = 0
+            elif cmd == "jog_end":
+                cl.jog_token = 0
             self._reply(cl, rep, req)
 
-    def _send_child(self, code: int, cmd: str, fields: dict, client, req) -> None:
+    def _send_child(self, code: int, cmd: str, fields: dict, client, req, token: int = 0) -> None:
         rid = self.next_id
         self.next_id = (self.next_id + 1) & 0x7FFFFFFF or 1
-        rec = P.encode_command(code, rid, cmd, fields, self.lim)
+        now = time.monotonic()
+        timeout = float(self.sp.command_timeout_s)
+        # the RT child acts only before HALF the timeout: what is answered "not in time" never runs later
+        rec = P.encode_command(code, rid, cmd, fields, self.lim, token=token, deadline=now + 0.5 * timeout)
         try:
             self.link.send(rec)
         except (BlockingIOError, OSError) as exc:
-            self._reply(client, {"ok": False, "cmd": cmd, "error": f"the RT loop is not reachable ({exc})"}, req)
+            why = "the RT loop is not reading its commands (stalled?)" if isinstance(exc, BlockingIOError) else \
+                f"the RT loop is not reachable ({exc})"
+            self._reply(client, {"ok": False, "cmd": cmd, "error": why + "; the command was not sent"}, req)
             return
-        self.pending[rid] = (client, cmd, time.monotonic() + self.sp.command_timeout_s, req)
+        self.pending[rid] = (client, cmd, now + timeout, req, fields)
 
     def _child_gone(self) -> None:
         try:
@@ -352,54 +662,181 @@ class Supervisor:
             self.exit_code = EXIT_SETUP if (self.bye or {}).get("setup_error") else EXIT_CHILD_DIED
 
     # ------------------------------------------------------------------ operator clients
+    def _note(self, kind: str, event: str, cl: Client | None, **fields) -> None:
+        """A rate-limited record (journal and event log) of something a client did wrong."""
+        n = self.rate[kind].take()
+        if n is None:
+            return
+        if n:
+            fields["suppressed"] = n
+        if cl is not None:
+            fields.update(cl.peer)
+        self.log.warning(event, **fields)
+        self.events.write(event, **fields)
+
     def _accept(self) -> None:
-        while True:
+        now = time.monotonic()
+        for _ in range(64):  # a turn of the loop accepts a bounded number
             try:
                 s, _ = self.listener.accept()
             except (BlockingIOError, InterruptedError):
                 return
+            except OSError as exc:
+                # EMFILE/ENFILE/ENOBUFS/ENOMEM: the listener stays readable; pause instead of spinning on it
+                self._note("connection", "accept_failed", None, error=f"{errno.errorcode.get(exc.errno, exc.errno)}: "
+                           f"{exc.strerror}", note="accepting paused for 0.1 s")
+                try:
+                    self.sel.unregister(self.listener)
+                except (KeyError, ValueError):
+                    pass
+                self.accept_paused_until = now + 0.1
+                return
             s.setblocking(False)
-            cl = Client(s)
-            self.clients[s.fileno()] = cl
-            self.sel.register(s, selectors.EVENT_READ, ("client", cl))
+            cl = Client(s, now)
+            cl.level = access_level(cl.uid, cl.groups, self.daemon_uid, self.read_gid, self.control_gid)
+            if cl.level is None:
+                self._refuse_connection(cl, f"access denied: uid {cl.uid} (groups {list(cl.groups)[:16]}) may not use pressd "
+                                        f"(read access: root, uid {self.daemon_uid} and group {self.read_gid}, service.socket_group)")
+                continue
+            if len(self.clients) >= int(self.sp.max_clients) and not self._evict_idle():
+                self._refuse_connection(cl, f"too many connections (service.max_clients = {self.sp.max_clients})")
+                continue
+            self.clients[cl.fd] = cl
+            self._interest(cl)
+
+    def _refuse_connection(self, cl: Client, why: str) -> None:
+        self._note("connection", "connection_refused", cl, why=why)
+        try:
+            cl.sock.send((json.dumps({"ok": False, "error": why}) + "\n").encode())
+        except OSError:
+            pass
+        cl.closed = True
+        cl.sock.close()
+
+    def _evict_idle(self) -> bool:
+        """At the connection limit: close the longest-idle connection that has no jog and no answer pending."""
+        busy = {item[0] for item in self.pending.values()}
+        idle = [c for c in self.clients.values() if not c.jog_token and c not in busy and c not in self.backlog]
+        if not idle:
+            return False
+        victim = min(idle, key=lambda c: c.last_active)
+        self._note("connection", "connection_evicted", victim, idle_s=round(time.monotonic() - victim.last_active, 3),
+                   note="the longest-idle connection, closed for a new one (service.max_clients)")
+        try:
+            victim.sock.send(b'{"ok": false, "error": "connection closed: too many connections, this was the longest idle"}\n')
+        except OSError:
+            pass
+        self._close_client(victim)
+        return True
+
+    def _interest(self, cl: Client) -> None:
+        """READ while the connection's replies fit in its buffer and no complete request waits; WRITE while
+        replies wait."""
+        want = 0
+        if len(cl.out) < self.out_max and cl not in self.backlog:
+            want |= selectors.EVENT_READ
+        if cl.out:
+            want |= selectors.EVENT_WRITE
+        if want == cl.events:
+            return
+        try:
+            if cl.events == 0:
+                self.sel.register(cl.sock, want, ("client", cl))
+            elif want == 0:
+                self.sel.unregister(cl.sock)
+            else:
+                self.sel.modify(cl.sock, want, ("client", cl))
+            cl.events = want
+        except (KeyError, ValueError, OSError):
+            self._close_client(cl)
 
     def _close_client(self, cl: Client) -> None:
-        if cl.jogging and self.link is not None:
+        if cl.closed:
+            return
+        cl.closed = True
+        if cl.jog_token and self.link is not None:
             self.log.info("jog_end_on_disconnect", **cl.peer)
-            self._send_child(P.C_JOG_END, "jog_end", {}, None, {"cmd": "jog_end", "why": "client disconnected"})
-        self.clients.pop(cl.sock.fileno(), None)
+            self._send_child(P.C_JOG_END, "jog_end", {}, None, {"cmd": "jog_end", "why": "client disconnected"},
+                             token=cl.jog_token)
+        self.clients.pop(cl.fd, None)
+        self.backlog.discard(cl)
         for rid, item in list(self.pending.items()):
             if item[0] is cl:
                 self.pending[rid] = (None,) + item[1:]
-        try:
-            self.sel.unregister(cl.sock)
-        except (KeyError, ValueError):
-            pass
+        if cl.events:
+            try:
+                self.sel.unregister(cl.sock)
+            except (KeyError, ValueError):
+                pass
+            cl.events = 0
         cl.sock.close()
 
     def _on_client(self, cl: Client, mask) -> None:
         if mask & selectors.EVENT_WRITE:
             self._flush(cl)
-        if not mask & selectors.EVENT_READ:
-            return
-        try:
-            data = cl.sock.recv(65536)
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError:
-            data = b""
-        if not data:
-            self._close_client(cl)
-            return
-        cl.buf += data
-        if len(cl.buf) > 65536 and b"\n" not in cl.buf:
-            self._reply(cl, {"ok": False, "error": "request line longer than 65536 bytes"}, None)
-            cl.buf = b""
-            return
-        while b"\n" in cl.buf:
-            line, cl.buf = cl.buf.split(b"\n", 1)
+            if cl.closed:
+                return
+        if mask & selectors.EVENT_READ and len(cl.out) < self.out_max:
+            try:
+                data = cl.sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                data = None
+            except OSError:
+                data = b""
+            if data == b"":
+                self._close_client(cl)
+                return
+            if data:
+                cl.buf += data
+                cl.last_active = time.monotonic()
+        self._serve_lines(cl)
+
+    def _serve_backlog(self) -> None:
+        for cl in list(self.backlog):
+            if not cl.closed:
+                self._serve_lines(cl)
+
+    def _serve_lines(self, cl: Client) -> None:
+        """Serve at most LINES_PER_TURN complete request lines of this connection while its replies fit."""
+        budget = LINES_PER_TURN
+        buf = cl.buf
+        while budget > 0 and not cl.closed and len(cl.out) < self.out_max:
+            i = buf.find(b"\n")
+            if cl.discarding:
+                if i < 0:
+                    buf.clear()
+                    break
+                del buf[: i + 1]
+                cl.discarding = False
+                continue
+            if i < 0:
+                if len(buf) > P.MAX_LINE:  # ONE error for the whole over-long line; the rest is discarded
+                    self._bad(cl, f"request line: longer than {P.MAX_LINE} bytes (discarded up to its newline)",
+                              bytes(buf[:120]))
+                    buf.clear()
+                    cl.discarding = True
+                break
+            line = bytes(buf[:i])
+            del buf[: i + 1]
             if line.strip():
                 self._request(cl, line)
+                budget -= 1
+        if cl.closed:
+            return
+        if len(cl.out) < self.out_max and buf.find(b"\n") >= 0:
+            self.backlog.add(cl)
+        else:
+            self.backlog.discard(cl)
+        self._interest(cl)
+
+    def _bad(self, cl: Client, error: str, line: bytes | None, req=None, cmd=None) -> None:
+        error = error[:500]
+        shown = None if line is None else line[:120].decode("utf-8", errors="replace")
+        self._note("bad_request", "bad_request", cl, error=error, line=shown, line_bytes=None if line is None else len(line))
+        rep = {"ok": False, "error": error}
+        if cmd:
+            rep["cmd"] = cmd
+        self._reply(cl, rep, req)
 
     def _request(self, cl: Client, line: bytes) -> None:
         req = None
@@ -407,9 +844,12 @@ class Supervisor:
             req = P.parse_line(line)
             cmd, fields = P.validate(req, self.lim)
         except P.ProtocolError as exc:
-            self.log.warning("bad_request", error=str(exc), line=line[:200].decode(errors="replace"), **cl.peer)
-            self.events.write("bad_request", error=str(exc), **cl.peer)
-            self._reply(cl, {"ok": False, "error": str(exc)}, req)
+            self._bad(cl, str(exc), line, req)
+            return
+        if P.level_of(cmd) == P.CONTROL and cl.level != P.CONTROL:
+            self._bad(cl, f"field 'cmd': {cmd!r} needs control access (root, uid {self.daemon_uid} or group "
+                          f"{self.control_gid if self.control_gid is not None else '-'}, service.control_group); "
+                          f"uid {cl.uid} may read the status only", line, req, cmd)
             return
         if cmd == "status":
             self._reply(cl, self.status_reply(), req)
@@ -423,7 +863,22 @@ class Supervisor:
         if cmd == "sim_fault" and self.args.backend != "inprocess":
             self._reply(cl, {"ok": False, "cmd": cmd, "error": "field 'cmd': sim_fault is only available with --backend inprocess"}, req)
             return
-        self._send_child(P.CMD_CODES[cmd], cmd, fields, cl, req)
+        token = 0
+        if cmd == "jog" and fields.get("renew"):
+            if not cl.jog_token:
+                self._reply(cl, {"ok": False, "cmd": cmd, "error": "field 'renew': this connection has no continuous jog "
+                                 "running (it ran out, was stopped or ended, or another connection started it): "
+                                 "a renewal never starts motion, start a new jog"}, req)
+                return
+            token = cl.jog_token
+        elif cmd == "jog_end":
+            if not cl.jog_token:
+                self._reply(cl, {"ok": False, "cmd": cmd, "error": "field 'cmd': jog_end: this connection has no "
+                                 "continuous jog to end (only the connection that started a jog may end it; "
+                                 "stop ends any motion)"}, req)
+                return
+            token = cl.jog_token
+        self._send_child(P.CMD_CODES[cmd], cmd, fields, cl, req, token)
 
     def status_reply(self) -> dict:
         st = self.status
@@ -439,16 +894,18 @@ class Supervisor:
         rep["watchdog_pings"] = self.wd_sent
         rep["backend"] = self.args.backend
         rep["rt_pid"] = self.child.pid if self.child else None
+        rep["clients"] = len(self.clients)
         if self.rt_report:
             rt = self.rt_report.get("rt", {})
             rep["rt_setup"] = {k: (v.get("ok") if isinstance(v, dict) else v) for k, v in rt.items() if k != "kernel"}
         return rep
 
     def _reply(self, cl: Client | None, rep: dict, req) -> None:
-        if cl is None:
+        if cl is None or cl.closed:
             return
         if isinstance(req, dict) and "id" in req and isinstance(req["id"], (str, int)) and not isinstance(req["id"], bool):
-            rep["id"] = req["id"]
+            if not isinstance(req["id"], str) or len(req["id"]) <= P.MAX_ID:
+                rep["id"] = req["id"]
         cl.out += (json.dumps(rep, default=str) + "\n").encode()
         self._flush(cl)
 
@@ -456,15 +913,23 @@ class Supervisor:
         try:
             while cl.out:
                 n = cl.sock.send(cl.out)
-                cl.out = cl.out[n:]
+                if n <= 0:
+                    break
+                del cl.out[:n]
+                cl.out_since = time.monotonic()
         except (BlockingIOError, InterruptedError):
             pass
         except OSError:
-            cl.out = b""
-        try:
-            self.sel.modify(cl.sock, selectors.EVENT_READ | (selectors.EVENT_WRITE if cl.out else 0), ("client", cl))
-        except (KeyError, ValueError, OSError):
-            pass
+            cl.out.clear()
+            self._close_client(cl)
+            return
+        if not cl.out:
+            cl.out_since = None
+        elif cl.out_since is None:
+            cl.out_since = time.monotonic()
+        if len(cl.out) < self.out_max and cl.buf.find(b"\n") >= 0 and not cl.discarding:
+            self.backlog.add(cl)
+        self._interest(cl)
 
     # ------------------------------------------------------------------ stop
     def _begin_stop(self, why: str) -> None:
@@ -474,6 +939,15 @@ class Supervisor:
         self.events.write("stopping", why=why)
         if self.child and self.child.poll() is None:
             self.child.send_signal(signal.SIGTERM)  # the loop finishes its cycle, writes safe outputs, exits
+
+    def _release(self) -> None:
+        if self.listener is not None:
+            self.listener.close()
+            self.listener = None
+            self._unlink_socket()
+        if self.lock_fd >= 0:
+            os.close(self.lock_fd)  # (the lock file stays: removing it would race with the next daemon)
+            self.lock_fd = -1
 
     def _shutdown(self) -> None:
         if self.child and self.child.poll() is None:
@@ -496,16 +970,12 @@ class Supervisor:
             self.ring.close()
             self.ring = None
         for cl in list(self.clients.values()):
+            cl.closed = True
             try:
                 cl.sock.close()
             except OSError:
                 pass
-        if self.listener is not None:
-            self.listener.close()
-            try:
-                os.unlink(str(self.args.socket))
-            except OSError:
-                pass
+        self._release()
         self.events.write("exit", code=self.exit_code)
         self.events.close()
         self.log.info("exit", code=self.exit_code)
@@ -545,7 +1015,7 @@ class Supervisor:
         for fc in self.fault_captures:
             if force or now >= fc["deadline"] or (
                     now >= fc["due"] and self.ring.newest_t_s() >= fc["seen_t_s"] + float(self.sp.capture_post_s)):
-                path = Path(self.args.record_dir) / CAP.capture_name(fc["wall"], "+".join(fc["faults"]))
+                path = Path(os.path.realpath(self.args.record_dir)) / CAP.capture_name(fc["wall"], "+".join(fc["faults"]))
                 self._jobs.put(("fault", fc, path, None, None))
             else:
                 keep.append(fc)
@@ -553,11 +1023,10 @@ class Supervisor:
 
     def _request_capture(self, cl, fields, req) -> None:
         try:
-            seconds, path = CAP.check_request(fields, self.ring, self.args.record_dir)
+            seconds, path = CAP.check_request(fields, self.ring, self.args.record_dir,
+                                              min_s=1.0 / float(self.cfg.loop.rate_hz))
         except CAP.CaptureError as exc:
-            self.log.warning("bad_request", error=str(exc), **cl.peer)
-            self.events.write("bad_request", error=str(exc), **cl.peer)
-            self._reply(cl, {"ok": False, "cmd": "capture", "error": str(exc)}, req)
+            self._bad(cl, str(exc), None, req, "capture")
             return
         self._jobs.put(("ondemand", {"seconds": seconds}, path, cl, req))
 
@@ -580,9 +1049,17 @@ class Supervisor:
                     rows = ring.last_seconds(info["seconds"])
                     res["seconds"] = info["seconds"]
                 res.update(CAP.summary(rows, ring))
-                CAP.write_rows(Path(path), ring.columns, rows)
-                if self.args.record_dir and Path(path).parent.resolve() == Path(self.args.record_dir).resolve():
-                    res["removed"] = CAP.prune(self.args.record_dir, int(self.sp.capture_keep))
+                path = base = Path(path)
+                for k in range(2, 100):  # a fault capture of the same name (same ms, same faults): -2, -3, ...
+                    try:
+                        CAP.write_rows(path, ring.columns, rows)
+                        break
+                    except FileExistsError:
+                        if kind != "fault":
+                            raise FileExistsError(f"{path.name} already exists (a capture never overwrites a file)") from None
+                        path = base.with_name(f"{base.name[:-4]}-{k}.csv")
+                res["path"] = str(path)
+                res["removed"] = CAP.prune(path.parent, int(self.sp.capture_keep))
             except Exception as exc:  # noqa: BLE001 - reported, never fatal
                 res["error"] = f"{type(exc).__name__}: {exc}"
             self._done.put(res)
@@ -613,5 +1090,5 @@ class Supervisor:
                 self.log.info("capture_written", **res)
                 self.events.write("capture_written", **res)
                 rep = {"ok": True, "cmd": "capture", **{k: v for k, v in res.items() if k != "removed"}}
-            if cl is not None and cl.sock.fileno() in self.clients:
+            if cl is not None and not cl.closed:
                 self._reply(cl, rep, req)

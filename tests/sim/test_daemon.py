@@ -37,10 +37,11 @@ def wait_for(pred, timeout_s, what, poll_s=0.02):
 
 
 class Daemon:
-    def __init__(self, tmp_path: Path, extra_env=None):
+    def __init__(self, tmp_path: Path, extra_env=None, config=None, sock_path=None, preexec_fn=None, name="pressd"):
         self.dir = tmp_path
-        self.sock_path = str(tmp_path / "pressd.sock")
-        self.notify_path = str(tmp_path / "notify.sock")
+        self.sock_path = str(sock_path or tmp_path / "pressd.sock")
+        self.name = name
+        self.notify_path = str(tmp_path / f"{name}-notify.sock")
         self.record = tmp_path / "rec"
         self.notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
         self.notify.bind(self.notify_path)
@@ -49,11 +50,12 @@ class Daemon:
         env = dict(os.environ, NOTIFY_SOCKET=self.notify_path, WATCHDOG_USEC=str(WATCHDOG_USEC), PYTHONUNBUFFERED="1")
         env.pop("WATCHDOG_PID", None)
         env.update(extra_env or {})
-        self.stderr = open(tmp_path / "pressd.stderr", "wb")
+        self.stderr = open(tmp_path / f"{name}.stderr", "wb")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "presscontrol.service.daemon", "--config", str(CONFIG), "--backend", "inprocess",
+            [sys.executable, "-m", "presscontrol.service.daemon", "--config", str(config or CONFIG), "--backend", "inprocess",
              "--scenario", str(SCENARIO), "--socket", self.sock_path, "--record-dir", str(self.record), "--no-rt"],
-            env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=self.stderr, start_new_session=True)
+            env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=self.stderr, start_new_session=True,
+            preexec_fn=preexec_fn)
         self.conn = None
 
     # ---- notify socket
@@ -109,7 +111,7 @@ class Daemon:
 
     def stderr_text(self) -> str:
         self.stderr.flush()
-        return (self.dir / "pressd.stderr").read_text(errors="replace")
+        return (self.dir / f"{self.name}.stderr").read_text(errors="replace")
 
     def events(self) -> list[dict]:
         p = self.record / "events.jsonl"
@@ -224,7 +226,7 @@ def test_jog_lease_expiry_stops_the_motion(daemon):
     t_end = time.monotonic() + 1.0
     while time.monotonic() < t_end:  # renew like the CLI does
         time.sleep(0.05)
-        assert daemon.request({"cmd": "jog", "velocity_mps": -0.01, "lease_s": 0.2}, conn)["ok"]
+        assert daemon.request({"cmd": "jog", "velocity_mps": -0.01, "lease_s": 0.2, "renew": True}, conn)["ok"]
     assert daemon.status()["state"] == "JOGGING"
     # stop renewing but keep the connection open: the lease alone must end the jog
     st = daemon.wait_state("HOLDING", timeout_s=5)

@@ -87,7 +87,7 @@ def assert_contiguous(cols, data):
 
 def test_on_demand_capture_writes_the_last_seconds(daemon, tmp_path):
     time.sleep(2.5)  # let the ring hold more than we ask for
-    out = tmp_path / "od.csv"
+    out = daemon.record / "od.csv"   # --out: a new file in the record directory (its path, or its name)
     r = pressctl("capture", "--seconds", "2", "--out", str(out), "--socket", daemon.sock_path)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == str(out)

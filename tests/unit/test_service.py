@@ -7,6 +7,7 @@ import argparse
 import math
 import os
 import socket
+import time
 from pathlib import Path
 
 import pytest
@@ -30,7 +31,7 @@ def limits():
     [
         (b"garbage", ["not a JSON line"]),
         (b"[1, 2]", ["JSON object"]),
-        (b"\xff\xfe", ["not a JSON line"]),
+        (b"\xff\xfe", ["request line", "not UTF-8", "0xff"]),
         (b'{"to_m": 1}', ["missing field 'cmd'"]),
         (b'{"cmd": "launch"}', ["'cmd'", "launch"]),
         (b'{"cmd": 7}', ["'cmd'", "7"]),
@@ -68,8 +69,8 @@ def test_good_requests():
     assert cmd == "start" and f == {"to_m": 0.1, "speed_mps": 0.02}
     cmd, f = P.validate({"cmd": "jog", "velocity_mps": -0.01, "distance_m": 0.002}, lim)
     rec = P.encode_command(P.C_JOG, 9, cmd, f, lim)
-    kind, rid, a, b, c, d = P.CMD.unpack(rec)
-    assert (kind, rid, a, c) == (P.C_JOG, 9, -0.01, 0.002) and b == lim.jog_lease_s and math.isnan(d)
+    kind, rid, token, a, b, c, d = P.CMD.unpack(rec)
+    assert (kind, rid, token, a, c) == (P.C_JOG, 9, 0, -0.01, 0.002) and b == lim.jog_lease_s and math.isnan(d)
 
 
 def test_status_record_round_trip():
@@ -161,9 +162,11 @@ class Rig:
             self.t += 1e-3
             self.loop.step_cycle(self.t, self.t, 1e-3, 0.0)
 
-    def send(self, code, a=math.nan, b=math.nan, c=math.nan):
+    def send(self, code, a=math.nan, b=math.nan, c=math.nan, token=0, deadline=None):
         self.rid += 1
-        self.sup.send(P.CMD.pack(code, self.rid, a, b, c, math.nan))
+        if deadline is None:
+            deadline = time.monotonic() + 10.0
+        self.sup.send(P.CMD.pack(code, self.rid, token, a, b, c, deadline))
         self.cycles(1)
         while True:
             m = self.sup.recv(4096)
@@ -236,10 +239,11 @@ def test_jog_lease_expiry_stops(rig):
     rig.send(P.C_ENABLE)
     rig.cycles(100)
     assert rig.send(P.C_JOG, -0.01, 0.1)[0] == P.R_OK
+    tok = rig.rid
     for _ in range(5):  # renewals keep it going
         rig.cycles(60)
         assert rig.state() == "JOGGING"
-        assert rig.send(P.C_JOG, -0.01, 0.1)[0] == P.R_OK
+        assert rig.send(P.C_JOG, -0.01, 0.1, token=tok)[0] == P.R_OK
     rig.cycles(150)  # lease (0.1 s) runs out
     assert rig.state() in ("STOPPING", "HOLDING")
     rig.cycles(500)
@@ -254,12 +258,14 @@ def test_jog_stops_before_the_soft_limit(rig):
     x0 = rig.loop.fb.x1_m
     rig.svc.lim.soft_min_m = x0 - 0.002  # a limit 2 mm away
     assert rig.send(P.C_JOG, -0.02, 1.0)[0] == P.R_OK
+    tok = rig.rid
     codes = []
     for _ in range(10):
         rig.cycles(100)
-        codes.append(rig.send(P.C_JOG, -0.02, 1.0)[0])
+        codes.append(rig.send(P.C_JOG, -0.02, 1.0, token=tok)[0])
     assert rig.state() == "HOLDING"
-    assert codes[-1] == P.R_SOFT_LIMIT  # renewals toward the limit are refused once it stopped the jog
+    assert codes[-1] == P.R_NO_JOG  # renewals are refused once the limit stopped the jog
+    assert rig.send(P.C_JOG, -0.02, 1.0)[0] == P.R_SOFT_LIMIT  # and new jogs toward that limit too
     assert rig.send(P.C_JOG, 0.005, 0.1)[0] == P.R_OK  # away from it is fine
     assert rig.svc.profile.x >= x0 - 0.002
     assert rig.loop.fb.x1_m > x0 - 0.0025
@@ -313,3 +319,266 @@ def test_fault_capture_covers_its_window_across_skipped_slots():
     assert t_trig == t[np.flatnonzero(fb)[0]]
     assert sel[0, 0] <= t_trig - 2.0 + 1e-9 and sel[-1, 0] >= t_trig + 0.5 - 1e-9
     assert sel[-1, 0] - t_trig < 0.5 + 0.007      # and not much more
+
+
+# ------------------------------------------------------------------------------------------ hostile lines (issue 9)
+@pytest.mark.parametrize("line, words", [
+    (b'{"cmd": "status", "id": ' + b"9" * 400 + b"}", ["request line", "400 digits"]),      # OverflowError in float()
+    (b'{"cmd": "status", "id": ' + b"9" * 5000 + b"}", ["request line", "5000 digits"]),    # int() 4300-digit limit
+    (b'{"cmd": "start", "to_m": 0.1, "speed_mps": ' + b"1" * 400 + b"}", ["request line", "digits"]),
+    (b"[" * 990 + b"]" * 990, ["request line", "nested"]),                                    # RecursionError
+    (b'{"cmd": "status", "x": ' + b"{" * 990 + b"}" * 990 + b"}", ["request line", "nested"]),
+    (b'{"cmd": "start", "to_m": 0.1, "speed_mps": 1e-297}', ["'speed_mps'", "1e-297"]),      # OverflowError in the profile
+    (b'{"cmd": "start", "to_m": 0.1, "speed_mps": 5e-324}', ["'speed_mps'"]),
+    (b'{"cmd": "jog", "velocity_mps": 1e-120, "distance_m": 0.002}', ["'velocity_mps'", "1e-120"]),
+    (b'{"cmd": "jog", "velocity_mps": -1e-120}', ["'velocity_mps'"]),
+    (b'{"cmd": "jog", "velocity_mps": 0.01, "distance_m": 1e-300}', ["'distance_m'", "1e-300"]),
+    (b'{"cmd": "jog", "velocity_mps": 0.01, "lease_s": 1e-9}', ["'lease_s'"]),
+    (b'{"cmd": "jog", "velocity_mps": 0.01, "distance_m": 0.002, "renew": true}', ["'renew'"]),
+    (b'{"cmd": "jog", "velocity_mps": 0.01, "renew": 1}', ["'renew'"]),
+    (b'{"cmd": "start", "to_m": 1e308, "speed_mps": 0.01}', ["'to_m'"]),
+    (b'{"cmd": "start", "to_m": 1e999, "speed_mps": 0.01}', ["'to_m'", "inf"]),
+    (b'{"cmd": "status", "id": "' + b"x" * 5000 + b'"}', ["'id'", "5000"]),
+    (b'{"cmd": "capture", "out": "' + b"x" * 5000 + b'"}', ["'out'", "5000"]),
+    (b'{"cmd": "' + b"y" * 3000 + b'"}', ["'cmd'"]),
+    (b'{"cmd": "status", "' + b"k" * 3000 + b'": 1}', ["field 'kkk"]),
+    (b"\xc3\x28", ["request line", "UTF-8"]),
+    (b'"just a string"', ["request line", "JSON object"]),
+    (b"x" * (P.MAX_LINE + 1), ["request line", "longer"]),
+])
+def test_hostile_lines_are_refused_naming_the_field(line, words):
+    with pytest.raises(P.ProtocolError) as ei:
+        P.validate(P.parse_line(line), limits())
+    msg = str(ei.value)
+    for w in words:
+        assert w in msg, (w, msg)
+    assert len(msg) < 600  # bounded, whatever the line
+
+
+def test_every_number_has_a_physical_minimum_and_maximum():
+    """Walk each numeric field from 5e-324 to 1e308: what is accepted lies within the declared limits."""
+    lim = limits()
+    ranges = {("start", "speed_mps"): (lim.move_speed_min_mps, lim.move_speed_max_mps),
+              ("jog", "velocity_mps"): (lim.jog_speed_min_mps, lim.jog_speed_max_mps),
+              ("jog", "distance_m"): (lim.jog_distance_min_m, lim.stroke_m),
+              ("jog", "lease_s"): (lim.jog_lease_min_s, lim.jog_lease_max_s),
+              ("start", "to_m"): (lim.soft_min_m, lim.soft_max_m)}
+    base = {"start": {"to_m": 0.1, "speed_mps": 0.01}, "jog": {"velocity_mps": 0.01}}
+    for (cmd, field), (lo, hi) in ranges.items():
+        assert 0.0 < lo < hi < 1e3
+        for e in range(-324, 309, 3):
+            for v in (float(f"1e{e}"), -float(f"1e{e}")):
+                req = dict(base[cmd], cmd=cmd, **{field: v})
+                if field == "lease_s":
+                    req.pop("distance_m", None)
+                try:
+                    _, f = P.validate(req, lim)
+                except P.ProtocolError as exc:
+                    assert f"'{field}'" in str(exc), exc
+                    continue
+                x = abs(f[field]) if field == "velocity_mps" else f[field]
+                assert lo <= x <= hi, (cmd, field, v)
+
+
+def test_access_levels():
+    from presscontrol.service.supervisor import access_level
+
+    assert P.level_of("status") == P.READ
+    for cmd in P.SCHEMA:
+        if cmd != "status":
+            assert P.level_of(cmd) == P.CONTROL, cmd
+    # root and the daemon's own user: control; a control-group member: control; read-group member: read
+    assert access_level(0, (0,), 1000, 50, 60) == P.CONTROL
+    assert access_level(1000, (1000,), 1000, 50, 60) == P.CONTROL
+    assert access_level(1001, (1001, 60), 1000, 50, 60) == P.CONTROL
+    assert access_level(1001, (1001, 50), 1000, 50, 60) == P.READ
+    assert access_level(1001, (1001, 50), 1000, 50, None) == P.READ  # no control group: nobody else commands
+    assert access_level(1001, (1001,), 1000, 50, 60) is None
+
+
+def test_rate_limit_counts_what_it_suppresses():
+    from presscontrol.service.supervisor import RateLimit
+
+    r = RateLimit(10.0, burst=5)
+    got = [r.take() for _ in range(1000)]
+    assert sum(1 for g in got if g is not None) <= 6
+    assert r.suppressed_total >= 994
+    time.sleep(0.25)
+    n = r.take()
+    assert n is not None and n >= 994  # the next logged record says how many were left out
+
+
+def test_event_log_rotates_by_size_and_refuses_links(tmp_path):
+    from presscontrol.service.eventlog import EventLog
+
+    ev = EventLog(tmp_path, max_bytes=65536, keep=3)
+    for i in range(5000):
+        ev.write("bad_request", error="x" * 100, i=i)
+    ev.close()
+    files = sorted(tmp_path.iterdir())
+    assert [f.name for f in files] == ["events.jsonl", "events.jsonl.1", "events.jsonl.2", "events.jsonl.3"]
+    assert all(f.stat().st_size <= 65536 for f in files)
+    assert ev.rotations > 3
+    # the newest record is in events.jsonl, each line is whole JSON
+    from presscontrol.service.eventlog import read_events
+
+    assert read_events(tmp_path / "events.jsonl")[-1]["i"] == 4999
+    d2 = tmp_path / "planted"
+    d2.mkdir()
+    (d2 / "events.jsonl").symlink_to(tmp_path / "victim")
+    with pytest.raises(OSError):
+        EventLog(d2)
+    assert not (tmp_path / "victim").exists()
+
+
+# ------------------------------------------------------------------------------------------ capture files
+class _Ring:
+    capacity_s = 30.0
+
+
+def test_capture_out_only_into_the_record_directory(tmp_path):
+    from presscontrol.service.capture import CaptureError, check_request
+
+    rec = tmp_path / "rec"
+    rec.mkdir()
+    (rec / "old.csv").write_text("keep")
+    (rec / "link.csv").symlink_to(tmp_path / "elsewhere.csv")
+    ok = check_request({"out": "before-change.csv", "seconds": 1}, _Ring(), rec)
+    assert ok == (1, rec.resolve() / "before-change.csv")
+    assert check_request({"out": str(rec / "x.csv")}, _Ring(), rec)[1] == rec.resolve() / "x.csv"
+    for out, words in [
+        ("/etc/x.csv", ["outside the record directory"]),
+        (str(tmp_path / "x.csv"), ["outside"]),
+        (str(rec / ".." / "x.csv"), ["outside"]),
+        ("../x.csv", ["not an absolute path"]),
+        ("events.jsonl", ["not a capture file name"]),
+        (".hidden.csv", ["not a capture file name"]),
+        ("x.csv.part", ["not a capture file name"]),
+        ("a b.csv", ["not a capture file name"]),
+        ("old.csv", ["already exists"]),
+        ("link.csv", ["already exists"]),
+        ("", ["not a file name"]),
+    ]:
+        with pytest.raises(CaptureError) as ei:
+            check_request({"out": out}, _Ring(), rec)
+        assert "field 'out'" in str(ei.value)
+        for w in words:
+            assert w in str(ei.value), (out, str(ei.value))
+    with pytest.raises(CaptureError, match="'seconds'"):
+        check_request({"seconds": 1e-300}, _Ring(), rec)
+    with pytest.raises(CaptureError, match="record-dir"):
+        check_request({}, _Ring(), None)
+
+
+def test_capture_write_never_overwrites_nor_follows_links(tmp_path):
+    import numpy as np
+
+    from presscontrol.service.capture import prune, write_rows
+
+    rows = np.zeros((3, 2))
+    victim = tmp_path / "victim"
+    victim.write_text("precious")
+    rec = tmp_path / "rec"
+    rec.mkdir()
+    (rec / "events.csv").symlink_to(victim)
+    with pytest.raises(FileExistsError):
+        write_rows(rec / "events.csv", ("t_s", "x"), rows)
+    (rec / "taken.csv").write_text("first")
+    with pytest.raises(FileExistsError):
+        write_rows(rec / "taken.csv", ("t_s", "x"), rows)
+    assert victim.read_text() == "precious" and (rec / "taken.csv").read_text() == "first"
+    # a planted .part link (the old fixed temporary name) is not followed
+    (rec / ".new.csv.part").symlink_to(victim)
+    write_rows(rec / "new.csv", ("t_s", "x"), rows)
+    assert victim.read_text() == "precious"
+    assert (rec / "new.csv").read_text().splitlines()[0] == "t_s,x"
+    left = {p.name for p in rec.iterdir()}
+    assert left == {"events.csv", "taken.csv", ".new.csv.part", "new.csv"}  # no temporary file of ours left
+    # pruning removes the oldest regular captures only (never a link, never its target)
+    for i in range(4):
+        write_rows(rec / f"c{i}.csv", ("t_s",), np.zeros((1, 1)))
+        time.sleep(0.01)
+    gone = prune(rec, 2)
+    assert len(gone) == 4 and (rec / "events.csv").is_symlink() and victim.exists()
+
+
+# ------------------------------------------------------------------------------------------ RT side (issue 9)
+def test_rt_refuses_a_command_read_after_its_deadline(rig):
+    rig.cycles(100)
+    assert rig.send(P.C_ENABLE, deadline=time.monotonic() - 0.001)[0] == P.R_EXPIRED
+    assert rig.send(P.C_ENABLE, deadline=math.nan)[0] == P.R_EXPIRED   # no deadline: not carried out either
+    rig.cycles(50)
+    assert rig.state() == "DISABLED" and rig.svc.expired == 2
+    assert rig.send(P.C_ENABLE)[0] == P.R_OK
+
+
+def test_rt_refuses_values_outside_their_physical_range(rig):
+    rig.cycles(100)
+    rig.send(P.C_ENABLE)
+    rig.cycles(100)
+    x = rig.svc.pipe.x1d
+    for a, b, c in [(0.1, 1e-297, math.nan), (0.1, math.nan, math.nan), (math.nan, 0.01, math.nan),
+                    (0.1, math.inf, math.nan), (1e300, 0.01, math.nan)]:
+        assert rig.send(P.C_START, a, b, c)[0] == P.R_BAD_VALUE, (a, b)
+    for a, b, c in [(1e-120, 0.2, 0.002), (-1e-120, 0.2, math.nan), (0.01, 0.2, 1e-300), (0.01, 1e-9, math.nan),
+                    (0.01, 1e9, math.nan), (math.nan, 0.2, math.nan), (0.5, 0.2, math.nan)]:
+        assert rig.send(P.C_JOG, a, b, c)[0] == P.R_BAD_VALUE, (a, b, c)
+    assert rig.send(P.C_SIM_FAULT, math.nan, 1.0)[0] in (P.R_NOT_SIM, P.R_BAD_VALUE)
+    rig.cycles(200)
+    assert rig.state() == "HOLDING" and abs(rig.svc.pipe.x1d - x) < 1e-12 and rig.loop.fault_bits == 0
+
+
+def test_expired_jog_is_never_restarted_by_a_renewal(rig):
+    rig.cycles(100)
+    rig.send(P.C_ENABLE)
+    rig.cycles(100)
+    assert rig.send(P.C_JOG, -0.01, 0.1)[0] == P.R_OK
+    tok = rig.rid
+    rig.cycles(400)  # the client froze: the lease ran out, the axis stopped
+    assert rig.state() == "HOLDING"
+    x = rig.svc.pipe.x1d
+    assert rig.send(P.C_JOG, -0.01, 0.1, token=tok)[0] == P.R_NO_JOG   # the frozen client resumes
+    rig.cycles(300)
+    assert rig.state() == "HOLDING" and abs(rig.svc.pipe.x1d - x) < 1e-12
+    # a renewal in the very cycle the lease ends is refused too
+    assert rig.send(P.C_JOG, -0.01, 0.05)[0] == P.R_OK
+    tok = rig.rid
+    rig.cycles(49)
+    assert rig.send(P.C_JOG, -0.01, 0.05, token=tok)[0] == P.R_NO_JOG
+    # only the jog's token ends it; stop always works
+    rig.cycles(400)
+    assert rig.send(P.C_JOG, 0.01, 0.5)[0] == P.R_OK
+    tok = rig.rid
+    assert rig.send(P.C_JOG_END, token=tok + 1000)[0] == P.R_NO_JOG
+    assert rig.send(P.C_JOG_END)[0] == P.R_NO_JOG
+    assert rig.send(P.C_JOG, 0.01, 0.5, token=tok + 1000)[0] == P.R_NO_JOG
+    assert rig.send(P.C_JOG, 0.01, 0.5)[0] == P.R_BUSY  # a second start while it runs
+    assert rig.state() == "JOGGING"
+    assert rig.send(P.C_STOP)[0] == P.R_OK
+    assert rig.state() == "STOPPING"
+    assert rig.send(P.C_JOG_END, token=tok)[0] == P.R_OK   # its owner's end after the stop: harmless
+
+
+def test_rt_keeps_an_ack_it_could_not_send(rig):
+    """A full socketpair must not drop an answer: the RT child re-sends it before reading further commands."""
+    rig.cycles(100)
+    rig.sup.setblocking(False)
+    # fill the child's send side with status records (the supervisor 'stalled')
+    rig.cycles(20000)
+    rig.rid += 1
+    rig.sup.send(P.CMD.pack(P.C_ENABLE, rig.rid, 0, math.nan, math.nan, math.nan, time.monotonic() + 60))
+    rig.rid += 1
+    rig.sup.send(P.CMD.pack(P.C_DISABLE, rig.rid, 0, math.nan, math.nan, math.nan, time.monotonic() + 60))
+    rig.cycles(10)
+    assert rig.svc._ack_pending and rig.svc.dropped > 0
+    acks = []
+    for _ in range(200):
+        try:
+            while True:
+                m = rig.sup.recv(4096)
+                if m[0] == P.M_ACK:
+                    acks.append(P.ACK.unpack(m)[1:3])
+        except BlockingIOError:
+            pass
+        rig.cycles(1)
+    assert acks == [(rig.rid - 1, P.R_OK), (rig.rid, P.R_OK)]  # both answers, in order, none lost
