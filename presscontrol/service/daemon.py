@@ -97,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_SETUP
     try:
         cfg, sp = load_daemon_config(args.config)
+        limits = limits_of(cfg, sp)
         if args.backend == "inprocess":
             if not args.scenario:
                 raise ConfigError([("--scenario", None, "a scenario file with --backend inprocess")])
@@ -116,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         _preflight(args)
         group_id(sp.socket_group, "socket_group")
         group_id(sp.control_group, "control_group")
-        sup = Supervisor(args, cfg, sp, limits_of(cfg, sp), log)
+        sup = Supervisor(args, cfg, sp, limits, log)
     except StartupError as exc:
         log.error("startup_error", error=str(exc))
         _say(f"pressd: error: {exc}")

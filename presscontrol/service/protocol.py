@@ -244,6 +244,15 @@ def _parse_float(s: str):
     return float(s)
 
 
+def _object(pairs):
+    d = {}
+    for k, v in pairs:
+        if k in d:
+            raise ProtocolError(f"field {(k if len(k) <= 40 else k[:37] + '...')!r}: given twice (which one was meant?)")
+        d[k] = v
+    return d
+
+
 def parse_line(line: bytes | str) -> dict:
     """One request line -> a JSON object (ProtocolError for anything else; never another exception)."""
     if len(line) > MAX_LINE:
@@ -255,7 +264,7 @@ def parse_line(line: bytes | str) -> dict:
             raise ProtocolError(f"request line: not UTF-8 (byte 0x{line[exc.start]:02x} at offset {exc.start})") from None
     _check_depth(line)
     try:
-        req = json.loads(line, parse_int=_parse_int, parse_float=_parse_float)
+        req = json.loads(line, parse_int=_parse_int, parse_float=_parse_float, object_pairs_hook=_object)
     except json.JSONDecodeError as exc:
         raise ProtocolError(f"request line: not a JSON line ({exc.msg} at column {exc.colno})") from None
     except RecursionError:  # pragma: no cover - _check_depth refuses it first

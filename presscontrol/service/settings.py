@@ -14,10 +14,25 @@ def load_daemon_config(path):
     return cfg, cfg.service
 
 
+def check_service(sp) -> None:
+    """The service settings that must agree with each other (a minimum not above its maximum, the default
+    jog lease within the allowed leases); ConfigError naming the key and the value otherwise."""
+    from presscontrol.errors import ConfigError
+
+    problems = []
+    for lo, hi in (("move_speed_min_mps", "move_speed_max_mps"), ("jog_speed_min_mps", "jog_speed_max_mps"),
+                   ("jog_lease_min_s", "jog_lease_s"), ("jog_lease_s", "jog_lease_max_s")):
+        if getattr(sp, lo) > getattr(sp, hi):
+            problems.append((f"service.{lo}", getattr(sp, lo), f"at most service.{hi} ({getattr(sp, hi):g})"))
+    if problems:
+        raise ConfigError(problems)
+
+
 def limits_of(cfg, sp):
     """The request limits (soft limits from the stroke and the margin)."""
     from presscontrol.service.protocol import Limits
 
+    check_service(sp)
     stroke = float(cfg.press.stroke_m)
     return Limits(
         soft_min_m=sp.soft_limit_margin_m,

@@ -358,25 +358,34 @@ class Supervisor:
             if live:
                 raise StartupError(f"--socket {path}: another process answers on this socket; not removed")
             os.unlink(path)  # a stale socket of a pressd that is gone (we hold the press's lock)
+        # bound under a temporary name, given its mode and group, listening, and only then linked to its
+        # name: a client never finds the socket refusing connections, and an existing name is never replaced
+        tmp = f"{path}.{os.getpid()}.tmp"
+        if len(os.fsencode(tmp)) > SUN_PATH_MAX:
+            tmp = os.path.join(os.path.dirname(path) or ".", f".pressd-{os.getpid()}.tmp")
         ls = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
         old = os.umask(0o177)
         try:
-            ls.bind(path)
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+            ls.bind(tmp)
+            os.chmod(tmp, int(self.sp.socket_mode))
+            if self.sp.socket_group:
+                os.chown(tmp, -1, self.read_gid)
+            ls.listen(max(socket.SOMAXCONN, 128))  # a burst of pressctl calls must not be refused by the kernel
+            os.link(tmp, path)
         except OSError as exc:
             ls.close()
-            raise StartupError(f"--socket {path}: cannot bind ({exc.strerror or exc})") from None
+            raise StartupError(f"--socket {path}: cannot create the socket ({exc.strerror or exc})") from None
         finally:
             os.umask(old)
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
         self.sock_ino = os.lstat(path).st_ino
-        try:
-            os.chmod(path, int(self.sp.socket_mode))
-            if self.sp.socket_group:
-                os.chown(path, -1, self.read_gid)
-        except OSError as exc:
-            ls.close()
-            self._unlink_socket()
-            raise StartupError(f"--socket {path}: cannot set its mode/group ({exc.strerror or exc})") from None
-        ls.listen(max(socket.SOMAXCONN, 128))  # a burst of pressctl calls must not be refused by the kernel
         ls.setblocking(False)
         self.listener = ls
 
@@ -812,7 +821,7 @@ class Supervisor:
             if i < 0:
                 if len(buf) > P.MAX_LINE:  # ONE error for the whole over-long line; the rest is discarded
                     self._bad(cl, f"request line: longer than {P.MAX_LINE} bytes (discarded up to its newline)",
-                              bytes(buf[:120]))
+                              bytes(buf[:120]), nbytes=len(buf))
                     buf.clear()
                     cl.discarding = True
                 break
@@ -829,10 +838,12 @@ class Supervisor:
             self.backlog.discard(cl)
         self._interest(cl)
 
-    def _bad(self, cl: Client, error: str, line: bytes | None, req=None, cmd=None) -> None:
+    def _bad(self, cl: Client, error: str, line: bytes | None, req=None, cmd=None, nbytes=None) -> None:
         error = error[:500]
         shown = None if line is None else line[:120].decode("utf-8", errors="replace")
-        self._note("bad_request", "bad_request", cl, error=error, line=shown, line_bytes=None if line is None else len(line))
+        if nbytes is None and line is not None:
+            nbytes = len(line)
+        self._note("bad_request", "bad_request", cl, error=error, line=shown, line_bytes=nbytes)
         rep = {"ok": False, "error": error}
         if cmd:
             rep["cmd"] = cmd

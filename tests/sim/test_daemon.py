@@ -125,6 +125,20 @@ class Daemon:
                 pass
         return out
 
+    def stop(self):
+        """The orderly way first (SIGTERM: the ring and the socket go with it), then :meth:`kill`."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pass
+        self.kill()
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+
     def kill(self):
         if self.conn is not None:
             self.conn.close()

@@ -35,13 +35,7 @@ def daemon(tmp_path):
         wait_for(lambda: rings(d), 10, "the shared ring")
         yield d
     finally:
-        if d.proc.poll() is None:  # the orderly way first, so that the ring goes with it
-            d.proc.send_signal(signal.SIGTERM)
-            try:
-                d.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                pass
-        d.kill()
+        d.stop()  # the orderly way first, so that the ring goes with it
 
 
 def rings(d) -> list[str]:

@@ -41,22 +41,13 @@ def daemon(tmp_path):
 
 
 def stop(d: Daemon) -> None:
-    if d.proc.poll() is None:
-        d.proc.send_signal(signal.SIGTERM)
-        try:
-            d.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            pass
-    d.kill()
-    try:
-        os.killpg(d.proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
+    d.stop()
 
 
 def pressd(*args, timeout=60, **kw):
-    return subprocess.run([sys.executable, "-m", "presscontrol.service.daemon", *args], capture_output=True,
-                          text=True, timeout=timeout, cwd=REPO, **kw)
+    kw.setdefault("capture_output", True)
+    return subprocess.run([sys.executable, "-m", "presscontrol.service.daemon", *args], text=True, timeout=timeout,
+                          cwd=REPO, **kw)
 
 
 def read_reply(conn, buf=b""):
@@ -112,6 +103,17 @@ def test_a_taken_socket_path_is_never_removed(tmp_path, kind):
             other.close()
 
 
+def _answers(path) -> bool:
+    c = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        c.connect(str(path))
+        return True
+    except OSError:
+        return False
+    finally:
+        c.close()
+
+
 def test_a_stale_socket_is_replaced(tmp_path):
     path = tmp_path / "pressd.sock"
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -119,6 +121,7 @@ def test_a_stale_socket_is_replaced(tmp_path):
     s.close()  # a socket file nobody answers on (a pressd killed outright)
     d = Daemon(tmp_path)
     try:
+        wait_for(lambda: d.proc.poll() is not None or _answers(path), 30, "a new socket in place of the stale one")
         d.wait_up()
         assert d.status()["state"] == "DISABLED"
     finally:
@@ -228,6 +231,7 @@ def test_only_the_jogging_connection_may_renew_or_end_its_jog(daemon):
     enable(daemon)
     owner, other = daemon.connect(), daemon.connect()
     assert daemon.request({"cmd": "jog", "velocity_mps": 0.005, "lease_s": 1.0}, owner)["ok"]
+    daemon.wait_state("JOGGING", timeout_s=5)  # (the status record is up to status_every_cycles old)
     rep = daemon.request({"cmd": "jog", "velocity_mps": 0.02, "lease_s": 1.0, "renew": True}, other)
     assert rep["ok"] is False and "'renew'" in rep["error"]
     rep = daemon.request({"cmd": "jog_end"}, other)
@@ -252,7 +256,10 @@ def _as_user(uid, gid, sock_path, lines):
             "s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM); s.settimeout(5); s.connect(sys.argv[1])\n"
             "f = s.makefile('rwb')\n"
             "for line in sys.argv[2:]:\n"
-            "    f.write(line.encode() + b'\\n'); f.flush()\n"
+            "    try:\n"
+            "        f.write(line.encode() + b'\\n'); f.flush()\n"
+            "    except BrokenPipeError:\n"
+            "        pass  # refused at connect: the daemon's one line is still there to read\n"
             "    print(f.readline().decode().strip(), flush=True)\n")
 
     def drop():
@@ -273,9 +280,10 @@ def test_read_and_control_access_are_checked_by_the_daemon(tmp_path):
         nogroup = grp.getgrnam("nogroup").gr_gid
     except KeyError:
         pytest.skip("no group 'nogroup'")
-    sock_dir = tmp_path / "run"
-    sock_dir.mkdir()
-    os.chmod(tmp_path, 0o755)
+    import shutil
+    import tempfile
+
+    sock_dir = Path(tempfile.mkdtemp(prefix="pressd-access-", dir="/tmp"))  # (pytest's tmp dirs are 0700)
     os.chmod(sock_dir, 0o755)
     cfg = config_with(tmp_path, "  socket_group: nogroup\n  control_group: ''\n")
     d = Daemon(tmp_path, config=cfg, sock_path=sock_dir / "pressd.sock")
@@ -298,6 +306,7 @@ def test_read_and_control_access_are_checked_by_the_daemon(tmp_path):
         assert any(e["event"] == "connection_refused" and e["peer_uid"] == 4242 for e in d.events())
     finally:
         stop(d)
+        shutil.rmtree(sock_dir, ignore_errors=True)
 
 
 # ------------------------------------------------------------------------------------------ signals, crash
@@ -481,12 +490,15 @@ def test_watchdog_pings_go_on_while_100_clients_flood_the_socket(daemon):
     finally:
         stop_ev.set()
         th.join(timeout=5)
-    assert int(out.strip()) > 10_000_000, out   # the flood did send (bytes)
     during = [t for t in stamps if t0 - 0.5 <= t <= t1 + 0.5]
     gaps = [b - a for a, b in zip(during, during[1:])]
+    print(f"flood: {out.strip()} bytes sent; {len(during)} pings, largest gap {max(gaps or [0]):.3f} s")
+    assert int(out.strip()) > 1_000_000, out   # the flood did send (bytes; then pressd stopped reading them)
     assert len(during) >= (t1 - t0) / 0.4, (len(during), t1 - t0)
     assert max(gaps) < 1.0, f"watchdog gap {max(gaps):.3f} s during the flood"
     assert oks == 3
+    daemon.conn.close()  # (the test's own idle connection was closed to make room during the flood)
+    daemon.conn = None
     assert daemon.proc.poll() is None and daemon.status()["rt_alive"]
     assert "Traceback" not in daemon.stderr_text()
     print(f"watchdog during a 100-client flood: {len(during)} pings, largest gap {max(gaps):.3f} s")

@@ -343,6 +343,7 @@ def test_fault_capture_covers_its_window_across_skipped_slots():
     (b'{"cmd": "' + b"y" * 3000 + b'"}', ["'cmd'"]),
     (b'{"cmd": "status", "' + b"k" * 3000 + b'": 1}', ["field 'kkk"]),
     (b"\xc3\x28", ["request line", "UTF-8"]),
+    (b'{"cmd": "start", "to_m": 0.1, "speed_mps": 1e-297, "speed_mps": 0.01}', ["'speed_mps'", "twice"]),
     (b'"just a string"', ["request line", "JSON object"]),
     (b"x" * (P.MAX_LINE + 1), ["request line", "longer"]),
 ])
@@ -582,3 +583,16 @@ def test_rt_keeps_an_ack_it_could_not_send(rig):
             pass
         rig.cycles(1)
     assert acks == [(rig.rid - 1, P.R_OK), (rig.rid, P.R_OK)]  # both answers, in order, none lost
+
+
+def test_service_limits_must_agree(tmp_path):
+    from presscontrol.errors import ConfigError
+    from presscontrol.service.settings import limits_of, load_daemon_config
+
+    p = tmp_path / "press.yaml"
+    p.write_text(CONFIG.read_text() + "\nservice:\n  jog_lease_min_s: 0.5\n  move_speed_min_mps: 0.2\n")
+    cfg, sp = load_daemon_config(p)
+    with pytest.raises(ConfigError) as ei:
+        limits_of(cfg, sp)
+    msg = str(ei.value)
+    assert "service.jog_lease_min_s" in msg and "0.5" in msg and "service.move_speed_min_mps" in msg
