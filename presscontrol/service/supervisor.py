@@ -230,6 +230,7 @@ class Supervisor:
         self.ready = False
         self.stopping = False
         self.exit_code = EXIT_OK
+        self.crashed = False
         self.pending: dict[int, tuple] = {}
         self.next_id = 1
         self.clients: dict[int, Client] = {}
@@ -418,7 +419,10 @@ class Supervisor:
         signal.signal(signal.SIGUSR2, signal.SIG_IGN)
         signal.signal(signal.SIGPIPE, signal.SIG_IGN)
         try:
-            self.prepare()
+            try:
+                self.prepare()
+            except OSError as exc:  # (the lock file's pid cannot be written, ...)
+                raise StartupError(f"--socket {self.args.socket}: {exc.strerror or exc}") from None
         except StartupError as exc:
             self.log.error("startup_error", error=str(exc))
             self.events.write("startup_error", error=str(exc))
@@ -455,6 +459,7 @@ class Supervisor:
                 self._tick()
         except BaseException as exc:  # noqa: BLE001 - logged, the RT child stopped safely, exit non-zero
             self.exit_code = EXIT_CRASH
+            self.crashed = True
             tb = traceback.format_exc()
             try:
                 self.log.critical("crash", error=f"{type(exc).__name__}: {exc}"[:500], traceback=tb[-8000:])
@@ -663,12 +668,14 @@ class Supervisor:
             self.stopping = True
             self.log.info("rt_exited", returncode=rc, **(self.bye or {}))
             self.events.write("rt_exited", returncode=rc, bye=self.bye)
-            self.exit_code = EXIT_OK
+            if not self.crashed:
+                self.exit_code = EXIT_OK
         else:
             self.log.error("rt_died", returncode=rc, bye=self.bye,
                            note="not restarted here: systemd restarts the service, which comes up disabled")
             self.events.write("rt_died", returncode=rc, bye=self.bye)
-            self.exit_code = EXIT_SETUP if (self.bye or {}).get("setup_error") else EXIT_CHILD_DIED
+            if not self.crashed:
+                self.exit_code = EXIT_SETUP if (self.bye or {}).get("setup_error") else EXIT_CHILD_DIED
 
     # ------------------------------------------------------------------ operator clients
     def _note(self, kind: str, event: str, cl: Client | None, **fields) -> None:
@@ -970,6 +977,11 @@ class Supervisor:
                 self.log.error("rt_kill", note="the RT child did not exit in time")
                 self.child.kill()
                 self.child.wait()
+        if self.link is not None:  # (after a crash of the main loop) the child's last words: its BYE, rt_exited
+            try:
+                self._on_link()
+            except Exception as exc:  # noqa: BLE001
+                self.log.error("rt_link_unread", error=f"{type(exc).__name__}: {exc}"[:300])
         self._due_fault_captures(time.monotonic(), force=True)
         self._jobs.put(None)
         if self._worker is not None:

@@ -372,9 +372,9 @@ def test_after_a_supervisor_crash_the_event_log_does_not_say_exit_0(tmp_path):
     names = [e["event"] for e in ev]
     assert "crash" in names and "injected supervisor bug" in ev[names.index("crash")]["traceback"]
     assert ev[-1]["event"] == "exit" and ev[-1]["code"] == 1
-    ex = [e for e in ev if e["event"] in ("rt_exited", "rt_died")]
+    ex = [e for e in ev if e["event"] == "rt_exited"]
     # the RT child was stopped the orderly way: safe outputs
-    assert not ex or (ex[-1]["bye"] or {}).get("last_u_v", 0.0) == 0.0
+    assert ex and ex[-1]["bye"]["last_u_v"] == 0.0 and ex[-1]["bye"]["last_hold_open"] is False, ev[-4:]
     assert '"event": "crash"' in err
 
 
