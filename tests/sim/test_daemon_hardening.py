@@ -559,3 +559,51 @@ def test_connection_limit_makes_room_by_closing_the_longest_idle(tmp_path):
             c.close()
     finally:
         stop(d)
+
+
+def test_a_client_that_never_reads_is_closed_and_stops_being_read(tmp_path):
+    cfg = config_with(tmp_path, "  client_timeout_s: 0.5\n  client_buffer_bytes: 65536\n")
+    d = Daemon(tmp_path, config=cfg)
+    try:
+        d.wait_up()
+        hog = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        hog.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        hog.connect(d.sock_path)
+        hog.setblocking(False)
+        sent = 0
+        t_end = time.monotonic() + 3.0
+        while time.monotonic() < t_end:   # status requests, never a reply read
+            try:
+                sent += hog.send(b'{"cmd": "status"}\n' * 200)
+            except BlockingIOError:
+                time.sleep(0.01)       # pressd stopped reading: its replies do not fit
+            except OSError:
+                break                  # closed by pressd
+        assert sent < 20_000_000       # not an unbounded sink
+        wait_for(lambda: any(e["event"] == "client_stalled" for e in d.events()), 10, "the stalled client closed")
+        assert d.status()["state"] == "DISABLED"       # others are served all along
+        hog.close()
+    finally:
+        stop(d)
+
+
+def test_the_listen_backlog_takes_a_burst_of_connections(daemon):
+    """While the supervisor cannot accept (stopped), 300 connection attempts are queued by the kernel, not
+    refused (a backlog of 16 refused pressctl calls in a flood)."""
+    socks, refused = [], 0
+    os.kill(daemon.proc.pid, signal.SIGSTOP)
+    try:
+        for _ in range(300):
+            s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            s.setblocking(False)
+            try:
+                s.connect(daemon.sock_path)
+            except BlockingIOError:
+                refused += 1           # EAGAIN: the backlog is full
+            socks.append(s)
+    finally:
+        os.kill(daemon.proc.pid, signal.SIGCONT)
+    for s in socks:
+        s.close()
+    assert refused == 0
+    wait_for(lambda: daemon.status()["rt_alive"], 10, "the daemon serving again")
