@@ -596,3 +596,42 @@ def test_service_limits_must_agree(tmp_path):
         limits_of(cfg, sp)
     msg = str(ei.value)
     assert "service.jog_lease_min_s" in msg and "0.5" in msg and "service.move_speed_min_mps" in msg
+
+
+def test_rt_side_fuzz_of_command_records(rig):
+    """Hostile numbers in RT-link records (whatever the supervisor might let through): the loop never raises,
+    never latches a fault from them, and accepts a start or jog only with every value in its physical range."""
+    import random
+
+    rng = random.Random(1234)
+    hostile = [math.nan, math.inf, -math.inf, 0.0, -0.0, 5e-324, -5e-324, 1e-300, 1e-120, 1e-297, 1e300, -1e300,
+               1.7976931348623157e308, 2.0 ** 63, 0.1, 0.01, -0.01, 0.005, 0.002, 0.2, 0.5, 1.0, 1e-5, 9e-5]
+    plausible = [0.1, 0.12, 0.05, 0.01, 0.005, 0.002, 0.2, 0.15]
+    lim = rig.svc.lim
+    rig.cycles(100)
+    assert rig.send(P.C_ENABLE)[0] == P.R_OK
+    rig.cycles(100)
+    codes = (P.C_START, P.C_JOG, P.C_STOP, P.C_JOG_END, P.C_DISABLE, P.C_ENABLE, P.C_RESET, 0, 99)
+    accepted = 0
+    for i in range(1500):
+        code = rng.choice(codes)
+        a, b, c = (rng.choice(plausible if rng.random() < 0.6 else hostile) * rng.choice((1, 1, -1)) for _ in range(3))
+        if code == P.C_JOG and rng.random() < 0.5:
+            c = math.nan
+        token = rng.choice((0, 0, rig.svc.jog_token, rng.randrange(1 << 32)))
+        r, _ = rig.send(code, a, b, c, token=token)
+        if r == P.R_OK and code == P.C_START:
+            assert lim.soft_min_m <= a <= lim.soft_max_m and lim.move_speed_min_mps <= b <= lim.move_speed_max_mps
+            accepted += 1
+        if r == P.R_OK and code == P.C_JOG:
+            assert lim.jog_speed_min_mps <= abs(a) <= lim.jog_speed_max_mps
+            assert (c != c and lim.jog_lease_min_s <= b <= lim.jog_lease_max_s) or lim.jog_distance_min_m <= c <= lim.stroke_m
+            accepted += 1
+        if code in (0, 99):
+            assert r == P.R_UNKNOWN
+        rig.cycles(rng.choice((1, 1, 5, 50)))
+        assert rig.loop.error is None, rig.loop.error_text
+        assert rig.loop.fault_bits == 0, (i, code, a, b, c)
+        if rig.state() == "DISABLED" and rng.random() < 0.3:
+            rig.send(P.C_ENABLE)
+    assert accepted > 10  # (the fuzz did reach the motion code)
