@@ -80,7 +80,9 @@ def assert_contiguous(cols, data):
 
 
 def test_on_demand_capture_writes_the_last_seconds(daemon, tmp_path):
-    time.sleep(2.5)  # let the ring hold more than we ask for
+    # let the ring hold more than we ask for: in cycles (a loaded machine misses slots: 2.5 s of wall time can
+    # be fewer than 2000 cycles)
+    wait_for(lambda: daemon.status()["cycle"] >= 2600, 30, "2600 cycles in the ring")
     out = daemon.record / "od.csv"   # --out: a new file in the record directory (its path, or its name)
     r = pressctl("capture", "--seconds", "2", "--out", str(out), "--socket", daemon.sock_path)
     assert r.returncode == 0, r.stderr
