@@ -331,7 +331,7 @@ def test_pressd_refuses_bad_start_up_with_exit_2(tmp_path):
     base = ["--config", str(cfg), "--backend", "inprocess", "--scenario", str(SCN / "paper-II.yaml")]
     long_sock = tmp_path / ("s" * 120 + ".sock")
     r = _pressd(*base, "--socket", str(long_sock))
-    assert r.returncode == 2 and "--socket" in r.stderr and "107 bytes" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "--socket" in r.stderr and "at most 107" in r.stderr and "Traceback" not in r.stderr
     afile = write(tmp_path, "x", name="not-a-dir")
     r = _pressd(*base, "--socket", str(tmp_path / "p.sock"), "--record-dir", str(afile / "rec"))
     assert r.returncode == 2 and "--record-dir" in r.stderr and "Traceback" not in r.stderr
