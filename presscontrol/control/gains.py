@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from presscontrol.control.edo import EDO_PAPER, EdoGains
+from presscontrol.control.force import ForceParams
 from presscontrol.params import param, section
 
 try:  # the baselines live in their own modules
@@ -43,6 +44,7 @@ _fields = [
     ("dp_floor_pa", float, param(2e5, "Pa", "floor of the square-root arguments of g3/g4 in the EDO's inner loop (keeps f2 away from 0)", 1.0, 1e7)),
     ("hold_decel_mps2", float, param(1.0, "m/s^2", "peak deceleration of the smooth stop when the cycle is told to hold in motion", 0.01, 100.0)),
     ("default_controller", str, param("edo", "-", "controller used when none is named", choices=tuple(CONTROLLERS))),
+    ("force", ForceParams, section(ForceParams, "force control: the limit loops of force mode, the PID baseline's PI force loop (control/force.py)")),
     ("edo", EdoGains, section(EdoGains, "EDO, tuned: w1 = 2 m w_o, k12 = m^2 w_o^2 (w_o = 100 rad/s), lambda 150, lambda_i 3000, c3 300, tanh layer phi = 0.026 m/s")),
     ("edo_paper", EdoGains, _gain_set(EDO_PAPER, "EDO, the paper's Table 2 literally (w1 6000, k12 8, lambda 60, c3 150), sgn(s) (phi = 0), no integral term")),
 ]
