@@ -19,6 +19,7 @@ press:
   gravity_mps2: 9.81              # m/s^2, G = m g acts downwards (+x)
   laminar_dp_pa: 1.0e+5           # Pa, orifice flow is linear below this pressure drop
   valve_max_v: 10.0               # V, command saturation +-10 V
+  relief_pressure_pa: 1.4e+7      # Pa, cap-side relief (tonnage limiter, the paper's item 7): recipes are checked against A1 x 14 MPa = 70 kN
 
 sensors:
   position:

@@ -119,8 +119,15 @@ def load_scenario(path) -> LoadedScenario:
     for i, load in enumerate(scn.loads):
         if getattr(load, "TYPE", "") == "csv" and not (path.parent / load.file).is_file():
             problems.append((f"loads[{i}].file", load.file, f"an existing CSV file (looked for {(path.parent / load.file).resolve()})"))
+    if scn.recipe is not None and not (path.parent / scn.recipe).is_file():
+        problems.append(("recipe", scn.recipe, f"an existing recipe file (looked for {(path.parent / scn.recipe).resolve()})"))
     if problems:
         raise ConfigError(problems, source=str(path))
+    if scn.recipe is not None:  # the whole recipe, against this press and the simulated relief valve
+        from presscontrol.cycle.recipe import load_recipe
+
+        rel = scn.plant.relief
+        load_recipe(path.parent / scn.recipe, cfg, rel.pressure_pa if rel.chamber in ("cap", "both") else None)
     return LoadedScenario(path=path, scenario=scn, press_path=press_path, config=cfg)
 
 
@@ -128,6 +135,10 @@ def load_any(path):
     """Load a file as whatever it is (used by ``pressctl config check``): a scenario if it has scenario keys,
     a frame map if it has ``frames``, otherwise a press configuration. Returns (kind, object)."""
     data = read_yaml(path)
+    if "steps" in data:
+        from presscontrol.cycle.recipe import load_recipe
+
+        return "recipe", load_recipe(path)
     if "frames" in data:
         frames = importlib.import_module("presscontrol.frames")
         return "frame map", frames.load_frame_map(path)

@@ -398,6 +398,7 @@ class PressParams:
     gravity_mps2: float = param(9.81, "m/s^2", "gravity acceleration; G = m g acts in +x (downwards)", 0.0, 20.0)
     laminar_dp_pa: float = param(1e5, "Pa", "below this pressure drop the orifice flow is linear (laminar) instead of sqrt, so dQ/dp stays finite", 1.0, 1e6)
     valve_max_v: float = param(10.0, "V", "valve command range +-u_max (saturation)", 0.1, 100.0)
+    relief_pressure_pa: float | None = param(None, "Pa", "setting of the cap-side pressure relief valve (the tonnage limiter); press-cycle recipes asking for more than A1 x min(supply, relief) are refused (null: none fitted, the supply pressure limits)", 1e5, 1e8)
 
     def check(self):
         out = []
@@ -628,6 +629,7 @@ class Scenario:
     computation_delay_samples: int = param(0, "samples", "samples between reading the sensors and the command reaching the valve", 0, 10)
     metric_start_s: float = param(0.5, "s", "errors are counted from this time on (the paper's figures skip the start)", 0.0, 1e6)
     step_window_s: float = param(0.3, "s", "'outside steps' metrics exclude this long after each load step edge", 0.0, 100.0)
+    recipe: str | None = param(None, "-", "a press-cycle recipe (config/recipes/*.yaml), relative to this file: the run executes its steps from the trajectory's start position instead of following the trajectory (null: none)")
 
     def check(self):
         out = []

@@ -46,6 +46,8 @@ def _describe(kind, obj):
     elif kind == "press configuration":
         p = obj.press
         yield f"m {p.mass_kg:g} kg, A1 {p.area_cap_m2 * 1e4:.3f} cm^2, A2 {p.area_rod_m2 * 1e4:.3f} cm^2, stroke {p.stroke_m * 1e3:g} mm, ps {p.supply_pressure_pa / 1e6:g} MPa, beta {p.bulk_modulus_pa / 1e9:g} GPa"
+    elif kind == "recipe":
+        yield f"{obj.name} v{obj.version}: " + " -> ".join(f"{st.name} ({st.TYPE})" for st in obj.steps)
     elif kind == "frame map":
         from presscontrol import frames
 
@@ -59,7 +61,10 @@ def reference_records():
     from presscontrol.config import PressConfig
     from presscontrol.params import Scenario
 
-    out = [("Press configuration (config/press.yaml)", PressConfig), ("Scenario (config/scenarios/*.yaml)", Scenario)]
+    from presscontrol.cycle.recipe import Recipe
+
+    out = [("Press configuration (config/press.yaml)", PressConfig), ("Scenario (config/scenarios/*.yaml)", Scenario),
+           ("Recipe (config/recipes/*.yaml, docs/cycle.md)", Recipe)]
     try:
         from presscontrol.frames import FrameMapParams  # the frame map's own declaration, if it has one
 

@@ -6,6 +6,7 @@ Closed loop with a controller (default ``edo`` when the control package is prese
 proportional stand-in otherwise), or open loop with ``--valve-file`` (a recorded ``t_s,u_v`` command file;
 with an ``x1_m`` column the errors are the model minus the recording). The per-cycle CSV's columns carry
 their units (``t_s, x1_m, x2_mps, p1_pa, p2_pa, u_v, x1_meas_m, ...``). Bad input exits 2 and writes nothing.
+A scenario with a ``recipe:`` runs that press cycle; the summary then has a ``cycle`` object (docs/cycle.md).
 """
 
 from __future__ import annotations
@@ -58,6 +59,10 @@ def run(args) -> int:
         result = runner.simulate(loaded, pipeline, duration_s=args.duration, controller=name)
     result.write_csv(out)
     summary = result.summary()
+    if args.valve_file is None and getattr(pipeline, "seq", None) is not None:
+        from presscontrol.cycle.result import sim_cycle_report
+
+        summary["cycle"] = sim_cycle_report(result, pipeline.seq, loaded)
     summary["description"] = loaded.scenario.description
     summary["out"] = str(out)
     finite = bool(_all_finite(result.data))
@@ -86,6 +91,10 @@ def _um(v) -> str:
     return "n/a" if v is None else f"{v * 1e6:.2f} um"
 
 
+def _kn(v) -> str:
+    return "n/a" if v is None else f"{v / 1e3:.3f} kN"
+
+
 def format_summary(s: dict) -> str:
     lines = [f"scenario {s['scenario']} ({s.get('description') or ''}), controller {s['controller']}"]
     ref = "recorded x1" if s.get("open_loop_file") else "x1d"
@@ -95,5 +104,13 @@ def format_summary(s: dict) -> str:
     rtf = s.get("realtime_factor")
     lines.append(f"  {s['duration_s']:g} s simulated ({s['samples']} cycles) in {s['wall_s']:.2f} s wall"
                  + (f", {rtf:.1f}x real time" if rtf else ""))
+    c = s.get("cycle")
+    if c:
+        lines.append(f"  cycle {c['recipe']}: {c['result']}" + (f" ({c['nok_reason']})" if c["nok_reason"] else "")
+                     + f", peak force {_kn(c['peak_force_n'])}, overshoot {_kn(c['force_overshoot_n'])}, "
+                     f"hold error max {_kn(c['hold_force_error_max_n'])}, relief open {c['relief_open_s']:g} s, "
+                     f"cycle time {c['cycle_time_s'] if c['cycle_time_s'] is not None else 'n/a'} s")
+        lines.append("    steps: " + ", ".join(f"{st['name']} {st['t_start_s']:.3f}-" + (f"{st['t_end_s']:.3f}" if st["t_end_s"] is not None else "...")
+                                          for st in c["steps"]))
     lines.append(f"  signals: {s['out']}")
     return "\n".join(lines)

@@ -1,0 +1,142 @@
+"""The press cycle offline: config/recipes/press-50kN.yaml on the nominal press and on the mismatch-II plant
+(config/scenarios/press-cycle*.yaml), through the same pipeline the RT loop runs; the must-show figures of
+issue 10 on the TRUE chamber pressures, and the cycle's safe ends (no part, a stop, a hold)."""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from presscontrol.cli import main
+from presscontrol.config import load_scenario
+from presscontrol.cycle.result import part_result, sim_cycle_report
+from presscontrol.sim import runner
+
+SCENARIOS = ("config/scenarios/press-cycle.yaml", "config/scenarios/press-cycle-mismatch.yaml")
+
+
+def _run(path, controller="edo", loaded=None, duration=None):
+    ld = loaded or load_scenario(path)
+    pipe = runner.make_controller(ld, controller)
+    res = runner.simulate(ld, pipe, controller=controller, duration_s=duration)
+    return ld, pipe, res
+
+
+@pytest.fixture(scope="module", params=SCENARIOS, ids=["nominal", "mismatch-II"])
+def cycle(request):
+    ld, pipe, res = _run(request.param)
+    return ld, pipe, res, sim_cycle_report(res, pipe.seq, ld)
+
+
+def test_the_issue_figures(cycle):
+    ld, pipe, res, c = cycle
+    assert c["result"] == "ok", c["nok_reason"]
+    assert [s["name"] for s in c["steps"]] == ["approach", "press", "hold", "decompress", "return"]
+    assert c["force_overshoot_n"] <= 0.02 * 5e4          # <= 2 % of the setpoint
+    assert c["hold_force_error_max_n"] <= 500.0           # +-1 % from 100 ms after reaching it
+    assert c["hold_du_rms_v"] <= 0.020                    # per-cycle command change in the hold
+    assert c["relief_open_s"] == 0.0                      # the relief never opens
+    assert c["force_at_return_start_n"] < 2000.0          # decompressed before the return
+    assert 4.9e4 < c["peak_force_n"] < 5.1e4
+    # the return starts only after the force is below 2 kN, on the true force
+    t = res.column("t_s")
+    F = ld.config.press.area_cap_m2 * res.column("p1_pa") - ld.config.press.area_rod_m2 * res.column("p2_pa")
+    t_ret = c["steps"][-1]["t_start_s"]
+    assert np.all(F[t >= t_ret - 1e-9][:500] < 2000.0)
+    # the ram is back and at rest
+    assert abs(res.column("x1_m")[-1] - 0.02) < 5e-4
+
+
+def test_no_command_step_at_any_transition(cycle):
+    ld, pipe, res, c = cycle
+    u = res.column("u_v")
+    t = res.column("t_s")
+    for s in c["steps"][1:]:
+        k = int(np.searchsorted(t, s["t_start_s"] - 1e-9))
+        assert abs(u[k] - u[k - 1]) <= 0.1, (s["name"], u[k - 1], u[k])
+    assert np.max(np.abs(np.diff(u))) <= 0.15
+
+
+def test_the_part_record_from_the_transducers(cycle):
+    ld, pipe, res, c = cycle
+    part = part_result(pipe.seq)
+    v = part["values"]
+    assert part["result"] == "ok" and part["recipe"] == "press-50kN" and part["recipe_version"] == 1
+    assert 0.1195 < v["contact_position_m"] < 0.1215     # the part's surface is at 120 mm
+    assert abs(v["hold_force_mean_n"] - 5e4) < 300.0
+    assert v["hold_force_min_n"] <= v["hold_force_mean_n"] <= v["hold_force_max_n"]
+    assert v["dwell_s"] == pytest.approx(1.0, abs=2e-3)
+    assert 0.122 < v["peak_position_m"] < 0.1235
+    n = len(part["curve"]["x_m"])
+    assert n == pipe.seq.n_curve and n > 5000 and not part["curve_truncated"]
+    assert [d["element"] for d in part["evaluation"]][:2] == ["window contact", "window final-force"]
+
+
+def test_pid_ff_runs_the_same_cycle():
+    ld, pipe, res = _run(SCENARIOS[0], "pid_ff")
+    c = sim_cycle_report(res, pipe.seq, ld)
+    assert c["result"] == "ok" and c["force_overshoot_n"] <= 1000.0 and c["hold_force_error_max_n"] <= 500.0
+
+
+def test_no_part_ends_at_the_position_limit_nok_and_safe(tmp_path):
+    """Without a part the press step runs into its position limit at the speed limit: NOK, decompress, return."""
+    ld = load_scenario(SCENARIOS[0])
+    scn = dataclasses.replace(ld.scenario, loads=())
+    ld = dataclasses.replace(ld, scenario=scn)
+    ld, pipe, res = _run(None, loaded=ld, duration=9.0)
+    seq = pipe.seq
+    assert seq.done and "position limit" in seq.nok_reason
+    x = res.column("x1_m")
+    assert x.max() <= 0.128 + 3e-4                        # the position limit held
+    v = res.column("x2_mps")
+    t = res.column("t_s")
+    press = next(s for s in seq.step_times() if s["name"] == "press")
+    m = (t >= press["t_start_s"]) & (t < press["t_end_s"])
+    assert v[m].max() <= 0.0125                           # the speed limit (10 mm/s), with the position
+    m &= t >= press["t_start_s"] + 0.1                    # law's catch-up transient after its ramp (25 %)
+    assert v[m].max() <= 0.0105                           # then within 5 %
+    assert abs(x[-1] - 0.02) < 5e-4                       # and it went home
+
+
+def test_stop_during_the_hold_decompresses_then_holds():
+    ld = load_scenario(SCENARIOS[0])
+    pipe = runner.make_controller(ld, "edo")
+    from presscontrol.sim.plant import Plant
+
+    plant = Plant.from_scenario(ld)
+    x, p1, p2 = plant.measure()
+    pipe.reset(0.0, x, p1, p2)
+    stopped = None
+    xs, fs = [], []
+    for k in range(6000):
+        t = k * 1e-3
+        if stopped is None and pipe.seq.step is not None and pipe.seq.step.name == "hold" and t - pipe.seq.t0_step > 0.3:
+            pipe.stop_cycle()
+            stopped = t
+        x, p1, p2 = plant.measure()
+        u = pipe.step(t, 1e-3, x, p1, p2)
+        plant.step(u)
+        xs.append(plant.x1_m)
+        fs.append(plant.model.load_force(plant.p1_pa, plant.p2_pa))
+    seq = pipe.seq
+    assert stopped is not None and seq.done and seq.nok_reason == "stopped by the operator"
+    names = [s["name"] for s in seq.step_times()]
+    assert "return" not in names and names[-1] == "decompress"
+    assert fs[-1] < 2000.0 and abs(xs[-1] - xs[-500]) < 1e-4   # decompressed, held at rest near the part
+    assert xs[-1] > 0.119
+
+
+def test_pressctl_sim_json_has_the_cycle_object(tmp_path, capsys):
+    out = tmp_path / "c.csv"
+    assert main(["sim", "--scenario", SCENARIOS[0], "--out", str(out), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    c = s["cycle"]
+    for k in ("peak_force_n", "force_overshoot_n", "hold_force_error_max_n", "hold_start_s", "cycle_time_s",
+              "relief_open_s", "result", "steps"):
+        assert k in c
+    assert c["result"] == "ok" and all(set(st) == {"name", "t_start_s", "t_end_s"} for st in c["steps"])
+    header = out.read_text().split("\n", 1)[0].split(",")
+    assert {"force_n", "force_cmd_n", "force_sel", "cycle_step", "cycle_phase"} <= set(header)
+    assert math.isfinite(c["cycle_time_s"])
