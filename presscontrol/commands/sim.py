@@ -31,6 +31,8 @@ def add_parser(sub) -> None:
                    help="simulated time in s (default: the scenario's duration_s)")
     p.add_argument("--out", required=True, metavar="FILE", help="per-cycle CSV to write")
     p.add_argument("--json", action="store_true", help="print the summary as a JSON object instead of text")
+    p.add_argument("--results", metavar="DB", default=None,
+                   help="with a recipe: store the part (curve, key values, ok/nok) in this results database (docs/cycle.md)")
     p.set_defaults(func=run)
 
 def run(args) -> int:
@@ -47,7 +49,11 @@ def run(args) -> int:
         raise ConfigError([("--scenario", args.scenario, "an existing scenario YAML file")])
     if args.valve_file is not None and args.controller is not None:
         raise ConfigError([("--controller", args.controller, "no controller with --valve-file (the recorded command drives the plant open loop)")])
+    if args.results is not None and (Path(args.results).is_dir() or not Path(args.results).parent.exists()):
+        raise ConfigError([("--results", args.results, "a database file in an existing directory")])
     loaded = load_scenario(args.scenario)
+    if args.results is not None and loaded.scenario.recipe is None:
+        raise ConfigError([("--results", args.results, "a scenario with a recipe (this one has none)")])
     if args.valve_file is not None:
         result = runner.open_loop(loaded, args.valve_file, duration_s=args.duration)
     else:
@@ -63,6 +69,16 @@ def run(args) -> int:
         from presscontrol.cycle.result import sim_cycle_report
 
         summary["cycle"] = sim_cycle_report(result, pipeline.seq, loaded)
+        if args.results is not None:
+            from presscontrol.cycle.result import part_result
+            from presscontrol.cycle.store import ResultStore, StoreError
+
+            try:
+                with ResultStore(args.results) as st:
+                    summary["cycle"]["stored_cycle"] = st.add(part_result(pipeline.seq), source=f"sim:{loaded.name}")
+            except StoreError as exc:  # reported; the run itself is complete
+                summary["cycle"]["stored_cycle"] = None
+                print(f"pressctl sim: {exc}", file=sys.stderr)
     summary["description"] = loaded.scenario.description
     summary["out"] = str(out)
     finite = bool(_all_finite(result.data))

@@ -113,7 +113,8 @@ def evaluate(ev, xs, fs, loading, values: dict, hold_error_max_n=None):
     details = []
     for w in ev.windows:
         ok, msg, info = check_window(w, xs, fs)
-        details.append({"element": f"window {w.name}", "ok": ok, "message": msg, **info})
+        details.append({"element": f"window {w.name}", "ok": ok, "message": msg, "kind": w.kind,
+                        "box": [w.x_min_m, w.x_max_m, w.f_min_n, w.f_max_n], **info})
     for lim in ev.values:
         v = values.get(lim.value)
         if v is None or (isinstance(v, float) and math.isnan(v)):

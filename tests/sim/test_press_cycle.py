@@ -140,3 +140,26 @@ def test_pressctl_sim_json_has_the_cycle_object(tmp_path, capsys):
     header = out.read_text().split("\n", 1)[0].split(",")
     assert {"force_n", "force_cmd_n", "force_sel", "cycle_step", "cycle_phase"} <= set(header)
     assert math.isfinite(c["cycle_time_s"])
+
+
+def test_a_locked_results_database_is_reported_and_the_cycle_still_ends_safe(tmp_path, capsys):
+    import sqlite3
+
+    from presscontrol.cycle.store import ResultStore
+
+    db = tmp_path / "results.sqlite"
+    assert main(["sim", "--scenario", SCENARIOS[0], "--out", str(tmp_path / "a.csv"), "--results", str(db), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["cycle"]["stored_cycle"] == 1
+    other = sqlite3.connect(str(db), isolation_level=None)
+    other.execute("BEGIN EXCLUSIVE")
+    try:
+        assert main(["sim", "--scenario", SCENARIOS[0], "--out", str(tmp_path / "b.csv"), "--results", str(db), "--json"]) == 0
+    finally:
+        other.execute("ROLLBACK")
+        other.close()
+    cap = capsys.readouterr()
+    c = json.loads(cap.out)["cycle"]
+    assert "locked by another process" in cap.err and c["stored_cycle"] is None
+    assert c["result"] == "ok" and c["steps"][-1]["t_end_s"] is not None  # the cycle ended, the ram went home
+    with ResultStore(db) as st:
+        assert st.next_cycle() == 2

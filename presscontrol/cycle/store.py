@@ -1,0 +1,176 @@
+"""The per-part results database: an embedded SQLite file (stdlib :mod:`sqlite3`) in the record directory.
+
+Schema (version 1; docs/cycle.md is the reference)::
+
+    meta(key TEXT PRIMARY KEY, value TEXT)                    schema_version = '1'
+    counter(id INTEGER PRIMARY KEY CHECK (id = 1), next_cycle INTEGER NOT NULL)
+    parts(cycle INTEGER PRIMARY KEY, wall_time TEXT, part_id TEXT, source TEXT, recipe TEXT,
+          recipe_version INTEGER, result TEXT CHECK (result IN ('ok','nok')), nok_reason TEXT,
+          peak_force_n, peak_position_m, contact_position_m, contact_force_n, final_position_m,
+          hold_force_mean_n, hold_force_min_n, hold_force_max_n, hold_force_error_max_n, dwell_s,
+          cycle_time_s REAL (NULL: not measured), evaluation TEXT (JSON), steps TEXT (JSON))
+    curves(cycle INTEGER PRIMARY KEY REFERENCES parts(cycle), n INTEGER, t_s BLOB, x_m BLOB,
+           force_n BLOB, step BLOB, truncated INTEGER)
+
+Curves are little-endian float64 arrays (``step``: int8). The cycle counter is its own row, advanced in the
+same transaction as the part is inserted, so it survives restarts and never reuses a number (deleting parts
+does not lower it). Every failure to store (a locked database past ``timeout_s``, a full disk or the size
+quota ``max_mb``, a read-only or corrupt file) raises :class:`StoreError` with what happened and where:
+the caller reports it; the press cycle has already ended safe by then (storing runs after the cycle, never
+in the 1 kHz path).
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import sys
+import time
+from array import array
+from pathlib import Path
+
+from presscontrol.errors import PressControlError
+
+SCHEMA_VERSION = 1
+DB_NAME = "results.sqlite"
+VALUE_COLUMNS = ("peak_force_n", "peak_position_m", "contact_position_m", "contact_force_n", "final_position_m",
+                 "hold_force_mean_n", "hold_force_min_n", "hold_force_max_n", "hold_force_error_max_n", "dwell_s",
+                 "cycle_time_s")
+_SCHEMA = f"""
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT);
+CREATE TABLE IF NOT EXISTS counter (id INTEGER PRIMARY KEY CHECK (id = 1), next_cycle INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS parts (
+    cycle INTEGER PRIMARY KEY, wall_time TEXT NOT NULL, part_id TEXT, source TEXT, recipe TEXT NOT NULL,
+    recipe_version INTEGER NOT NULL, result TEXT NOT NULL CHECK (result IN ('ok', 'nok')), nok_reason TEXT NOT NULL,
+    {", ".join(c + " REAL" for c in VALUE_COLUMNS)}, evaluation TEXT NOT NULL, steps TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS curves (
+    cycle INTEGER PRIMARY KEY REFERENCES parts(cycle), n INTEGER NOT NULL, t_s BLOB NOT NULL, x_m BLOB NOT NULL,
+    force_n BLOB NOT NULL, step BLOB NOT NULL, truncated INTEGER NOT NULL);
+"""
+
+
+class StoreError(PressControlError):
+    """The results could not be stored or read (the message says why and names the file)."""
+
+
+def _blob(values, code="d"):
+    a = array(code, values)
+    if sys.byteorder != "little":
+        a.byteswap()
+    return a.tobytes()
+
+
+def _unblob(b, code="d"):
+    a = array(code)
+    a.frombytes(b)
+    if sys.byteorder != "little":
+        a.byteswap()
+    return a.tolist()
+
+
+class ResultStore:
+    """``ResultStore(path)``: open (creating) the database. ``add(part, source, part_id)`` -> cycle number;
+    ``parts(last)``, ``curve(cycle)``, ``next_cycle()``. ``timeout_s``: how long to wait for a lock held by
+    another process; ``max_mb``: a size quota (None: none), reported like a full disk."""
+
+    def __init__(self, path, timeout_s: float = 2.0, max_mb: float | None = None):
+        self.path = Path(path)
+        self.timeout_s = float(timeout_s)
+        try:
+            self.db = sqlite3.connect(str(self.path), timeout=self.timeout_s, isolation_level=None)
+            if max_mb is not None:
+                page = self.db.execute("PRAGMA page_size").fetchone()[0]
+                self.db.execute(f"PRAGMA max_page_count = {max(1, int(max_mb * 1e6 / page))}")
+            self.db.executescript(_SCHEMA)
+            self._tx(lambda: (
+                self.db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)),
+                self.db.execute("INSERT OR IGNORE INTO counter VALUES (1, 1)")))
+            v = self.db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+        except sqlite3.Error as exc:
+            raise StoreError(f"results database {self.path}: cannot open: {self._why(exc)}") from None
+        if v is None or int(v[0]) != SCHEMA_VERSION:
+            raise StoreError(f"results database {self.path}: schema version {v[0] if v else None}, expected {SCHEMA_VERSION}")
+
+    def _tx(self, fn):
+        db = self.db
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            out = fn()
+        except BaseException:
+            db.execute("ROLLBACK")
+            raise
+        db.execute("COMMIT")
+        return out
+
+    def close(self):
+        self.db.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def next_cycle(self) -> int:
+        return int(self.db.execute("SELECT next_cycle FROM counter WHERE id = 1").fetchone()[0])
+
+    def add(self, part: dict, source: str = "", part_id: str | None = None) -> int:
+        """Store one part (a :func:`~presscontrol.cycle.result.part_result` dict); returns its cycle number."""
+        v = part["values"]
+        c = part["curve"]
+
+        def write():
+            db = self.db
+            n = int(db.execute("SELECT next_cycle FROM counter WHERE id = 1").fetchone()[0])
+            db.execute(
+                f"INSERT INTO parts (cycle, wall_time, part_id, source, recipe, recipe_version, result, nok_reason, "
+                f"{', '.join(VALUE_COLUMNS)}, evaluation, steps) VALUES ({', '.join('?' * (10 + len(VALUE_COLUMNS)))})",
+                (n, time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), part_id, source, part["recipe"],
+                 int(part["recipe_version"]), part["result"], part["nok_reason"],
+                 *[v.get(k) for k in VALUE_COLUMNS], json.dumps(part["evaluation"]), json.dumps(part["steps"])))
+            db.execute("INSERT INTO curves VALUES (?, ?, ?, ?, ?, ?, ?)",
+                       (n, len(c["x_m"]), _blob(c["t_s"]), _blob(c["x_m"]), _blob(c["force_n"]),
+                        _blob(c["step"], "b"), int(bool(part.get("curve_truncated")))))
+            db.execute("UPDATE counter SET next_cycle = ? WHERE id = 1", (n + 1,))
+            return n
+
+        try:
+            return self._tx(write)
+        except sqlite3.Error as exc:
+            raise StoreError(f"results database {self.path}: part not stored: {self._why(exc)}") from None
+
+    def _why(self, exc) -> str:
+        msg = str(exc)
+        if "locked" in msg or "busy" in msg:
+            return f"locked by another process for more than {self.timeout_s:g} s"
+        if "full" in msg:
+            return "the disk (or the database's size quota) is full"
+        return msg
+
+    def parts(self, last: int | None = None) -> list[dict]:
+        """The newest ``last`` parts (all: None), oldest first, without curves."""
+        q = "SELECT * FROM parts ORDER BY cycle DESC"
+        args = ()
+        if last is not None:
+            q += " LIMIT ?"
+            args = (int(last),)
+        try:
+            cur = self.db.execute(q, args)
+            names = [d[0] for d in cur.description]
+            rows = [dict(zip(names, r)) for r in cur.fetchall()]
+        except sqlite3.Error as exc:
+            raise StoreError(f"results database {self.path}: cannot read ({exc})") from None
+        for r in rows:
+            r["evaluation"] = json.loads(r["evaluation"])
+            r["steps"] = json.loads(r["steps"])
+        return list(reversed(rows))
+
+    def curve(self, cycle: int) -> dict | None:
+        r = self.db.execute("SELECT n, t_s, x_m, force_n, step, truncated FROM curves WHERE cycle = ?", (int(cycle),)).fetchone()
+        if r is None:
+            return None
+        return {"t_s": _unblob(r[1]), "x_m": _unblob(r[2]), "force_n": _unblob(r[3]), "step": _unblob(r[4], "b"),
+                "truncated": bool(r[5])}
+
+
+__all__ = ["ResultStore", "StoreError", "DB_NAME", "SCHEMA_VERSION", "VALUE_COLUMNS"]
