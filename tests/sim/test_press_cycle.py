@@ -163,3 +163,56 @@ def test_a_locked_results_database_is_reported_and_the_cycle_still_ends_safe(tmp
     assert c["result"] == "ok" and c["steps"][-1]["t_end_s"] is not None  # the cycle ended, the ram went home
     with ResultStore(db) as st:
         assert st.next_cycle() == 2
+
+
+def test_a_part_higher_than_expected_is_found_by_contact_during_the_approach():
+    """The part's surface at 105 mm, 10 mm above the approach's target: contact (force rise with a speed
+    drop) ends the approach at the surface under its 10 kN force limit (overshoot from the 50 mm/s impact),
+    the press step goes on from there, and the contact window makes the part NOK."""
+    from presscontrol.params import ContactLoad
+
+    ld = load_scenario(SCENARIOS[0])
+    part = ContactLoad(onset_m=0.105, stiffness_npm=2e7, damping_nspm=2e4)
+    ld = dataclasses.replace(ld, scenario=dataclasses.replace(ld.scenario, loads=(part,)))
+    ld, pipe, res = _run(None, loaded=ld)
+    c = sim_cycle_report(res, pipe.seq, ld)
+    assert 0.105 < pipe.seq.key_values()["contact_position_m"] < 0.107
+    t = res.column("t_s")
+    m = t < c["steps"][0]["t_end_s"]
+    assert res.column("force_n")[m].max() < 1.35e4
+    assert c["result"] == "nok" and c["nok_reason"].startswith("window contact")
+    assert c["steps"][-1]["name"] == "return" and abs(res.column("x1_m")[-1] - 0.02) < 5e-4
+
+
+def test_the_sequencer_does_not_allocate_per_cycle():
+    """A 700-cycle stretch of the hold through the whole pipeline leaves no net allocation behind (the
+    curve buffers are preallocated, the statistics are floats)."""
+    import tracemalloc
+
+    from presscontrol.sim.plant import Plant
+
+    ld = load_scenario(SCENARIOS[0])
+    pipe = runner.make_controller(ld, "edo")
+    plant = Plant.from_scenario(ld)
+    x, p1, p2 = plant.measure()
+    pipe.reset(0.0, x, p1, p2)
+    k = 0
+
+    def cycles(n):
+        nonlocal k
+        for _ in range(n):
+            x, p1, p2 = plant.measure()
+            plant.step(pipe.step(k * 1e-3, 1e-3, x, p1, p2))
+            k += 1
+
+    while not (pipe.seq.step is not None and pipe.seq.step.name == "hold"):
+        cycles(1)
+    cycles(100)
+    tracemalloc.start()
+    before = tracemalloc.take_snapshot()
+    cycles(700)
+    after = tracemalloc.take_snapshot()
+    tracemalloc.stop()
+    grown = [s for s in after.compare_to(before, "filename") if "presscontrol/cycle" in str(s.traceback) or "control/force" in str(s.traceback)]
+    assert sum(s.size_diff for s in grown) < 2000, grown[:5]
+    assert pipe.seq.step.name == "hold"
