@@ -65,6 +65,7 @@ class ForceParams:
     """Force control (``control.force``): the limit loops of force mode and the PI force loop of the PID
     baseline. The EDO's force loop is its own inner loop (gain c3 of its gain set)."""
 
+    edo_integral_ratio: float = param(0.2, "-", "EDO force loop: an integral of the force error with gain ratio c3^2 (its corner at ratio x c3, as the PI's), against the steady force error of unmodelled valve null leakage and transducer bias; 0 = the paper's inner loop alone", 0.0, 10.0)
     pi_bandwidth_radps: float = param(300.0, "rad/s", "PI force loop (PID baseline): crossover w_c; Kp = w_c / (kqv f2) at the working point (the EDO's c3)", 1.0, 1e4)
     pi_integral_ratio: float = param(0.2, "-", "PI force loop: the integral's corner as a fraction of w_c (Ki = ratio w_c Kp)", 0.0, 10.0)
     pi_design_force_n: float = param(5e4, "N", "PI force loop: the force at which kqv f2 (the loop gain) is computed", 0.0, 1e8)
@@ -151,24 +152,40 @@ _FORCE_SLOTS = ("fmode", "fd", "fd_dot", "fmax", "fmin", "plim", "sel", "fmeas",
 
 class EdoForceController(_ForceSelect, EdoController):
     """The EDO with force mode and force limits; the force loop is its own inner loop (33) with the force
-    command alpha2 := Fd, alpha2_dot := Fd':  u = [f1 x2 + Fd' - c3 (F - Fd)] / (kqv f2)."""
+    command alpha2 := Fd, alpha2_dot := Fd', plus an integral of the force error (``edo_integral_ratio``; the
+    integral moves only while the force loop commands):
+
+        u = [f1 x2 + Fd' - c3 (F - Fd) - k_i int(F - Fd)] / (kqv f2),   k_i = ratio c3^2"""
 
     diag_names = EdoController.diag_names[:-2] + FORCE_DIAG + BASE_DIAG
-    __slots__ = _FORCE_SLOTS + ("_fbase",)
+    __slots__ = _FORCE_SLOTS + ("_fbase", "fki", "fiz")
 
     def __init__(self, model, gains, dp_floor_pa=2e5, name=None, force_params: ForceParams | None = None):
         super().__init__(model, gains, dp_floor_pa=dp_floor_pa, name=name)
         fp = ForceParams() if force_params is None else force_params
         self._init_force(fp)
+        self.fki = fp.edo_integral_ratio * self.c3 * self.c3
+        self.fiz = 0.0
         self._fbase = len(EdoController.diag_names) - 2
         if fp.widen_d_bounds:
             self.dmax = max(self.dmax, self.ps * self.A1 + self.G)
             self.dmin = min(self.dmin, -self.ps * self.A2)
 
+    def _reset(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d):
+        EdoController._reset(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d)
+        self.fiz = 0.0
+
     def _force_u(self, x1, x2, p1, p2, F, fd, fd_dot):
         m = self.model
-        num = m.f1(x1) * x2 + fd_dot - self.c3 * (F - fd)
+        num = m.f1(x1) * x2 + fd_dot - self.c3 * (F - fd) - self.fki * self.fiz
         return num / (self.kqv * m.f2(x1, p1, p2, num >= 0.0, self.dp_floor))
+
+    def _force_integrate(self, F, fd, dt, u):
+        e = F - fd
+        um = self.u_max
+        if (u >= um and e < 0.0) or (u <= -um and e > 0.0):
+            return  # conditional integration: not further into a saturated command
+        self.fiz += e * (dt if dt < 0.01 else 0.01)
 
     def _law(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d, dt):
         iz = self.iz
