@@ -56,7 +56,7 @@ def test_no_command_step_at_any_transition(cycle):
     for s in c["steps"][1:]:
         k = int(np.searchsorted(t, s["t_start_s"] - 1e-9))
         assert abs(u[k] - u[k - 1]) <= 0.1, (s["name"], u[k - 1], u[k])
-    assert np.max(np.abs(np.diff(u))) <= 0.15
+    assert np.max(np.abs(np.diff(u))) <= 0.1
 
 
 def test_the_part_record_from_the_transducers(cycle):
