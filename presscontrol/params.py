@@ -398,7 +398,7 @@ class PressParams:
     gravity_mps2: float = param(9.81, "m/s^2", "gravity acceleration; G = m g acts in +x (downwards)", 0.0, 20.0)
     laminar_dp_pa: float = param(1e5, "Pa", "below this pressure drop the orifice flow is linear (laminar) instead of sqrt, so dQ/dp stays finite", 1.0, 1e6)
     valve_max_v: float = param(10.0, "V", "valve command range +-u_max (saturation)", 0.1, 100.0)
-    relief_pressure_pa: float | None = param(None, "Pa", "setting of the cap-side pressure relief valve (the tonnage limiter); press-cycle recipes asking for more than A1 x min(supply, relief) are refused (null: none fitted, the supply pressure limits)", 1e5, 1e8)
+    relief_pressure_pa: float | None = param(1.4e7, "Pa", "setting of the cap-side pressure relief valve (the tonnage limiter; the paper's item 7: 14 MPa); press-cycle recipes asking for more than A1 x min(supply, relief) are refused (null: none fitted, the supply pressure limits)", 1e5, 1e8)
 
     def check(self):
         out = []
