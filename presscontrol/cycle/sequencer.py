@@ -26,8 +26,8 @@ Steps and their phases (docs/cycle.md has the whole story):
   is done and F <= to_force_n + tolerance_n.
 * ``return``: a move with the force limits.
 
-Faults of the cycle (a step's timeout, the position limit in force mode) make the part NOK and end the cycle
-safe: decompress (the recipe's next decompress step, or an implicit one at 2e5 N/s), then the recipe's
+Faults of the cycle (a step's timeout, the position limit in force mode, a position move held by its force
+limit for LIMIT_NOK_S) make the part NOK and end the cycle safe: decompress (the recipe's next decompress step, or an implicit one at 2e5 N/s), then the recipe's
 return step if there is one. ``stop()`` (the operator) decompresses, then holds the position: no return.
 When the cycle has ended (``done``) the pipeline holds the last position.
 """
@@ -41,6 +41,8 @@ from presscontrol.control.force import (
     MODE_FORCE,
     MODE_POSITION,
     SEL_FORCE,
+    SEL_FMAX,
+    SEL_FMIN,
     SEL_LIMIT,
 )
 from presscontrol.cycle.recipe import ApproachStep, DecompressStep, HoldStep, PressStep, ReturnStep
@@ -57,6 +59,9 @@ PH_MOVE, PH_SEARCH, PH_RAMP, PH_SETTLE, PH_DWELL, PH_HOLD_END = range(6)
 PHASE_NAMES = ("move", "search", "ramp", "settle", "dwell", "held")
 #: a force-mode step held at its position limit this long without reaching its force makes the part NOK
 XLIMIT_NOK_S = 0.05
+#: a position move held by its force limit this long makes the part NOK (press to position: the force limit
+#: was reached first) and ends the cycle safe
+LIMIT_NOK_S = 0.1
 #: force mode: the limiting position reference runs at most this far ahead of the ram
 LEAD_M = 5e-4
 
@@ -450,16 +455,22 @@ class Sequencer:
                     return
             if self._arrived(t, x1, s.to_m, s.position_tolerance_m):
                 self._begin(self.k + 1, t, x1, x2, F)
+            else:
+                self._limit_held(t, c, s, x1, x2, F)
         elif isinstance(s, ReturnStep):
             if self._arrived(t, x1, s.to_m, s.position_tolerance_m):
                 self.final_x = x1
                 self._begin(self.k + 1, t, x1, x2, F)
+            elif self._limit_held(t, c, s, x1, x2, F):
+                pass
         elif isinstance(s, PressStep):
             if s.mode == "position":
                 if self.contact_t != self.contact_t and F - self._free(x2) > s.contact_force_n:
                     self._contact(t, x1, F)
                 if self._arrived(t, x1, s.to_m, s.position_tolerance_m):
                     self._begin(self.k + 1, t, x1, x2, F)
+                else:
+                    self._limit_held(t, c, s, x1, x2, F)
                 return
             ph = self.phase
             if ph == PH_SEARCH:
@@ -514,6 +525,25 @@ class Sequencer:
                     self._after_decompress(t, x1, x2, F)
                 else:
                     self._begin(self.k + 1, t, x1, x2, F)
+
+    def _limit_held(self, t, c, s, x1, x2, F) -> bool:
+        """A position move held by its force limit for LIMIT_NOK_S: the part is NOK and the cycle ends safe
+        (the reference would otherwise run away from the ram, into the following-error monitor)."""
+        if c.sel == SEL_FMAX or c.sel == SEL_FMIN:
+            if self.t_xlim != self.t_xlim:
+                self.t_xlim = t
+            elif t - self.t_xlim >= LIMIT_NOK_S:
+                lim = c.fmax if c.sel == SEL_FMAX else c.fmin
+                self._fail(f"force limit {lim:.0f} N held the ram at {x1 * 1e3:.3f} mm in step {s.name}")
+                if isinstance(s, ReturnStep):
+                    self._allow_return = False
+                    self._after_decompress(t, x1, x2, F)
+                else:
+                    self._to_decompress(t, x1, x2, F, allow_return=not self.stopping)
+                return True
+        else:
+            self.t_xlim = _NAN
+        return False
 
     def _free(self, v):
         m = self.model

@@ -216,3 +216,44 @@ def test_the_sequencer_does_not_allocate_per_cycle():
     grown = [s for s in after.compare_to(before, "filename") if "presscontrol/cycle" in str(s.traceback) or "control/force" in str(s.traceback)]
     assert sum(s.size_diff for s in grown) < 2000, grown[:5]
     assert pipe.seq.step.name == "hold"
+
+
+def _recipe_variant(tmp_path, edit):
+    import yaml
+
+    d = yaml.safe_load(open("config/recipes/press-50kN.yaml"))
+    d["press_config"] = str(__import__("pathlib").Path("config/press.yaml").resolve())
+    d["evaluation"] = {}
+    edit(d)
+    rp = tmp_path / "recipe.yaml"
+    rp.write_text(yaml.safe_dump(d))
+    s = yaml.safe_load(open(SCENARIOS[0]))
+    s["press_config"] = d["press_config"]
+    s["recipe"] = str(rp)
+    sp = tmp_path / "scenario.yaml"
+    sp.write_text(yaml.safe_dump(s))
+    return sp
+
+
+@pytest.mark.parametrize("to_m,limit,ok", [(0.1215, 5e4, True), (0.1235, 3e4, False)], ids=["reached", "force-limited"])
+def test_press_to_a_position_with_a_force_limit(tmp_path, to_m, limit, ok):
+    """mode: position. 1.5 mm into the part (about 28 kN) under a 50 kN limit: ok. 3.5 mm (about 68 kN) under
+    a 30 kN limit: the limit holds the ram (F <= 30.6 kN), the part is NOK, the cycle decompresses and returns."""
+    def edit(d):
+        d["steps"][1] = {"type": "press", "name": "press", "mode": "position", "to_m": to_m, "force_n": limit,
+                         "speed_mps": 0.005, "timeout_s": 5.0}
+        d["steps"][2] = {"type": "hold", "name": "hold", "mode": "position", "dwell_s": 0.5}
+
+    ld, pipe, res = _run(_recipe_variant(tmp_path, edit))
+    c = sim_cycle_report(res, pipe.seq, ld)
+    F = ld.config.press.area_cap_m2 * res.column("p1_pa") - ld.config.press.area_rod_m2 * res.column("p2_pa")
+    assert F.max() <= limit * 1.02
+    assert abs(res.column("x1_m")[-1] - 0.02) < 5e-4
+    if ok:
+        assert c["result"] == "ok", c["nok_reason"]
+        assert abs(pipe.seq.key_values()["peak_position_m"] - to_m) < 3e-4
+    else:
+        assert c["result"] == "nok" and c["nok_reason"].startswith("force limit 30000 N held the ram")
+        assert [s["name"] for s in c["steps"]][-2:] == ["decompress", "return"]
+        e = res.column("x1_m") - res.column("x1d_m")
+        assert np.abs(e).max() < 2e-3  # the reference never ran away from the ram (following-error monitor)
