@@ -3,8 +3,8 @@
     pressctl results [--db FILE | --record-dir DIR] [--last N] [--json] [--csv FILE] [--plot FILE.png]
 
 Shows the newest N parts (default 20): cycle number, time, recipe, ok/nok (and the first failing element),
-the key values, and below them the mean and standard deviation of each key value over the parts shown, so a
-drifting process shows before it makes scrap. ``--csv`` writes those rows, ``--plot`` the force-displacement
+the key values, and below them the mean and standard deviation of each key value over the parts shown (and
+Cpk where the recipe declares limits for it), so a drifting process shows before it makes scrap. ``--csv`` writes those rows, ``--plot`` the force-displacement
 curves with the recipe's evaluation windows. Bad input exits 2; a database that cannot be read exits 1.
 """
 
@@ -86,7 +86,18 @@ def run(args) -> int:
     return 0
 
 
+def _limits(parts, key):
+    """(min, max) of a key value as the newest part's recipe declares them (evaluation.values), else None."""
+    for p in reversed(parts):
+        for d in p["evaluation"]:
+            if d.get("element") == f"value {key}":
+                return d.get("min"), d.get("max")
+    return None
+
+
 def stats(parts) -> dict:
+    """Per key value over ``parts``: n, mean, std (sample) and, where the recipe declares limits for it,
+    Cpk = min(max - mean, mean - min) / (3 std) (one-sided with one limit)."""
     from presscontrol.cycle.store import VALUE_COLUMNS
 
     out = {}
@@ -96,6 +107,12 @@ def stats(parts) -> dict:
             m = sum(vals) / len(vals)
             sd = math.sqrt(sum((v - m) ** 2 for v in vals) / (len(vals) - 1)) if len(vals) > 1 else 0.0
             out[k] = {"n": len(vals), "mean": m, "std": sd}
+            lim = _limits(parts, k)
+            if lim is not None and sd > 0.0 and len(vals) > 1:
+                lo, hi = lim
+                sides = [x for x in ((hi - m) if hi is not None else None, (m - lo) if lo is not None else None) if x is not None]
+                if sides:
+                    out[k]["cpk"] = min(sides) / (3.0 * sd)
     out["ok"] = sum(1 for p in parts if p["result"] == "ok")
     out["nok"] = len(parts) - out["ok"]
     return out
@@ -119,7 +136,8 @@ def format_table(parts, path) -> str:
     lines.append(f"{len(parts)} parts: {st['ok']} ok, {st['nok']} nok")
     for k, s, h in _SHOW:
         if k in st:
-            lines.append(f"  {h:<11} mean {st[k]['mean'] * s:10.3f}   std {st[k]['std'] * s:8.3f}   (n {st[k]['n']})")
+            cpk = f"   Cpk {st[k]['cpk']:.2f}" if "cpk" in st[k] else ""
+            lines.append(f"  {h:<11} mean {st[k]['mean'] * s:10.3f}   std {st[k]['std'] * s:8.3f}   (n {st[k]['n']}){cpk}")
     return "\n".join(lines)
 
 

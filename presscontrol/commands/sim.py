@@ -33,6 +33,7 @@ def add_parser(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as a JSON object instead of text")
     p.add_argument("--results", metavar="DB", default=None,
                    help="with a recipe: store the part (curve, key values, ok/nok) in this results database (docs/cycle.md)")
+    p.add_argument("--part-id", metavar="TEXT", default=None, help="with --results: the part's serial number, stored with it")
     p.set_defaults(func=run)
 
 def run(args) -> int:
@@ -52,6 +53,8 @@ def run(args) -> int:
     if args.results is not None and (Path(args.results).is_dir() or not Path(args.results).parent.exists()):
         raise ConfigError([("--results", args.results, "a database file in an existing directory")])
     loaded = load_scenario(args.scenario)
+    if args.part_id is not None and (args.results is None or not args.part_id.strip() or len(args.part_id) > 200):
+        raise ConfigError([("--part-id", args.part_id, "a non-empty serial of at most 200 characters, with --results")])
     if args.results is not None and loaded.scenario.recipe is None:
         raise ConfigError([("--results", args.results, "a scenario with a recipe (this one has none)")])
     if args.valve_file is not None:
@@ -75,7 +78,8 @@ def run(args) -> int:
 
             try:
                 with ResultStore(args.results) as st:
-                    summary["cycle"]["stored_cycle"] = st.add(part_result(pipeline.seq), source=f"sim:{loaded.name}")
+                    summary["cycle"]["stored_cycle"] = st.add(part_result(pipeline.seq), source=f"sim:{loaded.name}",
+                                                                 part_id=args.part_id)
             except StoreError as exc:  # reported; the run itself is complete
                 summary["cycle"]["stored_cycle"] = None
                 print(f"pressctl sim: {exc}", file=sys.stderr)

@@ -125,7 +125,8 @@ def evaluate(ev, xs, fs, loading, values: dict, hold_error_max_n=None):
             ok, msg = False, f"{v:g} above {lim.max:g}"
         else:
             ok, msg = True, ""
-        details.append({"element": f"value {lim.value}", "ok": ok, "message": msg, "value": v})
+        details.append({"element": f"value {lim.value}", "ok": ok, "message": msg, "value": v, "min": lim.min,
+                        "max": lim.max})
     if ev.envelope is not None:
         ok, msg = check_envelope(ev.envelope, xs, fs, loading)
         details.append({"element": "envelope", "ok": ok, "message": msg})

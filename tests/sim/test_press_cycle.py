@@ -148,8 +148,11 @@ def test_a_locked_results_database_is_reported_and_the_cycle_still_ends_safe(tmp
     from presscontrol.cycle.store import ResultStore
 
     db = tmp_path / "results.sqlite"
-    assert main(["sim", "--scenario", SCENARIOS[0], "--out", str(tmp_path / "a.csv"), "--results", str(db), "--json"]) == 0
+    assert main(["sim", "--scenario", SCENARIOS[0], "--out", str(tmp_path / "a.csv"), "--results", str(db), "--json",
+                 "--part-id", "SN-0001"]) == 0
     assert json.loads(capsys.readouterr().out)["cycle"]["stored_cycle"] == 1
+    with ResultStore(db) as st:
+        assert st.parts()[0]["part_id"] == "SN-0001" and st.parts()[0]["source"] == "sim:press-cycle"
     other = sqlite3.connect(str(db), isolation_level=None)
     other.execute("BEGIN EXCLUSIVE")
     try:

@@ -18,7 +18,8 @@ def _part(result="ok", n=300, peak=5e4):
                    "final_position_m": 0.02, "hold_force_mean_n": 49900.0, "hold_force_min_n": 49800.0, "hold_force_max_n": 50000.0,
                    "hold_force_error_max_n": 150.0, "dwell_s": 1.0, "cycle_time_s": 6.9},
         "evaluation": [{"element": "window final-force", "ok": result == "ok", "message": "", "kind": "pass",
-                        "box": [0.1215, 0.1235, 4.9e4, 5.1e4]}],
+                        "box": [0.1215, 0.1235, 4.9e4, 5.1e4]},
+                       {"element": "value peak_force_n", "ok": True, "message": "", "value": peak, "min": 4.9e4, "max": 5.1e4}],
         "steps": [{"name": "press", "type": "press", "t_start_s": 2.0, "t_end_s": 3.3}],
         "curve": {"t_s": [1e-3 * i for i in range(n)], "x_m": xs, "force_n": [2e7 * (x - 0.12) for x in xs], "step": [1] * n},
         "curve_truncated": False,
@@ -94,7 +95,12 @@ def test_pressctl_results(tmp_path, capsys):
     assert main(["results", "--db", str(db), "--json", "--csv", str(tmp_path / "r.csv"), "--plot", str(tmp_path / "fx.png")]) == 0
     j = json.loads(capsys.readouterr().out)
     assert [p["cycle"] for p in j["parts"]] == [1, 2, 3, 4] and j["stats"]["nok"] == 1
-    assert j["stats"]["peak_force_n"]["std"] > 0
+    pk = j["stats"]["peak_force_n"]
+    vals = [5e4, 5.01e4, 5.02e4, 5e4]
+    m = sum(vals) / 4
+    sd = (sum((v - m) ** 2 for v in vals) / 3) ** 0.5
+    assert pk["std"] == pytest.approx(sd) and pk["cpk"] == pytest.approx(min(5.1e4 - m, m - 4.9e4) / (3 * sd))
+    assert "cpk" not in j["stats"]["dwell_s"]  # no limits declared (and no spread)
     assert (tmp_path / "fx.png").stat().st_size > 1000
     lines = (tmp_path / "r.csv").read_text().splitlines()
     assert len(lines) == 5 and lines[0].startswith("cycle,wall_time,part_id")
