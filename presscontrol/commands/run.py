@@ -152,7 +152,13 @@ def run(args) -> int:
         names = ()
     if args.controller is not None and names and args.controller not in names:
         raise ConfigError([("--controller", args.controller, "one of " + ", ".join(names))])
-    pipe = make_pipeline(cfg, args.controller, tp)
+    pipe = None
+    if loaded is not None:  # a scenario with a recipe runs the press cycle (docs/cycle.md)
+        from presscontrol.cycle.pipeline import scenario_cycle_pipeline
+
+        pipe = scenario_cycle_pipeline(loaded, cfg, args.controller)
+    if pipe is None:
+        pipe = make_pipeline(cfg, args.controller, tp)
     controller = pipe.controller.name
 
     # the backend

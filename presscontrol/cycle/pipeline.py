@@ -91,4 +91,19 @@ def make_cycle_pipeline(press_config, controller_name, recipe, start_m: float) -
     return CyclePipeline(model, cp, controller_name or cp.default_controller, recipe, start_m)
 
 
-__all__ = ["CyclePipeline", "make_cycle_pipeline", "CYCLE_COLUMNS"]
+def scenario_cycle_pipeline(loaded, press_config, controller_name):
+    """The cycle pipeline of a LoadedScenario that names a recipe (None: it names none), the recipe checked
+    against ``press_config`` and the simulated plant's relief valve; the ram starts at the trajectory's start."""
+    scn = loaded.scenario
+    if scn.recipe is None:
+        return None
+    from presscontrol.cycle.recipe import load_recipe
+    from presscontrol.sim.plant import reference_start
+
+    rel = scn.plant.relief
+    recipe = load_recipe(loaded.path.parent / scn.recipe, press_config,
+                         rel.pressure_pa if rel.chamber in ("cap", "both") else None)
+    return make_cycle_pipeline(press_config, controller_name, recipe, reference_start(scn.trajectory))
+
+
+__all__ = ["CyclePipeline", "make_cycle_pipeline", "scenario_cycle_pipeline", "CYCLE_COLUMNS"]

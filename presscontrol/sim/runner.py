@@ -123,15 +123,9 @@ def make_controller(loaded, name: str):
     """The pipeline called ``name`` for a loaded scenario (``p``: the stand-in); with a ``recipe:`` the press
     cycle's pipeline (:mod:`presscontrol.cycle.pipeline`)."""
     if loaded.scenario.recipe is not None:
-        from presscontrol.cycle.pipeline import make_cycle_pipeline
-        from presscontrol.cycle.recipe import load_recipe
-        from presscontrol.sim.plant import reference_start
+        from presscontrol.cycle.pipeline import scenario_cycle_pipeline
 
-        rel = loaded.scenario.plant.relief
-        recipe = load_recipe(loaded.path.parent / loaded.scenario.recipe, loaded.config,
-                             rel.pressure_pa if rel.chamber in ("cap", "both") else None)
-        return make_cycle_pipeline(loaded.config, None if name == "p" else name, recipe,
-                                   reference_start(loaded.scenario.trajectory))
+        return scenario_cycle_pipeline(loaded, loaded.config, None if name == "p" else name)
     if name == "p":
         return PController(loaded.scenario.trajectory, u_max_v=loaded.config.press.valve_max_v)
     try:
