@@ -120,6 +120,8 @@ def format_summary(s: dict) -> str:
     ref = "recorded x1" if s.get("open_loop_file") else "x1d"
     lines.append(f"  error vs {ref}, t >= {s['metric_start_s']:g} s:  max |e| {_um(s['max_abs_error_m'])}   "
                  f"RMS e {_um(s['rms_error_m'])}   max |e| outside load steps {_um(s['max_abs_error_outside_steps_m'])}")
+    if s.get("cycle"):
+        lines.append("    (a press cycle: in force mode the reference leads the ram by up to 0.5 mm; not a tracking figure)")
     lines.append(f"  valve: peak |u| {s['peak_abs_u_v']:.3f} V   RMS du {s['rms_du_v'] * 1e3:.2f} mV per cycle")
     rtf = s.get("realtime_factor")
     lines.append(f"  {s['duration_s']:g} s simulated ({s['samples']} cycles) in {s['wall_s']:.2f} s wall"
