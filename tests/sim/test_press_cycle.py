@@ -260,3 +260,48 @@ def test_press_to_a_position_with_a_force_limit(tmp_path, to_m, limit, ok):
         assert [s["name"] for s in c["steps"]][-2:] == ["decompress", "return"]
         e = res.column("x1_m") - res.column("x1d_m")
         assert np.abs(e).max() < 2e-3  # the reference never ran away from the ram (following-error monitor)
+
+
+class _BreakingPart:
+    """A 2e7 N/m part at 120 mm that breaks at 30 kN: from then on it resists with 3 kN only."""
+
+    time_only = False
+
+    def __init__(self):
+        self.broken = False
+
+    def force(self, t, x1, x2):
+        pen = x1 - 0.12
+        if pen <= 0.0:
+            return 0.0
+        f = 2e7 * pen
+        if f >= 3e4:
+            self.broken = True
+        return 3000.0 if self.broken else f
+
+
+def test_breakthrough_in_force_mode_is_caught_by_the_speed_and_position_limits():
+    """The part gives way at 30 kN while the force ramps to 50 kN. The oil compressed to 30 kN (about 5 cm^3
+    in the cap side) expands at once and throws the ram ~0.9 mm at up to ~150 mm/s within a few ms: no valve
+    command can stop that. Then the leash's position law holds the speed limit (from 30 ms after the break)
+    and stops the ram at the position limit; the part is NOK, the cycle ends safe."""
+    ld = load_scenario(SCENARIOS[0])
+    part = _BreakingPart()
+    ld = dataclasses.replace(ld, scenario=dataclasses.replace(ld.scenario, loads=(part,)))
+    ld, pipe, res = _run(None, loaded=ld, duration=9.0)
+    assert part.broken
+    seq = pipe.seq
+    assert "position limit 0.128 m reached" in seq.nok_reason
+    t = res.column("t_s")
+    x = res.column("x1_m")
+    v = res.column("x2_mps")
+    press = next(s for s in seq.step_times() if s["name"] == "press")
+    m = (t >= press["t_start_s"]) & (t < press["t_end_s"])
+    k = int(np.argmax(v * m))                             # the break: the oil's decompression
+    t_break = t[k - 1]
+    assert v[k] > 0.05 and x[(t >= t_break) & (t < t_break + 0.03)].max() - x[k - 1] < 1.2e-3
+    after = m & (t >= t_break + 0.03)
+    assert v[after].max() <= 0.0105                       # then the speed limit (10 mm/s) holds
+    assert x.max() <= 0.128 + 3e-4                        # and the position limit
+    assert [s["name"] for s in seq.step_times()][-2:] == ["decompress", "return"]
+    assert abs(x[-1] - 0.02) < 5e-4
