@@ -241,8 +241,17 @@ def load_scenario(path) -> LoadedScenario:
             except ConfigError as exc:
                 problems.extend((f"loads[{i}].file", load.file, f"a valid force series ({csv_path}: {w or 'file'}: got "
                                  f"{show_value(v)}, expected {e})") for w, v, e in exc.problems[:5])
+    if scn.recipe is not None:
+        recipe_path, why = _named_file(path.parent, scn.recipe)
+        if why:
+            problems.append(("recipe", scn.recipe, f"an existing recipe file ({why})"))
     if problems:
         raise ConfigError(problems, source=str(path))
+    if scn.recipe is not None:  # the whole recipe, against this press and the simulated relief valve
+        from presscontrol.cycle.recipe import load_recipe
+
+        rel = scn.plant.relief
+        load_recipe(path.parent / scn.recipe, cfg, rel.pressure_pa if rel.chamber in ("cap", "both") else None)
     return LoadedScenario(path=path, scenario=scn, press_path=press_path, config=cfg)
 
 
@@ -296,6 +305,10 @@ def load_any(path):
     """Load a file as whatever it is (used by ``pressctl config check``): a scenario if it has scenario keys,
     a frame map if it has ``frames``, otherwise a press configuration. Returns (kind, object)."""
     data = read_yaml(path)
+    if "steps" in data:
+        from presscontrol.cycle.recipe import load_recipe
+
+        return "recipe", load_recipe(path)
     if {"frames", "bitrate_bps", "node_id"} & set(data):  # also a frame map truncated before its frames
         return "frame map", load_frame_map(path)
     if {"trajectory", "plant", "loads", "duration_s", "press_config"} & set(data):

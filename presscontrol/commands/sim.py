@@ -6,6 +6,7 @@ Closed loop with a controller (default ``edo`` when the control package is prese
 proportional stand-in otherwise), or open loop with ``--valve-file`` (a recorded ``t_s,u_v`` command file;
 with an ``x1_m`` column the errors are the model minus the recording). The per-cycle CSV's columns carry
 their units (``t_s, x1_m, x2_mps, p1_pa, p2_pa, u_v, x1_meas_m, ...``). Bad input exits 2 and writes nothing.
+A scenario with a ``recipe:`` runs that press cycle; the summary then has a ``cycle`` object (docs/cycle.md).
 """
 
 from __future__ import annotations
@@ -30,6 +31,9 @@ def add_parser(sub) -> None:
                    help="simulated time in s (default: the scenario's duration_s)")
     p.add_argument("--out", required=True, metavar="FILE", help="per-cycle CSV to write")
     p.add_argument("--json", action="store_true", help="print the summary as a JSON object instead of text")
+    p.add_argument("--results", metavar="DB", default=None,
+                   help="with a recipe: store the part (curve, key values, ok/nok) in this results database (docs/cycle.md)")
+    p.add_argument("--part-id", metavar="TEXT", default=None, help="with --results: the part's serial number, stored with it")
     p.set_defaults(func=run)
 
 def run(args) -> int:
@@ -46,7 +50,13 @@ def run(args) -> int:
         raise ConfigError([("--scenario", args.scenario, "an existing scenario YAML file")])
     if args.valve_file is not None and args.controller is not None:
         raise ConfigError([("--controller", args.controller, "no controller with --valve-file (the recorded command drives the plant open loop)")])
+    if args.results is not None and (Path(args.results).is_dir() or not Path(args.results).parent.exists()):
+        raise ConfigError([("--results", args.results, "a database file in an existing directory")])
     loaded = load_scenario(args.scenario)
+    if args.part_id is not None and (args.results is None or not args.part_id.strip() or len(args.part_id) > 200):
+        raise ConfigError([("--part-id", args.part_id, "a non-empty serial of at most 200 characters, with --results")])
+    if args.results is not None and loaded.scenario.recipe is None:
+        raise ConfigError([("--results", args.results, "a scenario with a recipe (this one has none)")])
     if args.valve_file is not None:
         result = runner.open_loop(loaded, args.valve_file, duration_s=args.duration)
     else:
@@ -58,6 +68,21 @@ def run(args) -> int:
         result = runner.simulate(loaded, pipeline, duration_s=args.duration, controller=name)
     result.write_csv(out)
     summary = result.summary()
+    if args.valve_file is None and getattr(pipeline, "seq", None) is not None:
+        from presscontrol.cycle.result import sim_cycle_report
+
+        summary["cycle"] = sim_cycle_report(result, pipeline.seq, loaded)
+        if args.results is not None:
+            from presscontrol.cycle.result import part_result
+            from presscontrol.cycle.store import ResultStore, StoreError
+
+            try:
+                with ResultStore(args.results) as st:
+                    summary["cycle"]["stored_cycle"] = st.add(part_result(pipeline.seq), source=f"sim:{loaded.name}",
+                                                                 part_id=args.part_id)
+            except StoreError as exc:  # reported; the run itself is complete
+                summary["cycle"]["stored_cycle"] = None
+                print(f"pressctl sim: {exc}", file=sys.stderr)
     summary["description"] = loaded.scenario.description
     summary["out"] = str(out)
     finite = bool(_all_finite(result.data))
@@ -86,14 +111,28 @@ def _um(v) -> str:
     return "n/a" if v is None else f"{v * 1e6:.2f} um"
 
 
+def _kn(v) -> str:
+    return "n/a" if v is None else f"{v / 1e3:.3f} kN"
+
+
 def format_summary(s: dict) -> str:
     lines = [f"scenario {s['scenario']} ({s.get('description') or ''}), controller {s['controller']}"]
     ref = "recorded x1" if s.get("open_loop_file") else "x1d"
     lines.append(f"  error vs {ref}, t >= {s['metric_start_s']:g} s:  max |e| {_um(s['max_abs_error_m'])}   "
                  f"RMS e {_um(s['rms_error_m'])}   max |e| outside load steps {_um(s['max_abs_error_outside_steps_m'])}")
+    if s.get("cycle"):
+        lines.append("    (a press cycle: in force mode the reference leads the ram by up to 0.5 mm; not a tracking figure)")
     lines.append(f"  valve: peak |u| {s['peak_abs_u_v']:.3f} V   RMS du {s['rms_du_v'] * 1e3:.2f} mV per cycle")
     rtf = s.get("realtime_factor")
     lines.append(f"  {s['duration_s']:g} s simulated ({s['samples']} cycles) in {s['wall_s']:.2f} s wall"
                  + (f", {rtf:.1f}x real time" if rtf else ""))
+    c = s.get("cycle")
+    if c:
+        lines.append(f"  cycle {c['recipe']}: {c['result']}" + (f" ({c['nok_reason']})" if c["nok_reason"] else "")
+                     + f", peak force {_kn(c['peak_force_n'])}, overshoot {_kn(c['force_overshoot_n'])}, "
+                     f"hold error max {_kn(c['hold_force_error_max_n'])}, relief open {c['relief_open_s']:g} s, "
+                     f"cycle time {c['cycle_time_s'] if c['cycle_time_s'] is not None else 'n/a'} s")
+        lines.append("    steps: " + ", ".join(f"{st['name']} {st['t_start_s']:.3f}-" + (f"{st['t_end_s']:.3f}" if st["t_end_s"] is not None else "...")
+                                          for st in c["steps"]))
     lines.append(f"  signals: {s['out']}")
     return "\n".join(lines)

@@ -120,7 +120,12 @@ def default_controller() -> str:
 
 
 def make_controller(loaded, name: str):
-    """The pipeline called ``name`` for a loaded scenario (``p``: the stand-in)."""
+    """The pipeline called ``name`` for a loaded scenario (``p``: the stand-in); with a ``recipe:`` the press
+    cycle's pipeline (:mod:`presscontrol.cycle.pipeline`)."""
+    if loaded.scenario.recipe is not None:
+        from presscontrol.cycle.pipeline import scenario_cycle_pipeline
+
+        return scenario_cycle_pipeline(loaded, loaded.config, None if name == "p" else name)
     if name == "p":
         return PController(loaded.scenario.trajectory, u_max_v=loaded.config.press.valve_max_v)
     try:
