@@ -47,26 +47,19 @@ def _describe(kind, obj):
         p = obj.press
         yield f"m {p.mass_kg:g} kg, A1 {p.area_cap_m2 * 1e4:.3f} cm^2, A2 {p.area_rod_m2 * 1e4:.3f} cm^2, stroke {p.stroke_m * 1e3:g} mm, ps {p.supply_pressure_pa / 1e6:g} MPa, beta {p.bulk_modulus_pa / 1e9:g} GPa"
     elif kind == "frame map":
-        from presscontrol import frames
+        from presscontrol.frames import describe
 
-        describe = getattr(frames, "describe", None)
-        if describe is not None:
-            yield from str(describe(obj)).splitlines()
+        yield from describe(obj).splitlines()
 
 
 def reference_records():
     """The records documented in docs/configuration.md, in order."""
     from presscontrol.config import PressConfig
+    from presscontrol.frames import FrameMapParams
     from presscontrol.params import Scenario
 
-    out = [("Press configuration (config/press.yaml)", PressConfig), ("Scenario (config/scenarios/*.yaml)", Scenario)]
-    try:
-        from presscontrol.frames import FrameMapParams  # the frame map's own declaration, if it has one
-
-        out.append(("Frame map (config/frames/*.yaml)", FrameMapParams))
-    except ImportError:
-        pass
-    return out
+    return [("Press configuration (config/press.yaml)", PressConfig), ("Scenario (config/scenarios/*.yaml)", Scenario),
+            ("Frame map (config/frames/*.yaml)", FrameMapParams)]
 
 
 def reference_text() -> str:

@@ -78,8 +78,6 @@ def limits_of(cfg, sp):
 
 
 def _sim_faults():
-    try:
-        from presscontrol.sim.sensors import FAULTS
-    except ImportError:  # pragma: no cover
-        return ()
+    from presscontrol.sim.sensors import FAULTS
+
     return tuple(sorted(FAULTS))
