@@ -49,29 +49,20 @@ def _describe(kind, obj):
     elif kind == "recipe":
         yield f"{obj.name} v{obj.version}: " + " -> ".join(f"{st.name} ({st.TYPE})" for st in obj.steps)
     elif kind == "frame map":
-        from presscontrol import frames
+        from presscontrol.frames import describe
 
-        describe = getattr(frames, "describe", None)
-        if describe is not None:
-            yield from str(describe(obj)).splitlines()
+        yield from describe(obj).splitlines()
 
 
 def reference_records():
     """The records documented in docs/configuration.md, in order."""
     from presscontrol.config import PressConfig
+    from presscontrol.frames import FrameMapParams
+    from presscontrol.cycle.recipe import Recipe
     from presscontrol.params import Scenario
 
-    from presscontrol.cycle.recipe import Recipe
-
-    out = [("Press configuration (config/press.yaml)", PressConfig), ("Scenario (config/scenarios/*.yaml)", Scenario),
-           ("Recipe (config/recipes/*.yaml, docs/cycle.md)", Recipe)]
-    try:
-        from presscontrol.frames import FrameMapParams  # the frame map's own declaration, if it has one
-
-        out.append(("Frame map (config/frames/*.yaml)", FrameMapParams))
-    except ImportError:
-        pass
-    return out
+    return [("Press configuration (config/press.yaml)", PressConfig), ("Scenario (config/scenarios/*.yaml)", Scenario),
+            ("Recipe (config/recipes/*.yaml, docs/cycle.md)", Recipe), ("Frame map (config/frames/*.yaml)", FrameMapParams)]
 
 
 def reference_text() -> str:
