@@ -217,6 +217,20 @@ def _named_file(base: Path, relative: str):
         return None, f"a usable file name: {type(exc).__name__}"
 
 
+def load_recipe(path, config=None, relief_pa: float | None = None):
+    """A press-cycle recipe checked against ``config`` (a PressConfig; None: the press configuration the recipe
+    names in ``press_config``, relative to the recipe)."""
+    from presscontrol.cycle import recipe as rcp
+
+    path = Path(path)
+    if config is None:
+        pc, why = _named_file(path.parent, rcp.read_recipe(path).press_config)
+        if why:
+            raise ConfigError([("press_config", rcp.read_recipe(path).press_config, f"a press configuration file ({why})")], source=str(path))
+        config = load_press_config(pc)
+    return rcp.load_recipe(path, config, relief_pa)
+
+
 def load_scenario(path) -> LoadedScenario:
     """Load a scenario and the press configuration it names; check them against each other."""
     path = Path(path)
@@ -248,8 +262,6 @@ def load_scenario(path) -> LoadedScenario:
     if problems:
         raise ConfigError(problems, source=str(path))
     if scn.recipe is not None:  # the whole recipe, against this press and the simulated relief valve
-        from presscontrol.cycle.recipe import load_recipe
-
         rel = scn.plant.relief
         load_recipe(path.parent / scn.recipe, cfg, rel.pressure_pa if rel.chamber in ("cap", "both") else None)
     return LoadedScenario(path=path, scenario=scn, press_path=press_path, config=cfg)
@@ -306,8 +318,6 @@ def load_any(path):
     a frame map if it has ``frames``, otherwise a press configuration. Returns (kind, object)."""
     data = read_yaml(path)
     if "steps" in data:
-        from presscontrol.cycle.recipe import load_recipe
-
         return "recipe", load_recipe(path)
     if {"frames", "bitrate_bps", "node_id"} & set(data):  # also a frame map truncated before its frames
         return "frame map", load_frame_map(path)

@@ -44,12 +44,11 @@ SEL_FMIN, SEL_LIMIT (the position law limiting force mode).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 from presscontrol.control.base import BASE_DIAG
 from presscontrol.control.edo import EdoController
+from presscontrol.control.gains import ControlParams, ForceParams
 from presscontrol.control.pid import PidController
-from presscontrol.params import param
 
 _INF = math.inf
 
@@ -58,19 +57,6 @@ MODE_FORCE = 1
 SEL_POSITION, SEL_FORCE, SEL_FMAX, SEL_FMIN, SEL_LIMIT = range(5)
 SEL_NAMES = ("position", "force", "force_max", "force_min", "speed_position_limit")
 FORCE_DIAG = ("force_n", "force_cmd_n", "force_sel")
-
-
-@dataclass(frozen=True)
-class ForceParams:
-    """Force control (``control.force``): the limit loops of force mode and the PI force loop of the PID
-    baseline. The EDO's force loop is its own inner loop (gain c3 of its gain set)."""
-
-    edo_integral_ratio: float = param(0.2, "-", "EDO force loop: an integral of the force error with gain ratio c3^2 (its corner at ratio x c3, as the PI's), against the steady force error of unmodelled valve null leakage and transducer bias; 0 = the paper's inner loop alone", 0.0, 10.0)
-    pi_bandwidth_radps: float = param(300.0, "rad/s", "PI force loop (PID baseline): crossover w_c; Kp = w_c / (kqv f2) at the working point (the EDO's c3)", 1.0, 1e4)
-    pi_integral_ratio: float = param(0.2, "-", "PI force loop: the integral's corner as a fraction of w_c (Ki = ratio w_c Kp)", 0.0, 10.0)
-    pi_design_force_n: float = param(5e4, "N", "PI force loop: the force at which kqv f2 (the loop gain) is computed", 0.0, 1e8)
-    pi_integral_limit_v: float = param(2.0, "V", "PI force loop: the integral term is limited to +- this", 0.0, 100.0)
-    widen_d_bounds: bool = param(True, "-", "widen the EDO's d_hat projection to what the press can push against (ps A1 + G, ps A2): the part's reaction is a disturbance to the mechanical observer")
 
 
 class _ForceSelect:
@@ -248,7 +234,6 @@ FORCE_CONTROLLERS = ("edo", "edo_paper", "pid", "pid_e", "pid_ff")
 def make_force_controller(name: str, model, control_params=None):
     """The force-capable variant of controller ``name`` (gains from ``control_params``, a ControlParams;
     its ``force`` section if it has one). Names without a variant raise ConfigError."""
-    from presscontrol.control.gains import ControlParams
     from presscontrol.errors import ConfigError
 
     if name not in FORCE_CONTROLLERS:

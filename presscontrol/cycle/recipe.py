@@ -262,23 +262,21 @@ def check_recipe_against_press(recipe: Recipe, config, relief_pa: float | None =
     return out
 
 
-def load_recipe(path, config=None, relief_pa: float | None = None) -> Recipe:
-    """Read, validate and check a recipe file against a PressConfig (None: its own ``press_config``); every
-    problem in one ConfigError naming the file and the key path."""
-    from pathlib import Path
-
-    from presscontrol.config import load_press_config, read_yaml
+def read_recipe(path) -> Recipe:
+    """Read and validate a recipe file on its own (not yet against a press); ConfigError naming the file and key."""
+    from presscontrol.yamlio import read_yaml
 
     data = read_yaml(path)
     try:
-        recipe = from_mapping(Recipe, data)
+        return from_mapping(Recipe, data)
     except ConfigError as exc:
         raise ConfigError(exc.problems, source=str(path)) from None
-    if config is None:
-        pc = Path(path).parent / recipe.press_config
-        if not pc.is_file():
-            raise ConfigError([("press_config", recipe.press_config, f"a press configuration file (looked for {pc.resolve()})")], source=str(path))
-        config = load_press_config(pc)
+
+
+def load_recipe(path, config, relief_pa: float | None = None) -> Recipe:
+    """Read, validate and check a recipe file against a PressConfig; every problem in one ConfigError naming the
+    file and the key path. (:func:`presscontrol.config.load_recipe` also finds the recipe's own press_config.)"""
+    recipe = read_recipe(path)
     problems = check_recipe_against_press(recipe, config, relief_pa)
     if problems:
         raise ConfigError(problems, source=str(path))
@@ -286,5 +284,5 @@ def load_recipe(path, config=None, relief_pa: float | None = None) -> Recipe:
 
 
 __all__ = ["Recipe", "ApproachStep", "PressStep", "HoldStep", "DecompressStep", "ReturnStep", "Window",
-           "ValueLimit", "Envelope", "Evaluation", "load_recipe", "check_recipe_against_press", "force_capacity_n",
+           "ValueLimit", "Envelope", "Evaluation", "load_recipe", "read_recipe", "check_recipe_against_press", "force_capacity_n",
            "VALUE_KEYS"]

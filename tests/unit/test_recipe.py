@@ -33,7 +33,9 @@ def test_the_shipped_recipe_loads():
     r = load_recipe("config/recipes/press-50kN.yaml", CFG)
     assert [s.TYPE for s in r.steps] == ["approach", "press", "hold", "decompress", "return"]
     assert r.steps[1].force_n == 5e4 and r.evaluation.hold_tolerance_n == 500.0
-    assert load_recipe("config/recipes/press-50kN.yaml").name == "press-50kN"  # with its own press_config
+    from presscontrol.config import load_recipe as load_with_press
+
+    assert load_with_press("config/recipes/press-50kN.yaml").name == "press-50kN"  # with its own press_config
 
 
 def test_capacity_is_area_times_the_lower_of_supply_and_relief():
