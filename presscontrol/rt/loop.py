@@ -32,7 +32,8 @@ Fail safe
     (``feedback_timeout_cycles`` consecutive cycles without a fresh sample, or the backend's ST_STALE ->
     FEEDBACK_LOST), the measurement (not valid, non-finite or outside the transducer range ->
     MEASUREMENT_INVALID), the backend's status bits and health (bus-off, device fault, closed), failed sends
-    (COMMAND_LOST), a non-finite command (CONTROL_INVALID) and any extra ``monitors``. Every fault LATCHES:
+    (COMMAND_LOST), a broken controller (CONTROL_INVALID: a non-finite command, before or after the limit
+    stage, or the controller's ``input_fault``; outputs safe in that very cycle) and any extra ``monitors``. Every fault LATCHES:
     the limit stage then forces ``write(0.0, False)`` and the loop keeps running and writing safe outputs
     (so that devices do not time out into unknown states) until stopped; :meth:`RtLoop.reset_faults` clears
     only faults whose cause is gone, and the loop must then be enabled again.
@@ -88,7 +89,7 @@ BUS_OFF = 1 << 2              # the CAN controller is bus-off
 DEVICE_FAULT = 1 << 3         # EMCY / device not operational (ST_DEVICE_FAULT)
 IO_CLOSED = 1 << 4            # the backend reports it is not open
 COMMAND_LOST = 1 << 5         # command_fail_cycles consecutive failed sends
-CONTROL_INVALID = 1 << 6      # the pipeline produced a non-finite command
+CONTROL_INVALID = 1 << 6      # the pipeline produced a non-finite command or the controller flagged input_fault
 LOOP_OVERRUN = 1 << 7         # one overrun skipped >= overrun_fault_slots slots
 EXCEPTION = 1 << 8            # an exception inside a cycle (the loop stopped)
 MONITOR_BASE = 1 << 16
@@ -510,9 +511,15 @@ class RtLoop:
             pipe.reference(t_s)
         t4 = now()
         self.stage = "control"
+        bad = False
         if compute:
             u = pipe.control(dt_ctrl)
             self._t_used = t_s
+            # a broken controller: a non-finite command, or its own input_fault flag (the Controller contract:
+            # diag ends with input_fault; it returns 0 V for NaN inputs or a blown-up law, which must not
+            # pass as a valid command with the holding valve open)
+            ctrl = getattr(pipe, "controller", None)
+            bad = u - u != 0.0 or (ctrl is not None and ctrl.diag[-1] != 0.0)
         else:
             u = self._u_last  # a cycle without a fresh sample (not yet FEEDBACK_LOST) repeats the last command
         t5 = now()
@@ -522,7 +529,7 @@ class RtLoop:
         if run:
             u_ctrl = u
             u = pipe.limit(u)
-            if u - u != 0.0:
+            if bad or u - u != 0.0:
                 self._latch(CONTROL_INVALID)
                 u = 0.0
                 hold = False

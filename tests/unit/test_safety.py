@@ -6,6 +6,7 @@ import dataclasses
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -146,3 +147,91 @@ def test_the_nodes_transducer_emcy_names_the_transducer():
     assert mon(loop) & (F.P1_TRANSDUCER | F.P2_TRANSDUCER | F.X1_TRANSDUCER) == 0
     health.emcy_code = 0.0                    # the node's "no error" EMCY: the cause is gone
     assert mon(loop) == 0
+
+
+# ------------------------------------------------------------------ a broken controller in the real pipeline
+def _real_loop(x1=0.1):
+    """The RT loop with the shipped configuration's real pipeline (EDO) against a fixed sample."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from rt_doubles import ScriptedIO
+
+    from presscontrol.control.pipeline import make_pipeline
+    from presscontrol.params import TrajectoryParams
+    from presscontrol.rt.clock import FakeClock
+    from presscontrol.rt.loop import RtLoop
+    from presscontrol.safety.monitor import safety_loop_kwargs
+
+    cfg = load_press_config(ROOT / "config" / "press.yaml")
+    pipe = make_pipeline(cfg, None, TrajectoryParams(kind="hold"))
+    io = ScriptedIO(x1=x1, p1=1.0e6, p2=1.0e6 * cfg.press.area_cap_m2 / cfg.press.area_rod_m2
+                    + cfg.press.mass_kg * cfg.press.gravity_mps2 / cfg.press.area_rod_m2)
+    loop = RtLoop(io, pipe, dataclasses.replace(cfg.loop, settle_cycles=0), clock=FakeClock(), auto_enable=True,
+                  ring_capacity=2000, **safety_loop_kwargs(cfg, pipe))
+    return loop, io, pipe
+
+
+@pytest.mark.parametrize("how", ["nan_law", "nan_reference", "inf_estimate"])
+def test_a_broken_controller_latches_control_invalid_and_outputs_are_safe_in_that_cycle(how, monkeypatch):
+    # the controller and the limit stage both turn NaN into 0 V: without reading the controller's input_fault
+    # the loop stayed closed with the holding valve open (issue 9)
+    loop, io, pipe = _real_loop()
+    ctrl = pipe.controller
+    n_ok = 20
+    state = {"k": 0}
+    if how == "nan_law":
+        law = type(ctrl)._law
+
+        def bad_law(self, *a):
+            state["k"] += 1
+            return math.nan if state["k"] > n_ok else law(self, *a)
+
+        monkeypatch.setattr(type(ctrl), "_law", bad_law)
+    elif how == "nan_reference":
+        ev = type(pipe.trajectory).eval
+
+        def bad_eval(self, t):
+            state["k"] += 1
+            x = ev(self, t)
+            return (math.nan,) + tuple(x[1:]) if state["k"] > n_ok + 1 else x   # reset() evaluates it once
+
+        monkeypatch.setattr(type(pipe.trajectory), "eval", bad_eval)
+    else:
+        est = type(pipe.estimator).update
+
+        def bad_est(self, x, dt):
+            state["k"] += 1
+            return math.inf if state["k"] > n_ok else est(self, x, dt)
+
+        monkeypatch.setattr(type(pipe.estimator), "update", bad_est)
+    loop.run(max_cycles=200)
+    assert loop.fault_bits & rtloop.CONTROL_INVALID, rtloop.fault_names(loop.fault_bits)
+    enabled = loop.ring.column("enabled")
+    hold = loop.ring.column("hold_open")
+    fault = loop.ring.column("fault_control_invalid")
+    i = int(np.argmax(fault > 0))
+    assert fault[i] > 0 and enabled[i - 1] > 0 and hold[i - 1] > 0, "the loop was not closed before the fault"
+    # the cycle in which it latched already wrote valve null + holding valve closed, and every one after it
+    assert io.writes[i] == (0.0, False)
+    assert all(w == (0.0, False) for w in io.writes[i:])
+    assert not loop.enabled
+
+
+def test_an_exception_in_the_controller_latches_and_the_outputs_are_safe_in_that_cycle(monkeypatch):
+    loop, io, pipe = _real_loop()
+    ctrl = pipe.controller
+    law = type(ctrl)._law
+    state = {"k": 0}
+
+    def raising(self, *a):
+        state["k"] += 1
+        if state["k"] > 20:
+            raise ZeroDivisionError("controller blew up")
+        return law(self, *a)
+
+    monkeypatch.setattr(type(ctrl), "_law", raising)
+    res = loop.run(max_cycles=200)
+    assert loop.fault_bits & rtloop.EXCEPTION and "ZeroDivisionError" in res["error"]
+    assert io.writes[-1] == (0.0, False) and io.safe_calls >= 1
+    assert any(h for _, h in io.writes), "the loop never closed before the fault"
