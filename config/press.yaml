@@ -129,15 +129,15 @@ safety:
   enabled: true                   # -, run the monitors every cycle
   following_error_m: 2.0e-3       # m, e0 in e_max = e0 + k_v |v1d|
   following_error_per_speed_s: 0.05  # s, k_v (3.6 mm at 31 mm/s)
-  following_error_delay_cycles: 50   # cycles above e_max before FOLLOWING_ERROR
+  following_error_delay_cycles: 5    # cycles above e_max before FOLLOWING_ERROR
   p1_max_pa: 2.1e+7               # Pa, cap side (ps + 1 MPa; the shipped scenarios peak at 14.1 MPa)
   p2_max_pa: 2.1e+7               # Pa, rod side (ps + 1 MPa; 17.6 MPa peak, intensification on the upstroke)
-  pressure_delay_cycles: 20       # cycles above p1_max_pa / p2_max_pa
+  pressure_delay_cycles: 3        # cycles above p1_max_pa / p2_max_pa
   force_max_n: 1.05e+5            # N, pressing force A1 p1 - A2 p2 (the tonnage limit: lower it for a tool)
   force_min_n: -7.0e+4            # N, pulling force (negative)
-  force_delay_cycles: 20          # cycles outside the force window
+  force_delay_cycles: 3           # cycles outside the force window
   velocity_max_mps: 0.15          # m/s, |x2_est| limit
-  velocity_delay_cycles: 20       # cycles above velocity_max_mps
+  velocity_delay_cycles: 5        # cycles above velocity_max_mps
   pressure_margin_pa: 5.0e+5      # Pa, plausible reading in [-margin, range + margin] (broken wire reads -6.25 MPa)
   position_margin_m: 5.0e-3       # m, plausible reading in [-margin, stroke + margin]
   transducer_delay_cycles: 3      # cycles of implausible readings
@@ -148,6 +148,13 @@ safety:
   frozen_p_cycles: 250            # likewise for p1, p2 (0 = off)
   frozen_v_min_mps: 2.0e-3        # m/s, the ram should move
   frozen_u_min_v: 0.0             # V, |u| that also counts as moving (0 = off)
+  plausibility_force_tol_n: 1500.0  # N, at rest |A1 p1 - A2 p2 + m g - load| above this: PRESSURE_IMPLAUSIBLE (0 = off)
+  plausibility_load_n: 0.0        # N, known force at rest besides m g (+ opposes +x)
+  plausibility_x_min_m: 0.002     # m, judged only at rest between x_min ...
+  plausibility_x_max_m: 0.1       # m, ... and x_max (above the tool's working zone: no contact)
+  plausibility_rest_band_m: 1.0e-4  # m, at rest: within this band for rest_cycles (<= 0.5 mm/s)
+  plausibility_rest_cycles: 200   # cycles at rest before the balance is judged
+  plausibility_delay_cycles: 5    # judged cycles outside the tolerance
   feedback_lost_reaction: safe
   measurement_invalid_reaction: safe
   following_error_reaction: safe
@@ -161,3 +168,6 @@ safety:
   p1_frozen_reaction: safe
   p2_frozen_reaction: safe
   x1_frozen_reaction: safe
+  heartbeat_lost_reaction: safe
+  status_pdo_lost_reaction: safe
+  pressure_implausible_reaction: safe

@@ -87,6 +87,8 @@ class Health:
         "rx_error_counter",   # the CAN controller's receive error counter, last reported (0..255) [count]
         "heartbeat_age_s",    # age of the I/O node's newest heartbeat (inf before the first) [s]
         "device_status",      # the I/O node's status byte (dev_status signal, if the frame map has one) [bits]
+        "heartbeat_lost",     # node-id whose heartbeat has not come for the frame map's heartbeat timeout_s (0 = fine) [-]
+        "status_lost",        # node-id whose status PDO (dev_alive/dev_status) has not come for its timeout_s (0 = fine) [-]
     )
     __slots__ = NAMES
 

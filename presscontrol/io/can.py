@@ -23,7 +23,12 @@ What it speaks is the frame map (:mod:`presscontrol.frames`); what it reports is
     frame's ``timeout_s`` (a fresh sample is never stale: transport delay is in ``age_s``, controller stalls
     in the loop's overrun count); ``ST_BUS_ERROR`` while bus-off/error-passive or when error frames came;
     ``ST_DECODE_ERROR``; ``ST_DEVICE_FAULT`` while the node's last EMCY code is not 0 or its heartbeat reports
-    a state other than operational (a received PDO implies operational: CiA 301 sends PDOs only then).
+    a state other than operational (a received PDO implies operational: CiA 301 sends PDOs only then), and
+    while one of the frame map's consumer timeouts has run out: no heartbeat for the heartbeat frame's
+    ``timeout_s`` (0.35 s) of the controller's live time (a read-to-read gap counts at most 20 ms: a stall of
+    the controller is not the node's), or no status PDO (``dev_alive``/``dev_status``) for its ``timeout_s``
+    worth of sensor samples (50). ``Health.heartbeat_lost``/``status_lost`` then hold the node-id (the safety
+    monitor names them HEARTBEAT_LOST / STATUS_PDO_LOST); they clear when the frame comes again.
 
 ``write(u_v, hold_open)`` (1 kHz)
     Encodes into the preallocated command message with the next alive count and sends it once, without
@@ -94,6 +99,7 @@ CAN_ERR_CRTL_ACTIVE = 0x40
 
 _SENSOR_SLOTS = ("x1_m", "p1_pa", "p2_pa")
 _MAX_DELAY_S = 60.0  # a kernel timestamp further from now than this is not believed
+_LIVE_STEP_MAX_S = 0.02  # the most one read-to-read interval adds to a consumer timeout (a longer gap is our own stall)
 
 
 @dataclass(frozen=True)
@@ -189,6 +195,20 @@ class CanIO(PlantIO):
         self._hb_out = [0.0] * len(hb.signals)
         self._hb_state_i = hb.by_name["nmt_state"].index
         self._hb_timeout = hb.timeout_s
+        # the consumer side of the map's heartbeat and status-PDO timeouts (CiA 301 heartbeat consumer, RPDO
+        # event timer): judged in the controller's live time (a read-to-read interval counts at most
+        # _LIVE_STEP_MAX_S, so that a stall of the controller itself is not blamed on the node, whose frames
+        # were waiting in the socket) and, for the status PDO, in sensor samples (it is sent on SYNC every
+        # period_s / sensor period-th sample: a stall of the SYNC producer delays both alike)
+        self._hb_live_s = 0.0
+        self._last_read_s = None
+        self._status_samples = 0
+        self._status_limit = 0
+        if self._status is not None:
+            sf = frame_map.signals.get(DEVICE_ALIVE_SIGNAL, frame_map.signals.get(DEVICE_STATUS_SIGNAL)).frame
+            sens_period = frame_map.sensor_frames[0].period_s or frame_map.cycle_s or 1e-3
+            if sf.timeout_s:
+                self._status_limit = max(1, int(math.ceil(sf.timeout_s / sens_period - 1e-9)))
         self._hb_msg = None
         self._hb_stamp = -math.inf
         self._hb_seen = False
@@ -429,6 +449,7 @@ class CanIO(PlantIO):
             msg = latest[slot]
             if msg is not None:
                 latest[slot] = None
+                self._status_samples = 0
                 decode(msg.data, out)
                 if ia >= 0:
                     a = int(out[ia])
@@ -439,7 +460,8 @@ class CanIO(PlantIO):
                     h.device_status = out[ist]
         for i in range(len(latest)):  # anything else decoded only by tools; keep the slots clear
             latest[i] = None
-        if self._hb_msg is not None:
+        hb_new = self._hb_msg is not None
+        if hb_new:
             if wall < 0.0:
                 wall = time.time()
             delay = wall - self._hb_msg.timestamp
@@ -450,6 +472,23 @@ class CanIO(PlantIO):
             self._hb_msg = None
         if self._hb_seen:
             h.heartbeat_age_s = now_s - self._hb_stamp
+        # heartbeat consumer: live time since the newest heartbeat (or since the first read, if none came yet)
+        last = self._last_read_s
+        self._last_read_s = now_s
+        if last is not None:
+            d = now_s - last
+            if d > _LIVE_STEP_MAX_S:
+                d = _LIVE_STEP_MAX_S
+            elif d < 0.0:
+                d = 0.0
+            self._hb_live_s += d
+        if hb_new:
+            d = now_s - self._hb_stamp
+            self._hb_live_s = d if 0.0 <= d <= _LIVE_STEP_MAX_S else 0.0
+        if self._hb_timeout is not None and self._hb_live_s > self._hb_timeout:
+            h.heartbeat_lost = float(self.fm.node_id)
+        else:
+            h.heartbeat_lost = 0.0
 
         # the sample
         oldest = min(stamps)
@@ -460,6 +499,7 @@ class CanIO(PlantIO):
             n = self._samples_pending
             self._samples_pending = 0
             fb.seq += n if n > 0 else 1
+            self._status_samples += n if n > 0 else 1
             fb.valid = all(self._sensor_seen)
             fb.stamp_s = oldest
             h.rx_missed_cycles = 0.0
@@ -478,8 +518,12 @@ class CanIO(PlantIO):
         if self._decode_error_seen:
             st |= ST_DECODE_ERROR
             self._decode_error_seen = False
+        if self._status_limit and self._status_samples > self._status_limit:
+            h.status_lost = float(self.fm.node_id)
+        else:
+            h.status_lost = 0.0
         ds = h.device_state
-        if h.emcy_code != 0.0 or (ds >= 0.0 and ds != STATE_OPERATIONAL):
+        if h.emcy_code != 0.0 or (ds >= 0.0 and ds != STATE_OPERATIONAL) or h.heartbeat_lost or h.status_lost:
             st |= ST_DEVICE_FAULT
         return st
 

@@ -1,7 +1,7 @@
 """The monitors' fault bits, their names and which of them take away the feedback.
 
 Bits 0-8 are the RT loop's own (``presscontrol.rt.loop``); bit 16 (``MONITOR_BASE``) is pressd's
-SUPERVISOR_LOST; the safety monitors use bits 17-27. The loop's two feedback faults are repeated here as
+SUPERVISOR_LOST; the safety monitors use bits 17-30. The loop's two feedback faults are repeated here as
 plain numbers (this package imports nothing from ``rt``; a unit test checks that they agree).
 """
 
@@ -24,6 +24,9 @@ X1_TRANSDUCER = 1 << 24       # x1 reading outside [-margin, stroke + margin] (o
 P1_FROZEN = 1 << 25           # p1 reading unchanged (< 1 LSB) for N fresh samples while the ram should move
 P2_FROZEN = 1 << 26           # p2 likewise
 X1_FROZEN = 1 << 27           # x1 likewise
+HEARTBEAT_LOST = 1 << 28      # the I/O node's heartbeat stopped for the frame map's timeout (Health.heartbeat_lost = node-id)
+STATUS_PDO_LOST = 1 << 29     # the I/O node's status PDO stopped for its timeout (Health.status_lost = node-id)
+PRESSURE_IMPLAUSIBLE = 1 << 30  # at rest, A1 p1 - A2 p2 + m g - F_known outside +-tolerance: a transducer offset
 
 #: bit -> name, in the order of the config keys (``<name lower>_reaction``)
 SAFETY_FAULT_NAMES = {
@@ -38,15 +41,19 @@ SAFETY_FAULT_NAMES = {
     P1_FROZEN: "P1_FROZEN",
     P2_FROZEN: "P2_FROZEN",
     X1_FROZEN: "X1_FROZEN",
+    HEARTBEAT_LOST: "HEARTBEAT_LOST",
+    STATUS_PDO_LOST: "STATUS_PDO_LOST",
+    PRESSURE_IMPLAUSIBLE: "PRESSURE_IMPLAUSIBLE",
 }
 SAFETY_BITS = 0
 for _b in SAFETY_FAULT_NAMES:
     SAFETY_BITS |= _b
 del _b
 
-#: faults that take away the feedback: their reaction can only be ``safe`` (ARCHITECTURE rule 4)
+#: faults that take away the feedback (or the node that carries it, or its trust): their reaction can only be
+#: ``safe`` (ARCHITECTURE rule 4)
 FEEDBACK_FAULTS = (LOOP_FEEDBACK_LOST | LOOP_MEASUREMENT_INVALID | P1_TRANSDUCER | P2_TRANSDUCER | X1_TRANSDUCER
-                   | P1_FROZEN | P2_FROZEN | X1_FROZEN)
+                   | P1_FROZEN | P2_FROZEN | X1_FROZEN | HEARTBEAT_LOST | STATUS_PDO_LOST | PRESSURE_IMPLAUSIBLE)
 
 #: the faults whose reaction the ``safety:`` section configures: config key -> bit
 REACTION_KEYS = {"feedback_lost_reaction": LOOP_FEEDBACK_LOST,

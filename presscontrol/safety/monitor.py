@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 
 from presscontrol.safety import faults as F
-from presscontrol.safety.monitors import FollowingError, Frozen, HighLimit, Window
+from presscontrol.safety.monitors import FollowingError, ForceBalance, Frozen, HighLimit, Window
 from presscontrol.safety.table import FaultTable
 
 
@@ -27,7 +27,8 @@ class SafetyMonitor:
     names = dict(F.SAFETY_FAULT_NAMES)
 
     __slots__ = ("table", "hold_mask", "on", "a1", "a2", "i_e", "i_x1d", "i_v1d", "i_x2", "fe", "op1", "op2",
-                 "force", "speed", "tp1", "tp2", "tx1", "fz1", "fz2", "fzx", "v_min", "u_min", "last", "emcy_x1", "emcy_p1", "emcy_p2")
+                 "force", "speed", "tp1", "tp2", "tx1", "fz1", "fz2", "fzx", "v_min", "u_min", "last", "emcy_x1", "emcy_p1", "emcy_p2",
+                 "plaus", "residual_n")
 
     def __init__(self, params, press, sensors, pipeline=None, columns=None):
         self.table = FaultTable(params)
@@ -69,6 +70,8 @@ class SafetyMonitor:
         self.emcy_x1 = int(sp.x1_emcy_code) or -1
         self.emcy_p1 = int(sp.p1_emcy_code) or -1
         self.emcy_p2 = int(sp.p2_emcy_code) or -1
+        self.plaus = ForceBalance(self.a1, self.a2, float(press.mass_kg) * float(press.gravity_mps2), sp)
+        self.residual_n = 0.0
         self.last = 0
 
     def __call__(self, loop) -> int:
@@ -103,11 +106,22 @@ class SafetyMonitor:
                 bits |= F.P2_TRANSDUCER
             elif code == self.emcy_x1:
                 bits |= F.X1_TRANSDUCER
+        # the node that carries the feedback: its heartbeat and status PDO (the backend enforces the frame
+        # map's timeouts and holds the node-id while one has run out)
+        if health is not None:
+            if health.heartbeat_lost:
+                bits |= F.HEARTBEAT_LOST
+            if health.status_lost:
+                bits |= F.STATUS_PDO_LOST
         ok1 = self.tp1.count == 0
         ok2 = self.tp2.count == 0
         v1d = vals[self.i_v1d] if (enabled and self.i_v1d >= 0) else 0.0
         if v1d - v1d != 0.0:
             v1d = 0.0
+        # analytic redundancy: at rest, out of contact, the chamber forces carry the weight (and the known load)
+        if self.plaus.update(x1, p1, p2, v1d, fresh and ok1 and ok2 and self.tx1.count == 0, enabled):
+            bits |= F.PRESSURE_IMPLAUSIBLE
+        self.residual_n = self.plaus.residual
         u = loop.u_v
         moving = enabled and (v1d >= self.v_min or -v1d >= self.v_min or u >= self.u_min or -u >= self.u_min)
         if self.fz1.update(p1, moving and ok1, fresh):

@@ -133,6 +133,82 @@ class Frozen:
         self._have = False
 
 
+class ForceBalance:
+    """Analytic redundancy of the two pressure transducers: at rest the chamber forces carry the ram.
+
+    With the ram at rest (x2 = 0, no acceleration) the model's force balance (``presscontrol.hydraulics``,
+    +x downwards) is ``A1 p1 - A2 p2 + m g - F_load - F_friction = 0``. The nominal friction law vanishes at
+    rest; a real ram's static friction and any unknown load can hold up to ``tol`` [N], the tolerance. A
+    transducer offset dp shows as a residual A1 dp (p1) or A2 dp (p2): it is the only redundancy between two
+    transducers of which neither can be checked against the other directly.
+
+    The balance is judged only where it is VALID (``residual`` is NaN elsewhere, and the count resets):
+
+    * at rest: ``rest_cycles`` consecutive fresh samples within ``band`` [m] of the first (velocity below
+      band / window), and, while the loop is enabled, a reference at rest too (|v1d| <= the same velocity):
+      the turning points of a moving reference and the pressure transients after a stop are excluded;
+    * clear of the end stop and of any part: ``x_min <= x1 <= x_max`` (a ram resting on a part or the stop
+      carries an unknown contact force, indistinguishable from an offset);
+    * on plausible, fresh readings (``ok``).
+
+    ``update`` returns True once ``delay`` consecutive judged cycles were outside +-tol. ``tol = 0`` switches
+    it off. Pure floats, no allocation.
+    """
+
+    __slots__ = ("a1", "a2", "weight", "load", "tol", "x_min", "x_max", "band", "rest_cycles", "v_rest", "delay",
+                 "anchor", "rest", "count", "residual")
+
+    def __init__(self, a1_m2, a2_m2, weight_n, sp, period_s: float = 1e-3):
+        self.a1 = float(a1_m2)
+        self.a2 = float(a2_m2)
+        self.weight = float(weight_n)
+        self.load = float(sp.plausibility_load_n)
+        self.tol = float(sp.plausibility_force_tol_n)
+        self.x_min = float(sp.plausibility_x_min_m)
+        self.x_max = float(sp.plausibility_x_max_m)
+        self.band = float(sp.plausibility_rest_band_m)
+        self.rest_cycles = max(1, int(sp.plausibility_rest_cycles))
+        self.v_rest = self.band / (self.rest_cycles * float(period_s))
+        self.delay = max(1, int(sp.plausibility_delay_cycles))
+        self.anchor = float("nan")
+        self.rest = 0
+        self.count = 0
+        self.residual = float("nan")
+
+    def update(self, x1: float, p1: float, p2: float, v1d: float, ok: bool, enabled: bool) -> bool:
+        if self.tol <= 0.0:
+            return False
+        if not ok:
+            # a stale or implausible sample: neither judged nor a break of the rest (staleness and broken
+            # transducers are the other monitors' business)
+            self.count = 0
+            self.residual = float("nan")
+            return False
+        d = x1 - self.anchor
+        if not (-self.band <= d <= self.band) or (enabled and not (-self.v_rest <= v1d <= self.v_rest)):
+            self.anchor = x1
+            self.rest = 0
+        else:
+            self.rest += 1
+        if self.rest < self.rest_cycles or not (self.x_min <= x1 <= self.x_max):
+            self.count = 0
+            self.residual = float("nan")
+            return False
+        r = self.a1 * p1 - self.a2 * p2 + self.weight - self.load
+        self.residual = r
+        if r > self.tol or -r > self.tol:
+            self.count += 1
+        else:
+            self.count = 0
+        return self.count >= self.delay
+
+    def reset(self) -> None:
+        self.rest = 0
+        self.count = 0
+        self.anchor = float("nan")
+        self.residual = float("nan")
+
+
 class FaultLatch:
     """Latched fault bits: ``latch(cond)`` ORs in the present conditions; ``reset()`` clears only the bits
     whose condition is gone (not in the last ``cond``) and returns what is still latched. The RT loop keeps
@@ -154,4 +230,4 @@ class FaultLatch:
         return self.bits
 
 
-__all__ = ["HighLimit", "Window", "FollowingError", "Frozen", "FaultLatch"]
+__all__ = ["HighLimit", "Window", "FollowingError", "Frozen", "ForceBalance", "FaultLatch"]

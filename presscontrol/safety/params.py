@@ -5,16 +5,18 @@ scenario (paper-I/II, mismatch-I/II, hardware-I/II, workpiece) run through the R
 controller (tests/sim/test_safety_injected.py: no trip). Peaks seen there, against the defaults:
 
 * following error: 0.55 mm (workpiece, at the contact), <= 0.17 mm elsewhere; the limit is
-  2 mm + 0.05 s x |v1d| (2.0 mm at rest, 3.6 mm at the paper's 31 mm/s, 4.5 mm at 50 mm/s), 50 ms filter;
+  2 mm + 0.05 s x |v1d| (2.0 mm at rest, 3.6 mm at the paper's 31 mm/s, 4.5 mm at 50 mm/s), 5-cycle filter;
 * p1: 14.1 MPa (workpiece, at the 14 MPa cap-side relief); p2: 17.6 MPa (workpiece return stroke; 16.6 MPa
   on the paper's upstroke, the rod-side intensification). The supply is 20 MPa and a chamber may reach it
   legitimately (ram driven against an end stop or a rigid part), so the limits are ps + 1 MPa = 21 MPa:
   above that only intensification (a trapped rod side, a pulling load) or a failed relief gets a chamber;
+  3-cycle filter (the noise is 2.5 kPa rms: a 1 MPa excursion is no outlier; the 20 cycles shipped before
+  made a detectable over-pressure wait 20 ms);
 * force A1 p1 - A2 p2: -13.3 .. +56.8 kN (workpiece); the limits are the press's rating +5 % (105 kN; the
   cap side at 20 MPa pushes 100.5 kN) and -70 kN (the rod side at 20 MPa pulls 60.7 kN): set the tonnage
-  limit of a tool lower here;
-* velocity estimate: 98 mm/s peak (workpiece, a 50 mm/s move); the limit is 150 mm/s for 20 ms (the valve
-  fully open moves the ram ~0.2 m/s: a runaway);
+  limit of a tool lower here; 3-cycle filter;
+* velocity estimate: 98 mm/s peak (workpiece, a 50 mm/s move); the limit is 150 mm/s for 5 cycles (the valve
+  fully open moves the ram ~0.2 m/s: a runaway; the estimate is already filtered at 100 Hz);
 * transducers: the 4-20 mA readings of a healthy transmitter lie in -0.31 .. 25.8 MPa (3.8-20.5 mA); a
   broken wire reads -6.25 MPa, a short +32.8 MPa; the window is [-0.5 MPa, range + 0.5 MPa] (3.68-20.32 mA)
   for 3 cycles; position [-5 mm, stroke + 5 mm];
@@ -22,7 +24,15 @@ controller (tests/sim/test_safety_injected.py: no trip). Peaks seen there, again
   and 5 (p1/p2); the rule counts only while |v1d| >= 2 mm/s (2 um per sample: 2 LSB of the position
   transducer), so 100 samples (x1) and 250 (p1, p2) never occur while the ram follows its reference.
   A pressure reading is checked only because the transducers' noise (2.5 kPa rms) exceeds one ADC LSB
-  (381 Pa): with a quieter transducer set ``frozen_p_cycles: 0``.
+  (381 Pa): with a quieter transducer set ``frozen_p_cycles: 0``. These counts are the rule itself, not a
+  delay that could be shortened: over CAN a chamber at tank pressure reads a constant 0 Pa (the frame's
+  floor), and at a move's start the ram lags its reference; a frozen x1 while driving also shows as
+  FOLLOWING_ERROR (docs/operating.md, Faults);
+* pressure plausibility (analytic redundancy): at rest (0.2 s within 0.1 mm, the reference at rest) between 2
+  and 100 mm, |A1 p1 - A2 p2 + m g - load| > 1.5 kN for 5 cycles: a 1 MPa offset reads 5.0 kN (p1) or 3.0 kN
+  (p2); healthy, the residual at rest is m g x the mass error (0.5 kN for the mismatch scenarios' +30 %) plus
+  friction and damping of the creeping ram (< 0.3 kN). Not judged in motion, in contact (the workpiece at
+  120 mm is below the zone), against the end stop; the tolerance must exceed the press's static friction.
 
 Every reaction defaults to ``safe`` (valve null + holding valve closed). ``hold`` (closed-loop hold at the
 present position, the loop stays enabled) may be chosen for the faults that leave the feedback intact;
@@ -56,17 +66,17 @@ class SafetyParams:
     # following error
     following_error_m: float = param(2e-3, "m", "following-error limit at standstill, e0 in e_max = e0 + k_v |v1d|", 1e-6, 1.0)
     following_error_per_speed_s: float = param(0.05, "s", "speed-dependent part of the following-error limit, k_v in e_max = e0 + k_v |v1d|", 0.0, 10.0)
-    following_error_delay_cycles: int = param(50, "cycles", "consecutive cycles above e_max (while enabled) that latch FOLLOWING_ERROR", 1, 1_000_000)
+    following_error_delay_cycles: int = param(5, "cycles", "consecutive cycles above e_max (while enabled) that latch FOLLOWING_ERROR", 1, 1_000_000)
     # over-pressure, over-force
     p1_max_pa: float = param(2.1e7, "Pa", "cap-side pressure that latches P1_OVER_PRESSURE (default ps + 1 MPa)", 1e5, 1e9)
     p2_max_pa: float = param(2.1e7, "Pa", "rod-side pressure that latches P2_OVER_PRESSURE (default ps + 1 MPa: rod-side intensification)", 1e5, 1e9)
-    pressure_delay_cycles: int = param(20, "cycles", "consecutive cycles above p1_max_pa / p2_max_pa before the fault latches", 1, 1_000_000)
+    pressure_delay_cycles: int = param(3, "cycles", "consecutive cycles above p1_max_pa / p2_max_pa before the fault latches", 1, 1_000_000)
     force_max_n: float = param(1.05e5, "N", "largest pressing force A1 p1 - A2 p2 (+x, downwards): the tonnage limit; above latches OVER_FORCE", 0.0, 1e8)
     force_min_n: float = param(-7.0e4, "N", "largest pulling force as a negative A1 p1 - A2 p2; below latches OVER_FORCE", -1e8, 0.0)
-    force_delay_cycles: int = param(20, "cycles", "consecutive cycles outside [force_min_n, force_max_n] before OVER_FORCE latches", 1, 1_000_000)
+    force_delay_cycles: int = param(3, "cycles", "consecutive cycles outside [force_min_n, force_max_n] before OVER_FORCE latches", 1, 1_000_000)
     # velocity
     velocity_max_mps: float = param(0.15, "m/s", "|x2_est| above this (while enabled) latches OVER_SPEED", 1e-4, 100.0)
-    velocity_delay_cycles: int = param(20, "cycles", "consecutive cycles above velocity_max_mps before OVER_SPEED latches", 1, 1_000_000)
+    velocity_delay_cycles: int = param(5, "cycles", "consecutive cycles above velocity_max_mps before OVER_SPEED latches", 1, 1_000_000)
     # transducer plausibility
     pressure_margin_pa: float = param(5e5, "Pa", "a pressure reading outside [-margin, sensors.pressure.range_pa + margin] is a transducer fault (broken wire < 4 mA, short / overrange > 20 mA)", 0.0, 1e8)
     position_margin_m: float = param(5e-3, "m", "a position reading outside [-margin, press.stroke_m + margin] is a transducer fault", 0.0, 1.0)
@@ -81,6 +91,14 @@ class SafetyParams:
     frozen_p_cycles: int = param(250, "cycles", "fresh pressure samples unchanged by >= 1 ADC LSB while the ram should move that latch P1/P2_FROZEN (0 = off; needs transducer noise above one LSB)", 0, 1_000_000)
     frozen_v_min_mps: float = param(2e-3, "m/s", "the ram should move while |v1d| is at least this (the frozen-value rule counts only then)", 1e-5, 10.0)
     frozen_u_min_v: float = param(0.0, "V", "the ram should also count as moving while |u| is at least this (0 = off: a ram pressing on a rigid part may stand with a large command)", 0.0, 100.0)
+    # analytic redundancy of the pressure transducers: the force balance at rest
+    plausibility_force_tol_n: float = param(1500.0, "N", "at rest, |A1 p1 - A2 p2 + m g - plausibility_load_n| above this latches PRESSURE_IMPLAUSIBLE: the static friction and unknown loads the press may hold at rest (a p1 offset of dp shows as A1 dp, 5.0 kN per MPa; p2 as A2 dp, 3.0 kN per MPa); 0 = off", 0.0, 1e7)
+    plausibility_load_n: float = param(0.0, "N", "known constant force on the ram at rest besides its weight m g (press.mass_kg), positive opposing +x (e.g. a counterbalance)", -1e7, 1e7)
+    plausibility_x_min_m: float = param(0.002, "m", "the force balance is checked only with the ram at rest between plausibility_x_min_m and plausibility_x_max_m: clear of the top end stop", 0.0, 10.0)
+    plausibility_x_max_m: float = param(0.1, "m", "... and above the zone where the tool can touch a part (a ram at rest on a part carries an unknown contact force)", 0.0, 10.0)
+    plausibility_rest_band_m: float = param(1e-4, "m", "at rest: the position stayed within this band (and, enabled, |v1d| <= band / window: 0.5 mm/s by default) for plausibility_rest_cycles; quasi-static (the holding valve closed, the ram creeps through the valve null leakage at up to ~0.3 mm/s: friction and damping then stay within a few hundred N)", 1e-7, 1.0)
+    plausibility_rest_cycles: int = param(200, "cycles", "fresh samples at rest before the force balance is judged (its validity window: accelerations and pressure transients have decayed)", 1, 1_000_000)
+    plausibility_delay_cycles: int = param(5, "cycles", "consecutive judged cycles outside the tolerance that latch PRESSURE_IMPLAUSIBLE", 1, 1000)
     # reactions
     feedback_lost_reaction: str = _reaction_fb("reaction to FEEDBACK_LOST (the loop's own)")
     measurement_invalid_reaction: str = _reaction_fb("reaction to MEASUREMENT_INVALID (the loop's own)")
@@ -95,6 +113,9 @@ class SafetyParams:
     p1_frozen_reaction: str = _reaction_fb("reaction to P1_FROZEN")
     p2_frozen_reaction: str = _reaction_fb("reaction to P2_FROZEN")
     x1_frozen_reaction: str = _reaction_fb("reaction to X1_FROZEN")
+    heartbeat_lost_reaction: str = _reaction_fb("reaction to HEARTBEAT_LOST (the I/O node's heartbeat stopped)")
+    status_pdo_lost_reaction: str = _reaction_fb("reaction to STATUS_PDO_LOST (the I/O node's status PDO stopped)")
+    pressure_implausible_reaction: str = _reaction_fb("reaction to PRESSURE_IMPLAUSIBLE (a pressure transducer offset)")
 
     def check(self):
         return reaction_problems(self)

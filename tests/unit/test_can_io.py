@@ -459,3 +459,81 @@ def test_wait_feedback_returns_when_a_sensor_frame_arrives(rig):
     io.read(1.0, fb)
     assert fb.fresh and fb.x1_m == pytest.approx(0.07)
     assert io.health.device_state == 5
+
+
+# ------------------------------------------------------------------------------------------------ consumer timeouts
+
+
+def hb_msg(state=5):
+    return can.Message(arbitration_id=HB.id, is_extended_id=False, data=bytes([state]))
+
+
+def test_heartbeat_timeout_of_the_frame_map_is_enforced_and_names_the_node(rig):
+    io, dev = rig
+    fb = Feedback()
+    t = 1.0
+    for k in range(1000):                        # 1 s of 1 ms reads, a heartbeat every 100 ms: never lost
+        if k % 100 == 0:
+            dev.send(hb_msg())
+        assert not io.read(t, fb) & ST_DEVICE_FAULT
+        t += 1e-3
+    assert io.health.heartbeat_lost == 0
+    k_lost = None
+    for k in range(1, 1000):                     # the heartbeat stops
+        st = io.read(t, fb)
+        t += 1e-3
+        if st & ST_DEVICE_FAULT:
+            k_lost = k
+            break
+    # 0.35 s (HB.timeout_s) after the last heartbeat's read, give or take a read
+    assert k_lost is not None and abs(k_lost + 99 - 1000 * HB.timeout_s) <= 2, k_lost
+    assert io.health.heartbeat_lost == FM.node_id == 0x10
+    dev.send(hb_msg())                           # it comes back: the condition is gone
+    assert not io.read(t, fb) & ST_DEVICE_FAULT and io.health.heartbeat_lost == 0
+
+
+def test_a_stall_of_the_controller_is_not_a_lost_heartbeat(rig):
+    io, dev = rig
+    fb = Feedback()
+    dev.send(hb_msg())
+    io.read(1.0, fb)
+    # the controller stalls 2 s; the node's heartbeats wait in the socket
+    dev.send(hb_msg())
+    assert not io.read(3.0, fb) & ST_DEVICE_FAULT
+    # without them, a 2 s stall still counts only 20 ms of the node's time: the next reads judge it
+    assert not io.read(5.0, fb) & ST_DEVICE_FAULT
+    t = 5.0
+    lost_after = None
+    for k in range(1, 500):
+        t += 1e-3
+        if io.read(t, fb) & ST_DEVICE_FAULT:
+            lost_after = k
+            break
+    assert lost_after is not None and 300 <= lost_after <= 350, lost_after
+
+
+def test_status_pdo_timeout_counts_sensor_samples_and_names_the_node(rig):
+    io, dev = rig
+    fb = Feedback()
+    limit = round(STATUS.timeout_s / SENS.period_s)          # 50 samples
+    dev.send(hb_msg())
+    alive = 0
+    for k in range(200):                                       # TPDO2 every 10th sample: fine
+        dev.send(sensor_msg())
+        if k % 10 == 0:
+            dev.send(can.Message(arbitration_id=STATUS.id, is_extended_id=False,
+                                 data=STATUS.codec.encode({"dev_alive": alive, "dev_status": 0})))
+            alive += 1
+        assert not io.read(1.0 + k * 1e-4, fb) & ST_DEVICE_FAULT
+    lost = None
+    for k in range(1, 200):                                    # the status PDO stops, the sensor frames go on
+        dev.send(sensor_msg())
+        if io.read(1.02 + k * 1e-4, fb) & ST_DEVICE_FAULT:
+            lost = k
+            break
+    assert lost is not None and limit - 10 <= lost <= limit + 1, lost
+    assert io.health.status_lost == 0x10
+    dev.send(can.Message(arbitration_id=STATUS.id, is_extended_id=False,
+                         data=STATUS.codec.encode({"dev_alive": alive, "dev_status": 0})))
+    dev.send(sensor_msg())
+    assert not io.read(1.05, fb) & ST_DEVICE_FAULT and io.health.status_lost == 0

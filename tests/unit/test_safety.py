@@ -122,22 +122,27 @@ def test_safety_package_is_pure():
                     assert not m.startswith(("presscontrol.io", "presscontrol.rt", "presscontrol.sim", "presscontrol.service")), (f.name, m)
 
 
-def test_the_nodes_transducer_emcy_names_the_transducer():
-    # over CAN a broken wire's 0 mA reading is clamped to the frame's range (0 Pa: plausible); the I/O node's
-    # EMCY (CiA 301 sensor class, + 2 for p1) is what says which transducer failed (HIL finding)
+def _monitor_on(x1, enabled):
+    """A SafetyMonitor on the shipped config and a stand-in loop with a fixed sample: (monitor, loop, health)."""
     from types import SimpleNamespace
 
-    from presscontrol.config import load_press_config
     from presscontrol.io.base import Feedback, Health
     from presscontrol.safety.monitor import SafetyMonitor
 
     cfg = load_press_config(ROOT / "config" / "press.yaml")
     mon = SafetyMonitor(cfg.safety, cfg.press, cfg.sensors, columns=("x1d_m", "v1d_mps", "x2_est_mps", "e_m"))
     fb = Feedback()
-    fb.x1_m, fb.p1_pa, fb.p2_pa, fb.fresh, fb.valid = 0.1, 0.0, 8e6, True, True
+    fb.x1_m, fb.p1_pa, fb.p2_pa, fb.fresh, fb.valid = x1, 0.0, 8e6, True, True
     health = Health()
-    loop = SimpleNamespace(fb=fb, enabled=True, u_v=0.0, fault_bits=0, backend=SimpleNamespace(health=health),
-                           pipeline=SimpleNamespace(values=[0.1, 0.0, 0.0, 0.0], hold=lambda: None))
+    loop = SimpleNamespace(fb=fb, enabled=enabled, u_v=0.0, fault_bits=0, backend=SimpleNamespace(health=health),
+                           pipeline=SimpleNamespace(values=[x1, 0.0, 0.0, 0.0], hold=lambda: None))
+    return mon, loop, health
+
+
+def test_the_nodes_transducer_emcy_names_the_transducer():
+    # over CAN a broken wire's 0 mA reading is clamped to the frame's range (0 Pa: plausible); the I/O node's
+    # EMCY (CiA 301 sensor class, + 2 for p1) is what says which transducer failed (HIL finding)
+    mon, loop, health = _monitor_on(0.1, enabled=True)
     assert mon(loop) == 0
     health.emcy_code = float(0x7302)
     assert mon(loop) & F.P1_TRANSDUCER and not mon(loop) & F.P2_TRANSDUCER
@@ -235,3 +240,61 @@ def test_an_exception_in_the_controller_latches_and_the_outputs_are_safe_in_that
     assert loop.fault_bits & rtloop.EXCEPTION and "ZeroDivisionError" in res["error"]
     assert io.writes[-1] == (0.0, False) and io.safe_calls >= 1
     assert any(h for _, h in io.writes), "the loop never closed before the fault"
+
+
+# ------------------------------------------------------------------ the force-balance plausibility (pure)
+def _fb_monitor(**kw):
+    from presscontrol.safety.monitors import ForceBalance
+
+    sp = dataclasses.replace(SafetyParams(), **kw)
+    return ForceBalance(5.0265e-3, 3.0361e-3, 175.0 * 9.81, sp), sp
+
+
+def test_force_balance_is_judged_only_at_rest_in_the_zone_and_catches_an_offset():
+    fbm, sp = _fb_monitor()
+    p2 = 175.0 * 9.81 / 3.0361e-3            # the rod side carries the weight, cap side at tank
+    n = sp.plausibility_rest_cycles
+    for _ in range(n + 10):                  # healthy at rest: judged, within tolerance
+        assert not fbm.update(0.05, 0.0, p2, 0.0, True, False)
+    assert abs(fbm.residual) < 1.0
+    k = 0
+    while not fbm.update(0.05, 1e6, p2, 0.0, True, False):   # p1 reads 1 MPa high: 5 kN
+        k += 1
+        assert k < 100
+    assert k + 1 == sp.plausibility_delay_cycles and fbm.residual == pytest.approx(5026.5, rel=1e-3)
+    # moving: not judged (the condition is gone, a reset would be accepted, and the window restarts)
+    x = 0.05
+    for i in range(50):
+        x += 1e-4                            # 0.1 m/s
+        assert not fbm.update(x, 1e6, p2, 0.0, True, False)
+    assert math.isnan(fbm.residual)
+    # at rest outside the zone (on a part / at the end stop): never judged
+    for x in (0.001, 0.15):
+        fbm.reset()
+        for _ in range(n + 50):
+            assert not fbm.update(x, 1e6, p2, 0.0, True, False)
+    # enabled with a moving reference: not at rest even if the ram stands (a jam is FOLLOWING_ERROR's case)
+    fbm.reset()
+    for _ in range(n + 50):
+        assert not fbm.update(0.05, 1e6, p2, 0.01, True, True)
+    # stale/implausible readings are not judged; tolerance 0 switches it off
+    fbm.reset()
+    for _ in range(n + 50):
+        assert not fbm.update(0.05, 1e6, p2, 0.0, False, False)
+    off, _ = _fb_monitor(plausibility_force_tol_n=0.0)
+    assert not any(off.update(0.05, 1e7, p2, 0.0, True, False) for _ in range(n + 50))
+
+
+def test_the_monitor_names_heartbeat_and_status_pdo_lost_from_the_backend_health():
+    mon, loop, health = _monitor_on(0.15, enabled=False)
+    assert mon(loop) == 0
+    health.heartbeat_lost = 16.0
+    assert mon(loop) == F.HEARTBEAT_LOST
+    health.heartbeat_lost, health.status_lost = 0.0, 16.0
+    assert mon(loop) == F.STATUS_PDO_LOST
+    health.status_lost = 0.0
+    assert mon(loop) == 0
+    assert rtloop.fault_names(F.HEARTBEAT_LOST | F.PRESSURE_IMPLAUSIBLE) == ["HEARTBEAT_LOST", "PRESSURE_IMPLAUSIBLE"]
+    for key in ("heartbeat_lost_reaction", "status_pdo_lost_reaction", "pressure_implausible_reaction"):
+        with pytest.raises(ConfigError):
+            FaultTable(dataclasses.replace(SafetyParams(), **{key: "hold"}))
