@@ -74,6 +74,8 @@ SERVICE_FRAMES = {
 #: optional device signals the backend tracks when the map has them
 DEVICE_ALIVE_SIGNAL = "dev_alive"
 DEVICE_STATUS_SIGNAL = "dev_status"
+#: the I/O node's permissive input (the e-stop / safety chain: 1 = closed, the axis may be enabled), if mapped
+PERMISSIVE_SIGNAL = "permissive"
 
 # CANopen (CiA 301) NMT commands and states
 NMT_START, NMT_STOP, NMT_PRE_OPERATIONAL, NMT_RESET_NODE, NMT_RESET_COMM = 0x01, 0x02, 0x80, 0x81, 0x82
@@ -87,6 +89,7 @@ EMCY_RPDO_TIMEOUT = 0x8250     # the command (RPDO) timed out: outputs forced sa
 DEV_SAFE_STATE = 0x01          # outputs forced safe (command timeout, not operational)
 DEV_CMD_TIMEOUT = 0x02         # the command timeout has fired and not yet been cleared by a fresh command
 DEV_SENSOR_FAULT = 0x04        # a sensor fault is active
+DEV_PERMISSIVE_OPEN = 0x08     # the permissive input (e-stop chain) is open: outputs forced safe by the node
 
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,31}$")
 

@@ -6,7 +6,8 @@
 #
 # The 1 ms cycle: the controller sends RPDO1 (command) then SYNC; on SYNC the node applies the command,
 # samples its inputs and sends TPDO1 (x1, p1, p2 packed into one 8-byte frame to keep the load down) and every
-# 10th SYNC TPDO2 (its own alive counter and status). Worst-case load about 30 % of 1 Mbit/s.
+# 10th SYNC TPDO2 (its own alive counter, status and the permissive input of the e-stop chain; also sent at once
+# when the permissive input changes). Worst-case load about 30 % of 1 Mbit/s.
 
 description: CANopen analog I/O node 0x10 at 1 Mbit/s (x1/p1/p2 in one TPDO, valve + holding valve RPDO)
 bitrate_bps: 1000000
@@ -49,13 +50,14 @@ frames:
   - name: tpdo2_status
     id: 0x290            # 0x280 + node-id
     direction: rx
-    dlc: 2
-    period_s: 0.01       # every 10th SYNC
+    dlc: 3
+    period_s: 0.01       # every 10th SYNC, and at once when the permissive input changes (event-driven)
     timeout_s: 0.05
-    doc: the node's alive counter and status bits (1 outputs safe, 2 command timeout latched, 4 sensor fault)
+    doc: the node's alive counter, status bits (1 outputs safe, 2 command timeout latched, 4 sensor fault, 8 permissive open) and its permissive input
     signals:
       - {name: dev_alive, start_byte: 0, type: uint8, doc: incremented by the node with every TPDO2}
-      - {name: dev_status, start_byte: 1, type: uint8, doc: "bit 0 outputs forced safe, bit 1 command timeout, bit 2 sensor fault"}
+      - {name: dev_status, start_byte: 1, type: uint8, doc: "bit 0 outputs forced safe, bit 1 command timeout, bit 2 sensor fault, bit 3 permissive open"}
+      - {name: permissive, start_byte: 2, bit: 0, type: bool, doc: "the permissive input (e-stop / safety chain): 1 closed, the axis may be enabled; 0 open, the node's outputs are safe by wire"}
 
   - name: rpdo1_command
     id: 0x210            # 0x200 + node-id

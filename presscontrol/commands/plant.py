@@ -3,6 +3,7 @@
     pressctl plant --channel vcan0 --scenario config/scenarios/paper-II.yaml [--interface socketcan]
                    [--frame-map FILE] [--pacing wallclock|lockstep] [--command-timeout-cycles N]
                    [--duration S] [--status-file F] [--telemetry F.csv] [--fault NAME@T_S ...]
+                   [--event permissive_open@T_S | permissive_close@T_S | drop_sensor_frames=N@T_S ...]
 
 The node behaves as :mod:`presscontrol.sim.can_device` describes (pre-operational until NMT start, TPDOs on
 SYNC, heartbeat, command timeout to valve null + holding valve closed, EMCY). ``--status-file`` is a JSON
@@ -40,6 +41,9 @@ def add_parser(sub) -> None:
     p.add_argument("--telemetry", metavar="FILE", default=None, help="per-step CSV of the true state and outputs")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T_S",
                    help="inject a sensor fault at plant time T_S (repeatable), e.g. p1_wire_break@2.0")
+    p.add_argument("--event", action="append", default=[], metavar="NAME[=N]@T_S",
+                   help="a node event at plant time T_S (repeatable): permissive_open, permissive_close (the "
+                   "e-stop chain input), drop_sensor_frames=N (a burst of N lost sensor frames)")
     p.add_argument("--tpdo-trigger", default="auto", help="wallclock: send TPDOs on SYNC (sync), after each "
                    "step (step) or on SYNC while SYNCs arrive (auto, default)")
     p.add_argument("--lockstep-idle-s", type=str, default="1.0", metavar="S",
@@ -89,9 +93,26 @@ def parse_args_values(args):
             problems.append(("--fault", text, f"NAME@T_S with T_S >= 0 s and NAME one of {', '.join(names)}"))
         else:
             faults.append((name, at_s))
+    from presscontrol.sim.can_device import NODE_EVENTS
+
+    events = []
+    for text in args.event:
+        spec, sep, at = text.partition("@")
+        name, eq, count = spec.partition("=")
+        try:
+            at_s = float(at) if sep else math.nan
+            n_ev = int(count) if eq else 1
+        except ValueError:
+            at_s, n_ev = math.nan, 0
+        if (not sep or not math.isfinite(at_s) or at_s < 0 or name not in NODE_EVENTS or not 1 <= n_ev <= 100000
+                or (eq and name != "drop_sensor_frames")):
+            problems.append(("--event", text, f"NAME@T_S or drop_sensor_frames=N@T_S with T_S >= 0 s, N in "
+                             f"[1, 100000] and NAME one of {', '.join(NODE_EVENTS)}"))
+        else:
+            events.append((name, at_s, n_ev))
     if problems:
         raise ConfigError(problems)
-    return dict(timeout_cycles=n, duration=math.inf if duration is None else duration, interval=interval,
+    return dict(events=events, timeout_cycles=n, duration=math.inf if duration is None else duration, interval=interval,
                 idle=idle, faults=faults)
 
 
@@ -146,6 +167,8 @@ def run(args) -> int:
                     telemetry=telemetry)
     for name, at_s in v["faults"]:
         dev.schedule_fault(name, at_s)
+    for name, at_s, count in v["events"]:
+        dev.schedule_event(name, at_s, count)
 
     def on_status(st):
         if args.status_file:

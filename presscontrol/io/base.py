@@ -89,6 +89,7 @@ class Health:
         "device_status",      # the I/O node's status byte (dev_status signal, if the frame map has one) [bits]
         "heartbeat_lost",     # node-id whose heartbeat has not come for the frame map's heartbeat timeout_s (0 = fine) [-]
         "status_lost",        # node-id whose status PDO (dev_alive/dev_status) has not come for its timeout_s (0 = fine) [-]
+        "permissive",         # the I/O node's permissive input (e-stop chain): 1 closed, 0 open (1 where not mapped) [flag]
     )
     __slots__ = NAMES
 
@@ -97,6 +98,7 @@ class Health:
             setattr(self, n, 0.0)
         self.device_state = -1.0
         self.heartbeat_age_s = float("inf")
+        self.permissive = 1.0
 
     def as_dict(self) -> dict[str, float]:
         return {n: float(getattr(self, n)) for n in self.NAMES}

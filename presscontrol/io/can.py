@@ -28,7 +28,9 @@ What it speaks is the frame map (:mod:`presscontrol.frames`); what it reports is
     ``timeout_s`` (0.35 s) of the controller's live time (a read-to-read gap counts at most 20 ms: a stall of
     the controller is not the node's), or no status PDO (``dev_alive``/``dev_status``) for its ``timeout_s``
     worth of sensor samples (50). ``Health.heartbeat_lost``/``status_lost`` then hold the node-id (the safety
-    monitor names them HEARTBEAT_LOST / STATUS_PDO_LOST); they clear when the frame comes again.
+    monitor names them HEARTBEAT_LOST / STATUS_PDO_LOST); they clear when the frame comes again. The status
+    PDO's ``permissive`` signal (the node's e-stop chain input), where the map has it, goes to
+    ``Health.permissive`` (the loop latches PERMISSIVE_LOST while it is 0).
 
 ``write(u_v, hold_open)`` (1 kHz)
     Encodes into the preallocated command message with the next alive count and sends it once, without
@@ -60,6 +62,7 @@ from presscontrol.frames import (
     DEVICE_ALIVE_SIGNAL,
     DEVICE_STATUS_SIGNAL,
     NMT_START,
+    PERMISSIVE_SIGNAL,
     STATE_OPERATIONAL,
     FrameMap,
 )
@@ -179,9 +182,10 @@ class CanIO(PlantIO):
             if f.direction == "rx":
                 a = f.by_name.get(DEVICE_ALIVE_SIGNAL)
                 s = f.by_name.get(DEVICE_STATUS_SIGNAL)
+                pm = f.by_name.get(PERMISSIVE_SIGNAL)
                 self._status = (self._slot[f.id], f.codec.decode_into, [0.0] * len(f.signals),
                                 a.index if a else -1, s.index if s else -1,
-                                (1 << a.length_bits) - 1 if a else 0)
+                                (1 << a.length_bits) - 1 if a else 0, pm.index if pm else -1)
         self._dev_alive = -1
         # EMCY and heartbeat
         emcy = frame_map.service("emcy")
@@ -445,7 +449,7 @@ class CanIO(PlantIO):
             fresh = True
         self._sensor_pending = 0
         if self._status is not None:
-            slot, decode, out, ia, ist, mask = self._status
+            slot, decode, out, ia, ist, mask, ipm = self._status
             msg = latest[slot]
             if msg is not None:
                 latest[slot] = None
@@ -458,6 +462,8 @@ class CanIO(PlantIO):
                     self._dev_alive = a
                 if ist >= 0:
                     h.device_status = out[ist]
+                if ipm >= 0:
+                    h.permissive = 1.0 if out[ipm] else 0.0
         for i in range(len(latest)):  # anything else decoded only by tools; keep the slots clear
             latest[i] = None
         hb_new = self._hb_msg is not None

@@ -31,7 +31,8 @@ Fail safe
     opens the holding valve. The supervise stage checks, every cycle: feedback freshness
     (``feedback_timeout_cycles`` consecutive cycles without a fresh sample, or the backend's ST_STALE ->
     FEEDBACK_LOST), the measurement (not valid, non-finite or outside the transducer range ->
-    MEASUREMENT_INVALID), the backend's status bits and health (bus-off, device fault, closed), failed sends
+    MEASUREMENT_INVALID), the backend's status bits and health (bus-off, error-passive, device fault, closed, the I/O
+    node's permissive input open), failed sends
     (COMMAND_LOST), a broken controller (CONTROL_INVALID: a non-finite command, before or after the limit
     stage, or the controller's ``input_fault``; outputs safe in that very cycle) and any extra ``monitors``. Every fault LATCHES:
     the limit stage then forces ``write(0.0, False)`` and the loop keeps running and writing safe outputs
@@ -92,6 +93,8 @@ COMMAND_LOST = 1 << 5         # command_fail_cycles consecutive failed sends
 CONTROL_INVALID = 1 << 6      # the pipeline produced a non-finite command or the controller flagged input_fault
 LOOP_OVERRUN = 1 << 7         # one overrun skipped >= overrun_fault_slots slots
 EXCEPTION = 1 << 8            # an exception inside a cycle (the loop stopped)
+BUS_PASSIVE = 1 << 9          # the CAN controller is error-passive (error frames: its error counters passed 127)
+PERMISSIVE_LOST = 1 << 10     # the I/O node's permissive input (e-stop chain) is open (Health.permissive = 0)
 MONITOR_BASE = 1 << 16
 
 FAULT_NAMES = {
@@ -104,6 +107,8 @@ FAULT_NAMES = {
     CONTROL_INVALID: "CONTROL_INVALID",
     LOOP_OVERRUN: "LOOP_OVERRUN",
     EXCEPTION: "EXCEPTION",
+    BUS_PASSIVE: "BUS_PASSIVE",
+    PERMISSIVE_LOST: "PERMISSIVE_LOST",
 }
 
 
@@ -463,8 +468,13 @@ class RtLoop:
             cond |= DEVICE_FAULT
         if st & ST_CLOSED:
             cond |= IO_CLOSED
-        if backend.health.bus_off:
+        health = backend.health
+        if health.bus_off:
             cond |= BUS_OFF
+        if health.error_passive:
+            cond |= BUS_PASSIVE
+        if not health.permissive:
+            cond |= PERMISSIVE_LOST
         if self.tx_fail_cycles >= self.command_fail_cycles:
             cond |= COMMAND_LOST
         for mon in self.monitors:
@@ -698,5 +708,7 @@ __all__ = [
     "CONTROL_INVALID",
     "LOOP_OVERRUN",
     "EXCEPTION",
+    "BUS_PASSIVE",
+    "PERMISSIVE_LOST",
     "MONITOR_BASE",
 ]

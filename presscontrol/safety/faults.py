@@ -1,6 +1,6 @@
 """The monitors' fault bits, their names and which of them take away the feedback.
 
-Bits 0-8 are the RT loop's own (``presscontrol.rt.loop``); bit 16 (``MONITOR_BASE``) is pressd's
+Bits 0-10 are the RT loop's own (``presscontrol.rt.loop``); bit 16 (``MONITOR_BASE``) is pressd's
 SUPERVISOR_LOST; the safety monitors use bits 17-30. The loop's two feedback faults are repeated here as
 plain numbers (this package imports nothing from ``rt``; a unit test checks that they agree).
 """
@@ -11,7 +11,7 @@ from __future__ import annotations
 LOOP_FEEDBACK_LOST = 1 << 0
 LOOP_MEASUREMENT_INVALID = 1 << 1
 #: every loop bit below this is the loop's own (all of them react ``safe``)
-LOOP_BITS = (1 << 9) - 1
+LOOP_BITS = (1 << 11) - 1
 
 FOLLOWING_ERROR = 1 << 17     # |x1 - x1d| > e0 + k_v |v1d| for delay cycles, while enabled
 P1_OVER_PRESSURE = 1 << 18    # p1 > p1_max for delay cycles

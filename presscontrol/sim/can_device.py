@@ -25,6 +25,12 @@ from the node's side (the map's ``rx`` frames are what the node sends):
   null, or P blocked and A, B to tank), as a real valve whose enable is an output of the I/O node does. The
   controller's own safe output (a live command of null with the holding valve closed) keeps the enable on.
   Plants without a ``valve_enabled`` attribute (test doubles) get only the command and the holding valve.
+* **Permissive input** (the e-stop / safety chain, ``set_permissive`` or the node events
+  ``permissive_open``/``permissive_close``): open, the outputs are safe at once (the chain takes the valve's
+  enable and the holding valve by wire), ``dev_status`` bit 3 is set, and the status PDO (with its
+  ``permissive`` signal) goes out at once, event-driven; closed again, the commands apply again.
+* **Lost sensor frames** (node event ``drop_sensor_frames`` with a count): a burst of TPDO1s that never
+  reach the bus (``sensor_frames_dropped``).
 * **Sensor faults** (``schedule_fault(name, at_s)`` -> ``plant.inject_fault``): those a 4-20 mA input module
   detects (wire break, short: the loop current leaves the NAMUR range) send EMCY 0x7302/0x7303 and set the
   status bit; frozen readings and offsets are invisible to a real module, so they send nothing (they are
@@ -56,6 +62,7 @@ from pathlib import Path
 
 from presscontrol.frames import (
     DEV_CMD_TIMEOUT,
+    DEV_PERMISSIVE_OPEN,
     DEV_SAFE_STATE,
     DEV_SENSOR_FAULT,
     DEVICE_ALIVE_SIGNAL,
@@ -69,6 +76,7 @@ from presscontrol.frames import (
     NMT_RESET_NODE,
     NMT_START,
     NMT_STOP,
+    PERMISSIVE_SIGNAL,
     STATE_BOOTUP,
     STATE_OPERATIONAL,
     STATE_PRE_OPERATIONAL,
@@ -80,7 +88,10 @@ from presscontrol.frames import (
 DETECTED_FAULTS = {"p1_wire_break": EMCY_SENSOR + 2, "p1_short": EMCY_SENSOR + 2,
                    "p2_wire_break": EMCY_SENSOR + 3, "p2_short": EMCY_SENSOR + 3}
 TELEMETRY_COLUMNS = ("t_s", "x1_m", "x2_mps", "p1_pa", "p2_pa", "u_v", "hold_open", "safe_state", "nmt_state",
-                     "commands", "frames_lost", "missed_steps", "timeouts")
+                     "commands", "frames_lost", "missed_steps", "timeouts", "permissive", "sensor_frames_dropped")
+#: events of the node itself (``schedule_event``): its permissive input (the e-stop chain) opening and closing,
+#: and a burst of N sensor frames that never reach the bus (``drop_sensor_frames``, N given as ``count``)
+NODE_EVENTS = ("permissive_open", "permissive_close", "drop_sensor_frames")
 
 
 class CanDevice:
@@ -141,8 +152,16 @@ class CanDevice:
         self.reset_counters()
         self.state = STATE_BOOTUP
         self._faults_pending: list[tuple[float, str]] = []
+        self._events_pending: list[tuple[float, str, int]] = []
         self.active_faults: list[str] = []
         self.emcy_code = EMCY_NO_ERROR
+        self.permissive = True          # the permissive input (e-stop chain) closed
+        self._drop_sensor = 0           # sensor frames still to drop (a burst)
+        self.sensor_frames_dropped = 0
+        self._status_tpdo = None
+        for entry in self._tpdos:
+            if PERMISSIVE_SIGNAL in entry[0].by_name or DEVICE_STATUS_SIGNAL in entry[0].by_name:
+                self._status_tpdo = entry
 
     def reset_counters(self) -> None:
         self.commands = 0           # command frames received while operational (fresh or not)
@@ -175,7 +194,7 @@ class CanDevice:
     @property
     def safe_state(self) -> bool:
         """The outputs are forced safe by the node itself (not operational, no command yet, timed out)."""
-        return self.state != STATE_OPERATIONAL or not self._have_command or self._timed_out
+        return self.state != STATE_OPERATIONAL or not self._have_command or self._timed_out or not self.permissive
 
     def status_bits(self) -> int:
         b = 0
@@ -185,7 +204,21 @@ class CanDevice:
             b |= DEV_CMD_TIMEOUT
         if any(f in DETECTED_FAULTS for f in self.active_faults):
             b |= DEV_SENSOR_FAULT
+        if not self.permissive:
+            b |= DEV_PERMISSIVE_OPEN
         return b
+
+    def set_permissive(self, closed: bool) -> None:
+        """The permissive input (the e-stop / safety chain) closes or opens. Open: the outputs are safe at once
+        (the chain takes the valve's enable and the holding valve's supply by wire, whatever is commanded), and
+        the status PDO goes out at once (event-driven), so that the controller learns it in its next cycle."""
+        closed = bool(closed)
+        if closed == self.permissive:
+            return
+        self.permissive = closed
+        self._apply_outputs()
+        if self._status_tpdo is not None and self.state == STATE_OPERATIONAL:
+            self._send_tpdo(self._status_tpdo, *self.plant.measure())
 
     def boot(self) -> None:
         """Power-on / reset: boot-up heartbeat, then pre-operational."""
@@ -317,26 +350,36 @@ class CanDevice:
             return
         x1, p1, p2 = self.plant.measure()
         for entry in self._tpdos:
-            f, every, msg, vals, count = entry
+            count = entry[4]
             entry[4] = count + 1
-            if not first and count % every:
+            if not first and count % entry[1]:
                 continue
-            for s in f.signals:
-                n = s.name
-                if n == "x1_m":
-                    vals[s.index] = x1
-                elif n == "p1_pa":
-                    vals[s.index] = p1
-                elif n == "p2_pa":
-                    vals[s.index] = p2
-                elif n == DEVICE_ALIVE_SIGNAL:
-                    vals[s.index] = self._dev_alive
-                    self._dev_alive = (self._dev_alive + 1) % (1 << s.length_bits)
-                elif n == DEVICE_STATUS_SIGNAL:
-                    vals[s.index] = self.status_bits()
-            f.codec.encode_into(msg.data, vals)
-            if self._send(msg):
-                self.tpdos_sent += 1
+            self._send_tpdo(entry, x1, p1, p2)
+
+    def _send_tpdo(self, entry, x1, p1, p2) -> None:
+        f, _, msg, vals, _ = entry
+        for s in f.signals:
+            n = s.name
+            if n == "x1_m":
+                vals[s.index] = x1
+            elif n == "p1_pa":
+                vals[s.index] = p1
+            elif n == "p2_pa":
+                vals[s.index] = p2
+            elif n == DEVICE_ALIVE_SIGNAL:
+                vals[s.index] = self._dev_alive
+                self._dev_alive = (self._dev_alive + 1) % (1 << s.length_bits)
+            elif n == DEVICE_STATUS_SIGNAL:
+                vals[s.index] = self.status_bits()
+            elif n == PERMISSIVE_SIGNAL:
+                vals[s.index] = 1.0 if self.permissive else 0.0
+        f.codec.encode_into(msg.data, vals)
+        if self._drop_sensor > 0 and f in self.fm.sensor_frames:
+            self._drop_sensor -= 1
+            self.sensor_frames_dropped += 1
+            return
+        if self._send(msg):
+            self.tpdos_sent += 1
 
     def tick(self) -> None:
         """Heartbeat when due (wall clock)."""
@@ -349,6 +392,13 @@ class CanDevice:
     def schedule_fault(self, name: str, at_s: float) -> None:
         self._faults_pending.append((float(at_s), name))
         self._faults_pending.sort()
+
+    def schedule_event(self, name: str, at_s: float, count: int = 1) -> None:
+        """A node event (:data:`NODE_EVENTS`) at plant time ``at_s``; ``count``: frames to drop."""
+        if name not in NODE_EVENTS:
+            raise ValueError(f"node event: got {name!r}, expected one of {', '.join(NODE_EVENTS)}")
+        self._events_pending.append((float(at_s), name, int(count)))
+        self._events_pending.sort()
 
     def step(self, t_step: float | None = None) -> None:
         """One plant sample with what the node applies. The command timeout counts these steps; with
@@ -376,12 +426,21 @@ class CanDevice:
             code = DETECTED_FAULTS.get(name)
             if code is not None and self.state == STATE_OPERATIONAL:
                 self._send_emcy(code, 0x81)
+        while self._events_pending and self._events_pending[0][0] <= self.plant.t_s + 1e-12:
+            _, name, count = self._events_pending.pop(0)
+            if name == "permissive_open":
+                self.set_permissive(False)
+            elif name == "permissive_close":
+                self.set_permissive(True)
+            else:
+                self._drop_sensor += count
         tel = self.telemetry
         if tel is not None:
             p = self.plant
             tel.write(f"{p.t_s:.6f},{p.x1_m:.9g},{p.x2_mps:.9g},{p.p1_pa:.9g},{p.p2_pa:.9g},{self.u_v:.9g},"
                       f"{int(self.hold_open)},{int(self.safe_state)},{self.state},{self.commands},"
-                      f"{self.frames_lost},{self.missed_steps},{self.timeouts}\n")
+                      f"{self.frames_lost},{self.missed_steps},{self.timeouts},{int(self.permissive)},"
+                      f"{self.sensor_frames_dropped}\n")
 
     # ------------------------------------------------------------------------------------------ status
     def status(self) -> dict:
@@ -397,6 +456,7 @@ class CanDevice:
             "tx_fail": self.tx_fail, "timeouts": self.timeouts, "missed_steps": self.missed_steps,
             "steps": self.steps, "decode_errors": self.decode_errors, "emcy_sent": self.emcy_sent,
             "emcy_code": self.emcy_code, "faults": list(self.active_faults),
+            "permissive": bool(self.permissive), "sensor_frames_dropped": self.sensor_frames_dropped,
             "command_timeout_cycles": self.command_timeout_cycles,
         }
 
@@ -509,4 +569,4 @@ def write_status(path, status: dict) -> None:
     os.replace(tmp, path)
 
 
-__all__ = ["CanDevice", "write_status", "DETECTED_FAULTS", "TELEMETRY_COLUMNS"]
+__all__ = ["CanDevice", "write_status", "DETECTED_FAULTS", "NODE_EVENTS", "TELEMETRY_COLUMNS"]

@@ -444,3 +444,110 @@ def test_pressctl_plant_runs_on_a_virtual_bus_and_writes_its_status(tmp_path, ca
     assert st["frames"] == {"received": 0, "lost": 0}
     lines = tel.read_text().splitlines()
     assert lines[0].startswith("t_s,x1_m,x2_mps") and len(lines) > 5
+
+
+# ------------------------------------------------------------------------------------------------ node events
+
+
+def test_permissive_open_makes_the_outputs_safe_at_once_and_reports_it_event_driven(rig):
+    dev, ctl, plant = rig
+    start(dev, ctl)
+    dev.handle(command(3.0, True, 1))
+    dev.step()
+    assert plant.applied[-1] == (pytest.approx(3.0, abs=1e-3), True)
+    msgs_of(ctl)
+    dev.set_permissive(False)
+    # the status PDO at once (not on the 10th SYNC), naming the open chain
+    got = [STATUS.codec.decode(m.data) for m in msgs_of(ctl) if m.arbitration_id == STATUS.id]
+    assert len(got) == 1 and got[0]["permissive"] == 0 and got[0]["dev_status"] & F.DEV_PERMISSIVE_OPEN
+    assert dev.safe_state and dev.u_v == 0.0 and not dev.hold_open and not dev.valve_enabled
+    dev.handle(command(3.0, True, 2))          # commands do not override the chain
+    dev.step()
+    assert plant.applied[-1] == (0.0, False)
+    dev.set_permissive(True)
+    got = [STATUS.codec.decode(m.data) for m in msgs_of(ctl) if m.arbitration_id == STATUS.id]
+    assert got[-1]["permissive"] == 1 and not got[-1]["dev_status"] & F.DEV_PERMISSIVE_OPEN
+    dev.handle(command(1.0, True, 3))
+    dev.step()
+    assert plant.applied[-1] == (pytest.approx(1.0, abs=1e-3), True)
+
+
+def test_scheduled_events_permissive_and_a_burst_of_lost_sensor_frames(rig):
+    dev, ctl, plant = rig
+    start(dev, ctl)
+    dev.schedule_event("drop_sensor_frames", 0.002, count=4)
+    dev.schedule_event("permissive_open", 0.010)
+    dev.schedule_event("permissive_close", 0.012)
+    with pytest.raises(ValueError):
+        dev.schedule_event("nosuch", 0.0)
+    sens = []
+    for k in range(15):
+        dev.step()
+        dev.send_tpdos()
+        sens.append(sum(m.arbitration_id == SENS.id for m in msgs_of(ctl)))
+        if k == 10:
+            assert not dev.permissive and dev.safe_state
+    assert sens == [1, 0, 0, 0, 0] + [1] * 10 and dev.sensor_frames_dropped == 4
+    assert dev.permissive and dev.status()["permissive"] is True
+
+
+def test_canio_reads_the_permissive_input_and_the_loop_latches_permissive_lost_until_it_returns():
+    from presscontrol.io.base import Feedback
+    from presscontrol.rt.loop import BUS_PASSIVE, PERMISSIVE_LOST, RtLoop
+
+    channel = f"test_can_device_{next(_ids)}"
+    node_bus = can.Bus(interface="virtual", channel=channel)
+    io = CanIO(FM, CanParams(interface="virtual", channel=channel), pacing="timer")
+    io.open()
+    fb = Feedback()
+    try:
+        def status(permissive):
+            node_bus.send(can.Message(arbitration_id=STATUS.id, is_extended_id=False,
+                                      data=STATUS.codec.encode({"dev_alive": 0, "permissive": permissive})))
+        status(1)
+        io.read(1.0, fb)
+        assert io.health.permissive == 1.0
+        status(0)
+        io.read(1.001, fb)
+        assert io.health.permissive == 0.0
+    finally:
+        io.close()
+        node_bus.shutdown()
+
+    # the loop: PERMISSIVE_LOST latches in the cycle the input reads open, outputs safe; a reset is refused while
+    # it stays open and accepted once it has closed; error-passive latches BUS_PASSIVE likewise
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from rt_doubles import RecordingPipeline, ScriptedIO
+
+    from presscontrol.rt.clock import FakeClock
+    from presscontrol.rt.params import LoopParams
+
+    for field, bit, bad, good in (("permissive", PERMISSIVE_LOST, 0.0, 1.0), ("error_passive", BUS_PASSIVE, 1.0, 0.0)):
+        sio = ScriptedIO()
+        loop = RtLoop(sio, RecordingPipeline(), LoopParams(settle_cycles=0), clock=FakeClock(), auto_enable=True)
+        loop.monitors = (lambda lp, f=field, b=bad: (setattr(sio.health, f, b) if lp.cycle == 20 else None) or 0,)
+        loop.run(max_cycles=40)
+        assert loop.fault_bits == bit
+        # set in cycle 20's supervise stage after the loop's own checks: seen, latched and safe in cycle 21
+        i = [k for k, b in enumerate(loop.ring.column("fault_bits")) if b][0]
+        assert i == 21 and sio.writes[21] == (0.0, False) and sio.writes[20][1] is True
+        assert loop.reset_faults() == bit                       # the cause is still there
+        setattr(sio.health, field, good)
+        loop.monitors = ()
+        loop.step_cycle(0.05, 0.05, 1e-3, 0.0)
+        assert loop.fault_bits == bit and loop.reset_faults() == 0
+
+
+def test_pressctl_plant_event_option_is_validated(capsys):
+    from presscontrol.cli import main
+
+    scn = str(F.DEFAULT_FRAME_MAP.parent.parent / "scenarios" / "paper-II.yaml")
+    rc = main(["plant", "--channel", "x", "--scenario", scn, "--event", "estop@1", "--event",
+               "drop_sensor_frames=0@1", "--event", "permissive_open=3@1", "--event", "permissive_open"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    for bad in ("estop@1", "drop_sensor_frames=0@1", "permissive_open=3@1", "'permissive_open'"):
+        assert f"--event: got {bad if bad.startswith(chr(39)) else repr(bad)}" in err, err

@@ -50,7 +50,7 @@ def test_default_map_loads_and_has_the_controller_signals():
     load = F.bus_load(m)
     assert 0.25 < load < 0.35  # SYNC 55 + TPDO1 135 + RPDO1 95 bit per ms, + TPDO2/heartbeat
     text = F.describe(m)
-    assert "29.3% of 1000000 bit/s" in text and ": ok" in text
+    assert "29.4% of 1000000 bit/s" in text and ": ok" in text
     assert "tpdo1_sensors  0x190 rx" in text
 
 
@@ -382,14 +382,14 @@ def test_counter_must_be_an_unscaled_unsigned_integer():
 
 def test_a_map_above_70_percent_bus_load_is_refused():
     data = default_data()
-    data["bitrate_bps"] = 250_000  # 293 kbit/s worst case does not fit
+    data["bitrate_bps"] = 250_000  # 294 kbit/s worst case does not fit
     probs = problems_of(data)
     hit = [e for p, v, e in probs if p == "bitrate_bps" and v == 250_000]
-    assert hit and "at most 70%" in hit[0] and "117.3%" in hit[0]
-    data["bitrate_bps"] = 500_000  # 58.6 %: accepted
+    assert hit and "at most 70%" in hit[0] and "117.7%" in hit[0]
+    data["bitrate_bps"] = 500_000  # 58.8 %: accepted
     m = F.parse_frame_map(data)
-    assert F.bus_load(m) == pytest.approx(293150 / 500_000)
-    assert F.bus_load(m, 1_000_000) == pytest.approx(0.29315)
+    assert F.bus_load(m) == pytest.approx(294150 / 500_000)
+    assert F.bus_load(m, 1_000_000) == pytest.approx(0.29415)
 
 
 def test_load_frame_map_reports_missing_files_and_yaml_errors(tmp_path):
