@@ -10,7 +10,8 @@ SYNC, heartbeat, command timeout to valve null + holding valve closed, EMCY). ``
 snapshot (true state, applied outputs, safe state, frame counters) rewritten atomically every
 ``--status-interval-s`` and at exit; ``--telemetry`` a per-step CSV (``t_s, x1_m, ..., safe_state, ...``).
 Prints ``READY`` once the node is on the bus and a JSON summary at exit. SIGTERM/SIGINT stop it cleanly
-(exit 0).
+(exit 0). SIGUSR1 ends lock-step for good: from then on the plant runs on the wall clock (HIL tests warm the
+controller up in lock-step, then let the press run in real time, with the node's real command timeout).
 """
 
 from __future__ import annotations
@@ -157,12 +158,16 @@ def run(args) -> int:
             raise ConfigError([("--telemetry", args.telemetry, f"a writable file ({exc.strerror})")]) from None
         telemetry.write(",".join(TELEMETRY_COLUMNS) + "\n")
 
-    stop = {"flag": False}
+    stop = {"flag": False, "wallclock": False}
 
     def on_signal(signum, frame):
         stop["flag"] = True
 
+    def on_usr1(signum, frame):
+        stop["wallclock"] = True
+
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, on_usr1)
     dev = CanDevice(plant, fm, bus, command_timeout_cycles=v["timeout_cycles"], tpdo_trigger=args.tpdo_trigger,
                     telemetry=telemetry)
     for name, at_s in v["faults"]:
@@ -191,7 +196,8 @@ def run(args) -> int:
         print(f"READY plant node 0x{fm.node_id:02X} on {args.interface} {args.channel}, pacing {args.pacing}, "
               f"command timeout {dev.command_timeout_cycles} cycles of {dt * 1e3:g} ms", flush=True)
         final = dev.run(args.pacing, duration_s=v["duration"], stop=lambda: stop["flag"], on_status=on_status,
-                        status_interval_s=v["interval"], lockstep_idle_s=v["idle"])
+                        status_interval_s=v["interval"], lockstep_idle_s=v["idle"],
+                        to_wallclock=lambda: stop["wallclock"])
     finally:
         for s, h in old.items():
             signal.signal(s, h)

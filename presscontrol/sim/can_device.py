@@ -481,9 +481,11 @@ class CanDevice:
 
     def run(self, pacing: str = "wallclock", duration_s: float = math.inf, stop=lambda: False,
             on_status=None, status_interval_s: float = 0.05, lockstep_idle_s: float = 1.0,
-            max_catch_up_steps: int = 200) -> dict:
+            max_catch_up_steps: int = 200, to_wallclock=lambda: False) -> dict:
         """Run until ``duration_s`` of plant time or of wall time has passed, or ``stop()`` is true.
-        ``on_status(dict)`` is called every ``status_interval_s`` of wall time and at the end."""
+        ``on_status(dict)`` is called every ``status_interval_s`` of wall time and at the end.
+        ``to_wallclock()`` true: lock-step ends for good, the plant runs on the wall clock from then on (a HIL
+        test warms the controller up in lock-step, then lets the press run in real time)."""
         if pacing not in ("wallclock", "lockstep"):
             raise ValueError(f"pacing: got {pacing!r}, expected 'wallclock' or 'lockstep'")
         try:
@@ -503,6 +505,10 @@ class CanDevice:
             self.boot()
         while not stop():
             now = clock()
+            if pacing == "lockstep" and to_wallclock():
+                pacing = "wallclock"
+                free_run = True
+                next_step = now + dt
             if now - t_wall0 >= duration_s or self.plant.t_s - t_plant0 >= duration_s - 1e-9:
                 break
             if on_status is not None and now >= next_status:
