@@ -137,7 +137,7 @@ safety:
   force_min_n: -7.0e+4            # N, pulling force (negative)
   force_delay_cycles: 3           # cycles outside the force window
   velocity_max_mps: 0.15          # m/s, |x2_est| limit
-  velocity_delay_cycles: 5        # cycles above velocity_max_mps
+  velocity_delay_cycles: 20       # cycles above velocity_max_mps (why 20: docs/operating.md, Faults)
   pressure_margin_pa: 5.0e+5      # Pa, plausible reading in [-margin, range + margin] (broken wire reads -6.25 MPa)
   position_margin_m: 5.0e-3       # m, plausible reading in [-margin, stroke + margin]
   transducer_delay_cycles: 3      # cycles of implausible readings

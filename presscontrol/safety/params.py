@@ -15,8 +15,9 @@ controller (tests/sim/test_safety_injected.py: no trip). Peaks seen there, again
 * force A1 p1 - A2 p2: -13.3 .. +56.8 kN (workpiece); the limits are the press's rating +5 % (105 kN; the
   cap side at 20 MPa pushes 100.5 kN) and -70 kN (the rod side at 20 MPa pulls 60.7 kN): set the tonnage
   limit of a tool lower here; 3-cycle filter;
-* velocity estimate: 98 mm/s peak (workpiece, a 50 mm/s move); the limit is 150 mm/s for 5 cycles (the valve
-  fully open moves the ram ~0.2 m/s: a runaway; the estimate is already filtered at 100 Hz);
+* velocity estimate: 98 mm/s peak (workpiece, a 50 mm/s move); the limit is 150 mm/s for 20 cycles (the valve
+  fully open moves the ram ~0.2 m/s: a runaway; 20, not 5: after loop stalls on a loaded machine the
+  differentiated estimate swings +-300 mm/s for a few cycles, and a runaway is FOLLOWING_ERROR's in 5);
 * transducers: the 4-20 mA readings of a healthy transmitter lie in -0.31 .. 25.8 MPa (3.8-20.5 mA); a
   broken wire reads -6.25 MPa, a short +32.8 MPa; the window is [-0.5 MPa, range + 0.5 MPa] (3.68-20.32 mA)
   for 3 cycles; position [-5 mm, stroke + 5 mm];
@@ -76,7 +77,7 @@ class SafetyParams:
     force_delay_cycles: int = param(3, "cycles", "consecutive cycles outside [force_min_n, force_max_n] before OVER_FORCE latches", 1, 1_000_000)
     # velocity
     velocity_max_mps: float = param(0.15, "m/s", "|x2_est| above this (while enabled) latches OVER_SPEED", 1e-4, 100.0)
-    velocity_delay_cycles: int = param(5, "cycles", "consecutive cycles above velocity_max_mps before OVER_SPEED latches", 1, 1_000_000)
+    velocity_delay_cycles: int = param(20, "cycles", "consecutive cycles above velocity_max_mps before OVER_SPEED latches", 1, 1_000_000)
     # transducer plausibility
     pressure_margin_pa: float = param(5e5, "Pa", "a pressure reading outside [-margin, sensors.pressure.range_pa + margin] is a transducer fault (broken wire < 4 mA, short / overrange > 20 mA)", 0.0, 1e8)
     position_margin_m: float = param(5e-3, "m", "a position reading outside [-margin, press.stroke_m + margin] is a transducer fault", 0.0, 1.0)
