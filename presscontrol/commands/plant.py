@@ -3,13 +3,15 @@
     pressctl plant --channel vcan0 --scenario config/scenarios/paper-II.yaml [--interface socketcan]
                    [--frame-map FILE] [--pacing wallclock|lockstep] [--command-timeout-cycles N]
                    [--duration S] [--status-file F] [--telemetry F.csv] [--fault NAME@T_S ...]
+                   [--event permissive_open@T_S | permissive_close@T_S | drop_sensor_frames=N@T_S ...]
 
 The node behaves as :mod:`presscontrol.sim.can_device` describes (pre-operational until NMT start, TPDOs on
 SYNC, heartbeat, command timeout to valve null + holding valve closed, EMCY). ``--status-file`` is a JSON
 snapshot (true state, applied outputs, safe state, frame counters) rewritten atomically every
 ``--status-interval-s`` and at exit; ``--telemetry`` a per-step CSV (``t_s, x1_m, ..., safe_state, ...``).
 Prints ``READY`` once the node is on the bus and a JSON summary at exit. SIGTERM/SIGINT stop it cleanly
-(exit 0).
+(exit 0). SIGUSR1 ends lock-step for good: from then on the plant runs on the wall clock (HIL tests warm the
+controller up in lock-step, then let the press run in real time, with the node's real command timeout).
 """
 
 from __future__ import annotations
@@ -40,6 +42,9 @@ def add_parser(sub) -> None:
     p.add_argument("--telemetry", metavar="FILE", default=None, help="per-step CSV of the true state and outputs")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T_S",
                    help="inject a sensor fault at plant time T_S (repeatable), e.g. p1_wire_break@2.0")
+    p.add_argument("--event", action="append", default=[], metavar="NAME[=N]@T_S",
+                   help="a node event at plant time T_S (repeatable): permissive_open, permissive_close (the "
+                   "e-stop chain input), drop_sensor_frames=N (a burst of N lost sensor frames)")
     p.add_argument("--tpdo-trigger", default="auto", help="wallclock: send TPDOs on SYNC (sync), after each "
                    "step (step) or on SYNC while SYNCs arrive (auto, default)")
     p.add_argument("--lockstep-idle-s", type=str, default="1.0", metavar="S",
@@ -89,9 +94,26 @@ def parse_args_values(args):
             problems.append(("--fault", text, f"NAME@T_S with T_S >= 0 s and NAME one of {', '.join(names)}"))
         else:
             faults.append((name, at_s))
+    from presscontrol.sim.can_device import NODE_EVENTS
+
+    events = []
+    for text in args.event:
+        spec, sep, at = text.partition("@")
+        name, eq, count = spec.partition("=")
+        try:
+            at_s = float(at) if sep else math.nan
+            n_ev = int(count) if eq else 1
+        except ValueError:
+            at_s, n_ev = math.nan, 0
+        if (not sep or not math.isfinite(at_s) or at_s < 0 or name not in NODE_EVENTS or not 1 <= n_ev <= 100000
+                or (eq and name != "drop_sensor_frames")):
+            problems.append(("--event", text, f"NAME@T_S or drop_sensor_frames=N@T_S with T_S >= 0 s, N in "
+                             f"[1, 100000] and NAME one of {', '.join(NODE_EVENTS)}"))
+        else:
+            events.append((name, at_s, n_ev))
     if problems:
         raise ConfigError(problems)
-    return dict(timeout_cycles=n, duration=math.inf if duration is None else duration, interval=interval,
+    return dict(events=events, timeout_cycles=n, duration=math.inf if duration is None else duration, interval=interval,
                 idle=idle, faults=faults)
 
 
@@ -136,16 +158,22 @@ def run(args) -> int:
             raise ConfigError([("--telemetry", args.telemetry, f"a writable file ({exc.strerror})")]) from None
         telemetry.write(",".join(TELEMETRY_COLUMNS) + "\n")
 
-    stop = {"flag": False}
+    stop = {"flag": False, "wallclock": False}
 
     def on_signal(signum, frame):
         stop["flag"] = True
 
+    def on_usr1(signum, frame):
+        stop["wallclock"] = True
+
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, on_usr1)
     dev = CanDevice(plant, fm, bus, command_timeout_cycles=v["timeout_cycles"], tpdo_trigger=args.tpdo_trigger,
                     telemetry=telemetry)
     for name, at_s in v["faults"]:
         dev.schedule_fault(name, at_s)
+    for name, at_s, count in v["events"]:
+        dev.schedule_event(name, at_s, count)
 
     def on_status(st):
         if args.status_file:
@@ -168,7 +196,8 @@ def run(args) -> int:
         print(f"READY plant node 0x{fm.node_id:02X} on {args.interface} {args.channel}, pacing {args.pacing}, "
               f"command timeout {dev.command_timeout_cycles} cycles of {dt * 1e3:g} ms", flush=True)
         final = dev.run(args.pacing, duration_s=v["duration"], stop=lambda: stop["flag"], on_status=on_status,
-                        status_interval_s=v["interval"], lockstep_idle_s=v["idle"])
+                        status_interval_s=v["interval"], lockstep_idle_s=v["idle"],
+                        to_wallclock=lambda: stop["wallclock"])
     finally:
         for s, h in old.items():
             signal.signal(s, h)

@@ -23,7 +23,14 @@ What it speaks is the frame map (:mod:`presscontrol.frames`); what it reports is
     frame's ``timeout_s`` (a fresh sample is never stale: transport delay is in ``age_s``, controller stalls
     in the loop's overrun count); ``ST_BUS_ERROR`` while bus-off/error-passive or when error frames came;
     ``ST_DECODE_ERROR``; ``ST_DEVICE_FAULT`` while the node's last EMCY code is not 0 or its heartbeat reports
-    a state other than operational (a received PDO implies operational: CiA 301 sends PDOs only then).
+    a state other than operational (a received PDO implies operational: CiA 301 sends PDOs only then), and
+    while one of the frame map's consumer timeouts has run out: no heartbeat for the heartbeat frame's
+    ``timeout_s`` (0.35 s) of the controller's live time (a read-to-read gap counts at most 20 ms: a stall of
+    the controller is not the node's), or no status PDO (``dev_alive``/``dev_status``) for its ``timeout_s``
+    worth of sensor samples (50). ``Health.heartbeat_lost``/``status_lost`` then hold the node-id (the safety
+    monitor names them HEARTBEAT_LOST / STATUS_PDO_LOST); they clear when the frame comes again. The status
+    PDO's ``permissive`` signal (the node's e-stop chain input), where the map has it, goes to
+    ``Health.permissive`` (the loop latches PERMISSIVE_LOST while it is 0).
 
 ``write(u_v, hold_open)`` (1 kHz)
     Encodes into the preallocated command message with the next alive count and sends it once, without
@@ -55,6 +62,7 @@ from presscontrol.frames import (
     DEVICE_ALIVE_SIGNAL,
     DEVICE_STATUS_SIGNAL,
     NMT_START,
+    PERMISSIVE_SIGNAL,
     STATE_OPERATIONAL,
     FrameMap,
 )
@@ -94,6 +102,7 @@ CAN_ERR_CRTL_ACTIVE = 0x40
 
 _SENSOR_SLOTS = ("x1_m", "p1_pa", "p2_pa")
 _MAX_DELAY_S = 60.0  # a kernel timestamp further from now than this is not believed
+_LIVE_STEP_MAX_S = 0.02  # the most one read-to-read interval adds to a consumer timeout (a longer gap is our own stall)
 
 
 @dataclass(frozen=True)
@@ -173,9 +182,10 @@ class CanIO(PlantIO):
             if f.direction == "rx":
                 a = f.by_name.get(DEVICE_ALIVE_SIGNAL)
                 s = f.by_name.get(DEVICE_STATUS_SIGNAL)
+                pm = f.by_name.get(PERMISSIVE_SIGNAL)
                 self._status = (self._slot[f.id], f.codec.decode_into, [0.0] * len(f.signals),
                                 a.index if a else -1, s.index if s else -1,
-                                (1 << a.length_bits) - 1 if a else 0)
+                                (1 << a.length_bits) - 1 if a else 0, pm.index if pm else -1)
         self._dev_alive = -1
         # EMCY and heartbeat
         emcy = frame_map.service("emcy")
@@ -189,6 +199,20 @@ class CanIO(PlantIO):
         self._hb_out = [0.0] * len(hb.signals)
         self._hb_state_i = hb.by_name["nmt_state"].index
         self._hb_timeout = hb.timeout_s
+        # the consumer side of the map's heartbeat and status-PDO timeouts (CiA 301 heartbeat consumer, RPDO
+        # event timer): judged in the controller's live time (a read-to-read interval counts at most
+        # _LIVE_STEP_MAX_S, so that a stall of the controller itself is not blamed on the node, whose frames
+        # were waiting in the socket) and, for the status PDO, in sensor samples (it is sent on SYNC every
+        # period_s / sensor period-th sample: a stall of the SYNC producer delays both alike)
+        self._hb_live_s = 0.0
+        self._last_read_s = None
+        self._status_samples = 0
+        self._status_limit = 0
+        if self._status is not None:
+            sf = frame_map.signals.get(DEVICE_ALIVE_SIGNAL, frame_map.signals.get(DEVICE_STATUS_SIGNAL)).frame
+            sens_period = frame_map.sensor_frames[0].period_s or frame_map.cycle_s or 1e-3
+            if sf.timeout_s:
+                self._status_limit = max(1, int(math.ceil(sf.timeout_s / sens_period - 1e-9)))
         self._hb_msg = None
         self._hb_stamp = -math.inf
         self._hb_seen = False
@@ -425,10 +449,11 @@ class CanIO(PlantIO):
             fresh = True
         self._sensor_pending = 0
         if self._status is not None:
-            slot, decode, out, ia, ist, mask = self._status
+            slot, decode, out, ia, ist, mask, ipm = self._status
             msg = latest[slot]
             if msg is not None:
                 latest[slot] = None
+                self._status_samples = 0
                 decode(msg.data, out)
                 if ia >= 0:
                     a = int(out[ia])
@@ -437,9 +462,12 @@ class CanIO(PlantIO):
                     self._dev_alive = a
                 if ist >= 0:
                     h.device_status = out[ist]
+                if ipm >= 0:
+                    h.permissive = 1.0 if out[ipm] else 0.0
         for i in range(len(latest)):  # anything else decoded only by tools; keep the slots clear
             latest[i] = None
-        if self._hb_msg is not None:
+        hb_new = self._hb_msg is not None
+        if hb_new:
             if wall < 0.0:
                 wall = time.time()
             delay = wall - self._hb_msg.timestamp
@@ -450,6 +478,23 @@ class CanIO(PlantIO):
             self._hb_msg = None
         if self._hb_seen:
             h.heartbeat_age_s = now_s - self._hb_stamp
+        # heartbeat consumer: live time since the newest heartbeat (or since the first read, if none came yet)
+        last = self._last_read_s
+        self._last_read_s = now_s
+        if last is not None:
+            d = now_s - last
+            if d > _LIVE_STEP_MAX_S:
+                d = _LIVE_STEP_MAX_S
+            elif d < 0.0:
+                d = 0.0
+            self._hb_live_s += d
+        if hb_new:
+            d = now_s - self._hb_stamp
+            self._hb_live_s = d if 0.0 <= d <= _LIVE_STEP_MAX_S else 0.0
+        if self._hb_timeout is not None and self._hb_live_s > self._hb_timeout:
+            h.heartbeat_lost = float(self.fm.node_id)
+        else:
+            h.heartbeat_lost = 0.0
 
         # the sample
         oldest = min(stamps)
@@ -460,6 +505,7 @@ class CanIO(PlantIO):
             n = self._samples_pending
             self._samples_pending = 0
             fb.seq += n if n > 0 else 1
+            self._status_samples += n if n > 0 else 1
             fb.valid = all(self._sensor_seen)
             fb.stamp_s = oldest
             h.rx_missed_cycles = 0.0
@@ -478,8 +524,12 @@ class CanIO(PlantIO):
         if self._decode_error_seen:
             st |= ST_DECODE_ERROR
             self._decode_error_seen = False
+        if self._status_limit and self._status_samples > self._status_limit:
+            h.status_lost = float(self.fm.node_id)
+        else:
+            h.status_lost = 0.0
         ds = h.device_state
-        if h.emcy_code != 0.0 or (ds >= 0.0 and ds != STATE_OPERATIONAL):
+        if h.emcy_code != 0.0 or (ds >= 0.0 and ds != STATE_OPERATIONAL) or h.heartbeat_lost or h.status_lost:
             st |= ST_DEVICE_FAULT
         return st
 

@@ -6,6 +6,7 @@ import dataclasses
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -121,22 +122,27 @@ def test_safety_package_is_pure():
                     assert not m.startswith(("presscontrol.io", "presscontrol.rt", "presscontrol.sim", "presscontrol.service")), (f.name, m)
 
 
-def test_the_nodes_transducer_emcy_names_the_transducer():
-    # over CAN a broken wire's 0 mA reading is clamped to the frame's range (0 Pa: plausible); the I/O node's
-    # EMCY (CiA 301 sensor class, + 2 for p1) is what says which transducer failed (HIL finding)
+def _monitor_on(x1, enabled):
+    """A SafetyMonitor on the shipped config and a stand-in loop with a fixed sample: (monitor, loop, health)."""
     from types import SimpleNamespace
 
-    from presscontrol.config import load_press_config
     from presscontrol.io.base import Feedback, Health
     from presscontrol.safety.monitor import SafetyMonitor
 
     cfg = load_press_config(ROOT / "config" / "press.yaml")
     mon = SafetyMonitor(cfg.safety, cfg.press, cfg.sensors, columns=("x1d_m", "v1d_mps", "x2_est_mps", "e_m"))
     fb = Feedback()
-    fb.x1_m, fb.p1_pa, fb.p2_pa, fb.fresh, fb.valid = 0.1, 0.0, 8e6, True, True
+    fb.x1_m, fb.p1_pa, fb.p2_pa, fb.fresh, fb.valid = x1, 0.0, 8e6, True, True
     health = Health()
-    loop = SimpleNamespace(fb=fb, enabled=True, u_v=0.0, fault_bits=0, backend=SimpleNamespace(health=health),
-                           pipeline=SimpleNamespace(values=[0.1, 0.0, 0.0, 0.0], hold=lambda: None))
+    loop = SimpleNamespace(fb=fb, enabled=enabled, u_v=0.0, fault_bits=0, backend=SimpleNamespace(health=health),
+                           pipeline=SimpleNamespace(values=[x1, 0.0, 0.0, 0.0], hold=lambda: None))
+    return mon, loop, health
+
+
+def test_the_nodes_transducer_emcy_names_the_transducer():
+    # over CAN a broken wire's 0 mA reading is clamped to the frame's range (0 Pa: plausible); the I/O node's
+    # EMCY (CiA 301 sensor class, + 2 for p1) is what says which transducer failed (HIL finding)
+    mon, loop, health = _monitor_on(0.1, enabled=True)
     assert mon(loop) == 0
     health.emcy_code = float(0x7302)
     assert mon(loop) & F.P1_TRANSDUCER and not mon(loop) & F.P2_TRANSDUCER
@@ -146,3 +152,149 @@ def test_the_nodes_transducer_emcy_names_the_transducer():
     assert mon(loop) & (F.P1_TRANSDUCER | F.P2_TRANSDUCER | F.X1_TRANSDUCER) == 0
     health.emcy_code = 0.0                    # the node's "no error" EMCY: the cause is gone
     assert mon(loop) == 0
+
+
+# ------------------------------------------------------------------ a broken controller in the real pipeline
+def _real_loop(x1=0.1):
+    """The RT loop with the shipped configuration's real pipeline (EDO) against a fixed sample."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from rt_doubles import ScriptedIO
+
+    from presscontrol.control.pipeline import make_pipeline
+    from presscontrol.params import TrajectoryParams
+    from presscontrol.rt.clock import FakeClock
+    from presscontrol.rt.loop import RtLoop
+    from presscontrol.safety.monitor import safety_loop_kwargs
+
+    cfg = load_press_config(ROOT / "config" / "press.yaml")
+    pipe = make_pipeline(cfg, None, TrajectoryParams(kind="hold"))
+    io = ScriptedIO(x1=x1, p1=1.0e6, p2=1.0e6 * cfg.press.area_cap_m2 / cfg.press.area_rod_m2
+                    + cfg.press.mass_kg * cfg.press.gravity_mps2 / cfg.press.area_rod_m2)
+    loop = RtLoop(io, pipe, dataclasses.replace(cfg.loop, settle_cycles=0), clock=FakeClock(), auto_enable=True,
+                  ring_capacity=2000, **safety_loop_kwargs(cfg, pipe))
+    return loop, io, pipe
+
+
+@pytest.mark.parametrize("how", ["nan_law", "nan_reference", "inf_estimate"])
+def test_a_broken_controller_latches_control_invalid_and_outputs_are_safe_in_that_cycle(how, monkeypatch):
+    # the controller and the limit stage both turn NaN into 0 V: without reading the controller's input_fault
+    # the loop stayed closed with the holding valve open (issue 9)
+    loop, io, pipe = _real_loop()
+    ctrl = pipe.controller
+    n_ok = 20
+    state = {"k": 0}
+    if how == "nan_law":
+        law = type(ctrl)._law
+
+        def bad_law(self, *a):
+            state["k"] += 1
+            return math.nan if state["k"] > n_ok else law(self, *a)
+
+        monkeypatch.setattr(type(ctrl), "_law", bad_law)
+    elif how == "nan_reference":
+        ev = type(pipe.trajectory).eval
+
+        def bad_eval(self, t):
+            state["k"] += 1
+            x = ev(self, t)
+            return (math.nan,) + tuple(x[1:]) if state["k"] > n_ok + 1 else x   # reset() evaluates it once
+
+        monkeypatch.setattr(type(pipe.trajectory), "eval", bad_eval)
+    else:
+        est = type(pipe.estimator).update
+
+        def bad_est(self, x, dt):
+            state["k"] += 1
+            return math.inf if state["k"] > n_ok else est(self, x, dt)
+
+        monkeypatch.setattr(type(pipe.estimator), "update", bad_est)
+    loop.run(max_cycles=200)
+    assert loop.fault_bits & rtloop.CONTROL_INVALID, rtloop.fault_names(loop.fault_bits)
+    enabled = loop.ring.column("enabled")
+    hold = loop.ring.column("hold_open")
+    fault = loop.ring.column("fault_control_invalid")
+    i = int(np.argmax(fault > 0))
+    assert fault[i] > 0 and enabled[i - 1] > 0 and hold[i - 1] > 0, "the loop was not closed before the fault"
+    # the cycle in which it latched already wrote valve null + holding valve closed, and every one after it
+    assert io.writes[i] == (0.0, False)
+    assert all(w == (0.0, False) for w in io.writes[i:])
+    assert not loop.enabled
+
+
+def test_an_exception_in_the_controller_latches_and_the_outputs_are_safe_in_that_cycle(monkeypatch):
+    loop, io, pipe = _real_loop()
+    ctrl = pipe.controller
+    law = type(ctrl)._law
+    state = {"k": 0}
+
+    def raising(self, *a):
+        state["k"] += 1
+        if state["k"] > 20:
+            raise ZeroDivisionError("controller blew up")
+        return law(self, *a)
+
+    monkeypatch.setattr(type(ctrl), "_law", raising)
+    res = loop.run(max_cycles=200)
+    assert loop.fault_bits & rtloop.EXCEPTION and "ZeroDivisionError" in res["error"]
+    assert io.writes[-1] == (0.0, False) and io.safe_calls >= 1
+    assert any(h for _, h in io.writes), "the loop never closed before the fault"
+
+
+# ------------------------------------------------------------------ the force-balance plausibility (pure)
+def _fb_monitor(**kw):
+    from presscontrol.safety.monitors import ForceBalance
+
+    sp = dataclasses.replace(SafetyParams(), **kw)
+    return ForceBalance(5.0265e-3, 3.0361e-3, 175.0 * 9.81, sp), sp
+
+
+def test_force_balance_is_judged_only_at_rest_in_the_zone_and_catches_an_offset():
+    fbm, sp = _fb_monitor()
+    p2 = 175.0 * 9.81 / 3.0361e-3            # the rod side carries the weight, cap side at tank
+    n = sp.plausibility_rest_cycles
+    for _ in range(n + 10):                  # healthy at rest: judged, within tolerance
+        assert not fbm.update(0.05, 0.0, p2, 0.0, True, False)
+    assert abs(fbm.residual) < 1.0
+    k = 0
+    while not fbm.update(0.05, 1e6, p2, 0.0, True, False):   # p1 reads 1 MPa high: 5 kN
+        k += 1
+        assert k < 100
+    assert k + 1 == sp.plausibility_delay_cycles and fbm.residual == pytest.approx(5026.5, rel=1e-3)
+    # moving: not judged (the condition is gone, a reset would be accepted, and the window restarts)
+    x = 0.05
+    for i in range(50):
+        x += 1e-4                            # 0.1 m/s
+        assert not fbm.update(x, 1e6, p2, 0.0, True, False)
+    assert math.isnan(fbm.residual)
+    # at rest outside the zone (on a part / at the end stop): never judged
+    for x in (0.001, 0.15):
+        fbm.reset()
+        for _ in range(n + 50):
+            assert not fbm.update(x, 1e6, p2, 0.0, True, False)
+    # enabled with a moving reference: not at rest even if the ram stands (a jam is FOLLOWING_ERROR's case)
+    fbm.reset()
+    for _ in range(n + 50):
+        assert not fbm.update(0.05, 1e6, p2, 0.01, True, True)
+    # stale/implausible readings are not judged; tolerance 0 switches it off
+    fbm.reset()
+    for _ in range(n + 50):
+        assert not fbm.update(0.05, 1e6, p2, 0.0, False, False)
+    off, _ = _fb_monitor(plausibility_force_tol_n=0.0)
+    assert not any(off.update(0.05, 1e7, p2, 0.0, True, False) for _ in range(n + 50))
+
+
+def test_the_monitor_names_heartbeat_and_status_pdo_lost_from_the_backend_health():
+    mon, loop, health = _monitor_on(0.15, enabled=False)
+    assert mon(loop) == 0
+    health.heartbeat_lost = 16.0
+    assert mon(loop) == F.HEARTBEAT_LOST
+    health.heartbeat_lost, health.status_lost = 0.0, 16.0
+    assert mon(loop) == F.STATUS_PDO_LOST
+    health.status_lost = 0.0
+    assert mon(loop) == 0
+    assert rtloop.fault_names(F.HEARTBEAT_LOST | F.PRESSURE_IMPLAUSIBLE) == ["HEARTBEAT_LOST", "PRESSURE_IMPLAUSIBLE"]
+    for key in ("heartbeat_lost_reaction", "status_pdo_lost_reaction", "pressure_implausible_reaction"):
+        with pytest.raises(ConfigError):
+            FaultTable(dataclasses.replace(SafetyParams(), **{key: "hold"}))
