@@ -119,6 +119,14 @@ def load_scenario(path) -> LoadedScenario:
     for i, load in enumerate(scn.loads):
         if getattr(load, "TYPE", "") == "csv" and not (path.parent / load.file).is_file():
             problems.append((f"loads[{i}].file", load.file, f"an existing CSV file (looked for {(path.parent / load.file).resolve()})"))
+    if scn.identify is not None:
+        stroke_path = path.parent / scn.identify
+        if not stroke_path.is_file():
+            problems.append(("identify", scn.identify, f"an existing recipe file (looked for {stroke_path.resolve()})"))
+        else:
+            from presscontrol.ident.stroke import load_stroke
+
+            load_stroke(stroke_path, cfg)  # its own errors name the recipe file
     if problems:
         raise ConfigError(problems, source=str(path))
     return LoadedScenario(path=path, scenario=scn, press_path=press_path, config=cfg)
@@ -131,6 +139,10 @@ def load_any(path):
     if "frames" in data:
         frames = importlib.import_module("presscontrol.frames")
         return "frame map", frames.load_frame_map(path)
+    if "identify" in data and not ({"trajectory", "plant", "press_config"} & set(data)):
+        from presscontrol.ident.stroke import load_stroke
+
+        return "identification stroke", load_stroke(path)
     if {"trajectory", "plant", "loads", "duration_s", "press_config"} & set(data):
         return "scenario", load_scenario(path)
     return "press configuration", load_press_config(path)

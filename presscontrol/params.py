@@ -628,6 +628,8 @@ class Scenario:
     computation_delay_samples: int = param(0, "samples", "samples between reading the sensors and the command reaching the valve", 0, 10)
     metric_start_s: float = param(0.5, "s", "errors are counted from this time on (the paper's figures skip the start)", 0.0, 1e6)
     step_window_s: float = param(0.3, "s", "'outside steps' metrics exclude this long after each load step edge", 0.0, 100.0)
+    identify: str | None = param(None, "-", "an identification stroke (config/recipes/identify.yaml, relative to this file): "
+                                 "`pressctl sim` runs it, with its position guard, instead of a controller")
 
     def check(self):
         out = []

@@ -49,6 +49,14 @@ def run(args) -> int:
     loaded = load_scenario(args.scenario)
     if args.valve_file is not None:
         result = runner.open_loop(loaded, args.valve_file, duration_s=args.duration)
+    elif loaded.scenario.identify is not None:
+        if args.controller is not None:
+            raise ConfigError([("--controller", args.controller, "no controller: the scenario runs the identification "
+                                f"stroke {loaded.scenario.identify} (identify:)")])
+        from presscontrol.ident.stroke import StrokeGenerator, load_stroke
+
+        stroke = load_stroke(loaded.resolve(loaded.scenario.identify), loaded.config)
+        result = runner.simulate(loaded, StrokeGenerator(stroke), duration_s=args.duration, controller="identify")
     else:
         name = args.controller or runner.default_controller()
         names = runner.controller_names()
