@@ -165,6 +165,15 @@ class Recording:
     source: str = ""
     columns: tuple = ()
 
+    @classmethod
+    def from_columns(cls, columns, data, source: str = "") -> "Recording":
+        """From named columns (a pressctl sim result: its measured columns, not the truth)."""
+        columns = tuple(columns)
+        sim = "x1_meas_m" in columns
+        names = ("t_s", "u_v") + (("x1_meas_m", "p1_meas_pa", "p2_meas_pa") if sim else ("x1_m", "p1_pa", "p2_pa"))
+        t, u, x1, p1, p2 = (np.asarray(data[:, columns.index(c)], dtype=float) for c in names)
+        return cls(t=t, u=u, x1=x1, p1=p1, p2=p2, dt_s=float(np.median(np.diff(t))), source=source, columns=columns)
+
 
 def read_recording(path) -> Recording:
     """Read a per-cycle CSV of a stroke: ``t_s``, ``u_v`` and the measured ``x1``, ``p1``, ``p2`` --
@@ -207,8 +216,7 @@ def read_recording(path) -> Recording:
                                  f"a fixed sample period (median {med * 1e3:g} ms; at most 1 % of the periods off by half)"))
     if problems:
         raise ConfigError(problems, source=src)
-    dt = float(np.median(np.diff(t)))
-    return Recording(t=t, u=cols[1], x1=cols[2], p1=cols[3], p2=cols[4], dt_s=dt, source=src, columns=tuple(header))
+    return Recording.from_columns(header, data, source=src)
 
 
 # --------------------------------------------------------------------------------------------- replay
@@ -343,9 +351,10 @@ class IdentResult:
         }
 
 
-def identify(rec: Recording, base: BaseModel, *, window_s: float = 1.0, stride: int = 2, max_nfev: int = 200,
+def identify(rec: Recording, base: BaseModel, *, window_s: float = 1.0, stride: int = 2, max_nfev: int = 30,
              x0=None) -> IdentResult:
-    """Fit the model to ``rec`` (see the module docstring)."""
+    """Fit the model to ``rec`` (see the module docstring). ``max_nfev`` bounds the optimiser's steps (its
+    function evaluations; each 2-point Jacobian costs one replay per parameter on top)."""
     from scipy.optimize import least_squares
 
     wall0 = time.perf_counter()

@@ -1,0 +1,153 @@
+"""``pressctl identify``: fit the press model to a recorded identification stroke.
+
+    pressctl identify --csv FILE [--config FILE] [--scenario FILE] [--json] [--out PATCH.yaml]
+
+Replays the recorded command through the simulator's own equations (``presscontrol/sim/plant.py``) in 1 s
+windows started from the recorded state and fits flow gain per edge, overlap, null leakage, bulk modulus,
+viscous, Coulomb and Stribeck friction and the moving mass to the measured position and pressures
+(``presscontrol/ident/fit.py``). Prints each value with its 95 % interval and the replay error before (the
+configuration's model) and after. ``--json`` prints the values under their configuration key paths, SI units;
+``--out`` writes a press-configuration patch (``press:`` keys) that ``pressctl config check`` accepts, with the
+plant-side values (edges, overlap, leakage, Stribeck: scenario keys today) beside it as a commented block.
+``--scenario`` supplies the valve's data-sheet dynamics and the computation delay (its plant's deviations are
+not used). Bad input exits 2 and writes nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+#: the fitted values a press configuration has a key for (the rest are plant keys of a scenario today)
+PRESS_KEYS = ("press.mass_kg", "press.bulk_modulus_pa", "press.flow_gain", "press.viscous_damping_nspm",
+              "press.coulomb_friction_n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"got {text!r}, expected a positive integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"got {text!r}, expected a positive integer")
+    return v
+
+
+def add_parser(sub) -> None:
+    from presscontrol.commands._args import positive_seconds
+
+    p = sub.add_parser("identify", help="fit the press model (flow gains, overlap, leakage, bulk modulus, friction, mass) to a recorded stroke",
+                       description=__doc__.split("\n\n", 1)[1].strip() if __doc__ else None)
+    p.add_argument("--csv", required=True, metavar="FILE",
+                   help="recorded stroke: t_s, u_v and the measured x1_m, p1_pa, p2_pa (x1_meas_m, ... in a pressctl sim file)")
+    p.add_argument("--config", metavar="FILE", default="config/press.yaml",
+                   help="press configuration the fit starts from (default config/press.yaml)")
+    p.add_argument("--scenario", metavar="FILE", default=None,
+                   help="scenario giving the valve's bandwidth/damping, Stribeck velocity and computation delay")
+    p.add_argument("--window", metavar="S", type=positive_seconds, default=1.0, help="replay window in s (default 1)")
+    p.add_argument("--max-steps", metavar="N", type=_positive_int, default=30,
+                   help="most optimiser steps (each costs about 11 replays of the stroke; default 30, 8-10 are typical)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON (values under their key paths, SI)")
+    p.add_argument("--out", metavar="PATCH.yaml", default=None, help="write a press-configuration patch")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from presscontrol.config import load_press_config, load_scenario
+    from presscontrol.errors import ConfigError
+    from presscontrol.ident.fit import BaseModel, identify, read_recording
+
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        if out.is_dir():
+            raise ConfigError([("--out", str(out), "a file name (this is a directory)")])
+        if not out.parent.exists():
+            raise ConfigError([("--out", str(out), f"a file in an existing directory ({out.parent} does not exist)")])
+    if not Path(args.config).is_file():
+        raise ConfigError([("--config", args.config, "an existing press configuration file")])
+    cfg = load_press_config(args.config)
+    scn = None
+    if args.scenario is not None:
+        if not Path(args.scenario).is_file():
+            raise ConfigError([("--scenario", args.scenario, "an existing scenario YAML file")])
+        scn = load_scenario(args.scenario).scenario
+    if args.window > 30.0:
+        raise ConfigError([("--window", args.window, "a replay window of at most 30 s")])
+    rec = read_recording(args.csv)
+    if rec.dt_s > 0.01:
+        raise ConfigError([("--csv", args.csv, f"a recording at 100 Hz or faster (its sample period is {rec.dt_s * 1e3:g} ms)")])
+    base = BaseModel.from_config(cfg, scn)
+    res = identify(rec, base, window_s=args.window, max_nfev=args.max_steps)
+    finite = all(math.isfinite(v) for v in res.values.values())
+    if not finite:
+        print(f"pressctl identify: the fit did not converge ({res.status}); nothing written", file=sys.stderr)
+        return 1
+    if out is not None:
+        out.write_text(patch_text(res, args.csv, args.config))
+    if args.json:
+        doc = res.to_json()
+        doc["csv"] = args.csv
+        doc["config"] = args.config
+        if out is not None:
+            doc["out"] = str(out)
+        print(json.dumps(doc, indent=2))
+    else:
+        print(format_result(res, args.csv, str(out) if out else None))
+    return 0
+
+
+def _g(v: float) -> str:
+    return f"{v:.5g}"
+
+
+def format_result(res, csv_path: str, out: str | None) -> str:
+    from presscontrol.ident.fit import NAMES, PARAMETERS, SI_UNITS
+
+    nominal = res.base.si(res.base.start())
+    lines = [f"identified from {csv_path}: {res.samples} samples, {res.window_s:g} s replay windows, "
+             f"{res.evaluations} replays in {res.wall_s:.1f} s ({res.status})",
+             f"  {'parameter':<17} {'configuration key':<30} {'model':>11} {'identified':>11} {'+- 95 %':>10}  unit"]
+    for name in NAMES:
+        key = next(p[1] for p in PARAMETERS if p[0] == name) or "(not a key)"
+        if name.startswith("flow_gain"):
+            key = "press.flow_gain x " + key.rsplit(".", 1)[1]
+        lines.append(f"  {name:<17} {key:<30} {_g(nominal[name]):>11} {_g(res.si[name]):>11} {_g(res.ci95[name]):>10}  {SI_UNITS[name]}")
+    b, a = res.before, res.after
+    lines.append(f"  replay error, model -> identified: x1 RMS {b['rms_x1_m'] * 1e6:.1f} -> {a['rms_x1_m'] * 1e6:.2f} um "
+                 f"(max {b['max_abs_x1_m'] * 1e6:.1f} -> {a['max_abs_x1_m'] * 1e6:.2f} um), "
+                 f"p RMS {b['rms_p_pa'] / 1e3:.1f} -> {a['rms_p_pa'] / 1e3:.2f} kPa")
+    lines.append("  the intervals treat the residuals as independent: they are lower bounds (presscontrol/ident/fit.py)")
+    if out:
+        lines.append(f"  patch: {out} (pressctl config check {out})")
+    return "\n".join(lines)
+
+
+def patch_text(res, csv_path: str, config_path: str) -> str:
+    """A press-configuration patch: the ``press:`` keys to merge into the configuration, and the plant-side
+    values as a commented ``plant:`` block for a scenario of this press."""
+    v = res.values
+    lines = [f"# Identified by pressctl identify from {csv_path}, starting from {config_path}.",
+             "# Merge the press: keys into the press configuration (then pressctl config check it).",
+             f"# Replay error: x1 RMS {res.before['rms_x1_m'] * 1e6:.1f} um with the model, "
+             f"{res.after['rms_x1_m'] * 1e6:.2f} um identified.",
+             "press:"]
+    units = {"press.mass_kg": "kg", "press.bulk_modulus_pa": "Pa", "press.flow_gain": "m^3/(s V Pa^0.5), mean of the two edges",
+             "press.viscous_damping_nspm": "N s/m", "press.coulomb_friction_n": "N"}
+    for key in PRESS_KEYS:
+        lines.append(f"  {key.split('.', 1)[1]}: {v[key]:.6g}    # {units[key]}")
+    lines += ["# The valve and friction beyond the nominal model have no press configuration key yet; for a",
+              "# scenario of this press (pressctl tune, pressctl sim), its plant: section:",
+              "# plant:",
+              "#   valve:",
+              f"#     gain_a_factor: {v['plant.valve.gain_a_factor']:.6g}    # -, P->A / A->T edge / press.flow_gain",
+              f"#     gain_b_factor: {v['plant.valve.gain_b_factor']:.6g}    # -, P->B / B->T edge / press.flow_gain",
+              f"#     overlap_v: {v['plant.valve.overlap_v']:.6g}    # V, spool overlap",
+              f"#     null_leakage: {v['plant.valve.null_leakage']:.6g}    # m^3/(s Pa) per edge",
+              "#   friction:",
+              f"#     stribeck_ratio: {v['plant.friction.stribeck_ratio']:.6g}    # -, static / Coulomb friction",
+              f"#     stribeck_velocity_mps: {res.base.stribeck_velocity_mps:g}    # m/s, taken as known",
+              ""]
+    return "\n".join(lines)
