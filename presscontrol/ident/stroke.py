@@ -77,11 +77,6 @@ class HoldSegment:
 Segment = StepSegment | RampSegment | ChirpSegment | HoldSegment
 
 
-def _default_segments():
-    return (StepSegment(0.3, 0.4), StepSegment(-0.3, 0.4), HoldSegment(0.3),
-            ChirpSegment(0.8, 0.0, 0.5, 20.0, 5.0), HoldSegment(0.3))
-
-
 @dataclass(frozen=True)
 class IdentStroke:
     """The identification stroke (``identify:`` of a recipe): an excitation of the valve command in both
@@ -94,9 +89,9 @@ class IdentStroke:
     guard_gain_v_per_m: float = param(20.0, "V/m", "light position loop around the centre, added to the excitation", 0.0, 1e5)
     guard_limit_v: float = param(0.3, "V", "limit of that loop's share of the command", 0.0, 10.0)
     return_gain_v_per_m: float = param(100.0, "V/m", "position loop gain while outside the window (bringing the ram back)", 0.0, 1e5)
-    max_command_v: float = param(2.0, "V", "no command beyond +- this (checked against max_speed_mps)", 1e-3, 10.0)
+    max_command_v: float = param(1.0, "V", "no command beyond +- this (checked against max_speed_mps)", 1e-3, 10.0)
     max_speed_mps: float = param(0.05, "m/s", "the ram's speed the excitation may reach at most (estimated from the model at load time)", 1e-4, 1.0)
-    segments: tuple[Segment, ...] = param(_default_segments, "-", "the excitation, in order; each item has a 'type'")
+    segments: tuple[Segment, ...] = param([], "-", "the excitation, in order; each item has a 'type' (at least one)")
 
     def check(self):
         out = []
