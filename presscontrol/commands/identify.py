@@ -1,6 +1,7 @@
 """``pressctl identify``: fit the press model to a recorded identification stroke.
 
     pressctl identify --csv FILE [--config FILE] [--scenario FILE] [--json] [--out PATCH.yaml]
+                      [--scenario-out SCN.yaml]
 
 Replays the recorded command through the simulator's own equations (``presscontrol/sim/plant.py``) in 1 s
 windows started from the recorded state and fits flow gain per edge, overlap, null leakage, bulk modulus,
@@ -9,8 +10,10 @@ viscous, Coulomb and Stribeck friction and the moving mass to the measured posit
 configuration's model) and after. ``--json`` prints the values under their configuration key paths, SI units;
 ``--out`` writes a press-configuration patch (``press:`` keys) that ``pressctl config check`` accepts, with the
 plant-side values (edges, overlap, leakage, Stribeck: scenario keys today) beside it as a commented block.
-``--scenario`` supplies the valve's data-sheet dynamics and the computation delay (its plant's deviations are
-not used). Bad input exits 2 and writes nothing.
+``--scenario-out`` writes a scenario whose plant is the identified press against the configuration's model
+(deviations, edges, overlap, leakage, Stribeck; the reference and sensors of ``--scenario`` if given): for
+``pressctl sim`` and ``pressctl tune`` on the identified press. ``--scenario`` supplies the valve's data-sheet
+dynamics and the computation delay (its plant's deviations are not used). Bad input exits 2 and writes nothing.
 """
 
 from __future__ import annotations
@@ -52,6 +55,8 @@ def add_parser(sub) -> None:
                    help="most optimiser steps (each costs about 11 replays of the stroke; default 30, 8-10 are typical)")
     p.add_argument("--json", action="store_true", help="print the result as JSON (values under their key paths, SI)")
     p.add_argument("--out", metavar="PATCH.yaml", default=None, help="write a press-configuration patch")
+    p.add_argument("--scenario-out", metavar="SCN.yaml", default=None,
+                   help="write a scenario of the identified press (for pressctl sim / tune)")
     p.set_defaults(func=run)
 
 
@@ -60,12 +65,8 @@ def run(args) -> int:
     from presscontrol.errors import ConfigError
     from presscontrol.ident.fit import BaseModel, identify, read_recording
 
-    out = Path(args.out) if args.out else None
-    if out is not None:
-        if out.is_dir():
-            raise ConfigError([("--out", str(out), "a file name (this is a directory)")])
-        if not out.parent.exists():
-            raise ConfigError([("--out", str(out), f"a file in an existing directory ({out.parent} does not exist)")])
+    out = _out_path("--out", args.out)
+    scn_out = _out_path("--scenario-out", args.scenario_out)
     if not Path(args.config).is_file():
         raise ConfigError([("--config", args.config, "an existing press configuration file")])
     cfg = load_press_config(args.config)
@@ -74,6 +75,9 @@ def run(args) -> int:
         if not Path(args.scenario).is_file():
             raise ConfigError([("--scenario", args.scenario, "an existing scenario YAML file")])
         scn = load_scenario(args.scenario).scenario
+    elif scn_out is not None:
+        raise ConfigError([("--scenario-out", str(scn_out), "--scenario too (its reference, sensors and valve data "
+                            "make the identified press's scenario)")])
     if args.window > 30.0:
         raise ConfigError([("--window", args.window, "a replay window of at most 30 s")])
     rec = read_recording(args.csv)
@@ -87,16 +91,58 @@ def run(args) -> int:
         return 1
     if out is not None:
         out.write_text(patch_text(res, args.csv, args.config))
+    if scn_out is not None:
+        write_scenario(scn_out, res, scn, args.config, args.csv)
     if args.json:
         doc = res.to_json()
         doc["csv"] = args.csv
         doc["config"] = args.config
         if out is not None:
             doc["out"] = str(out)
+        if scn_out is not None:
+            doc["scenario_out"] = str(scn_out)
         print(json.dumps(doc, indent=2))
     else:
         print(format_result(res, args.csv, str(out) if out else None))
     return 0
+
+
+def _out_path(flag: str, value):
+    from presscontrol.errors import ConfigError
+
+    if value is None:
+        return None
+    out = Path(value)
+    if out.is_dir():
+        raise ConfigError([(flag, str(out), "a file name (this is a directory)")])
+    if not out.parent.exists():
+        raise ConfigError([(flag, str(out), f"a file in an existing directory ({out.parent} does not exist)")])
+    return out
+
+
+def write_scenario(path: Path, res, scenario, config_path: str, csv_path: str) -> None:
+    """A scenario of the identified press: ``scenario`` (reference, sensors, loads, valve dynamics) with its
+    plant replaced by the identified one, as factors of the configuration's model."""
+    import dataclasses
+    import os
+
+    import yaml
+
+    from presscontrol.params import to_mapping
+
+    plant_p, _ = res.base.plant_params(res.theta)
+    plant_p = dataclasses.replace(plant_p, relief=scenario.plant.relief, cavitation_pa=scenario.plant.cavitation_pa,
+                                  initial_position_m=scenario.plant.initial_position_m,
+                                  friction=dataclasses.replace(plant_p.friction, seal_coefficient=0.0))
+    data = to_mapping(dataclasses.replace(scenario, plant=plant_p, identify=None))
+    data["description"] = f"identified from {Path(csv_path).name}: {scenario.description}"[:200]
+    data["press_config"] = os.path.relpath(Path(config_path).resolve(), path.resolve().parent)
+    data.pop("identify", None)
+    offset = res.si["force_offset"]
+    head = (f"# The press identified by pressctl identify from {csv_path} (replay error x1 RMS "
+            f"{res.after['rms_x1_m'] * 1e6:.2f} um), as a plant against the model of {config_path}.\n"
+            f"# Fitted constant force offset {offset:.0f} N (transducer offsets, a constant load): not a plant key, left out.\n")
+    path.write_text(head + yaml.safe_dump(data, sort_keys=False))
 
 
 def _g(v: float) -> str:

@@ -37,7 +37,8 @@ def fits():
     for i, (name, press) in enumerate(PRESSES.items()):
         rec = spread.simulate_stroke(loaded, press, seed=7 + i)
         assert rec.t[-1] - rec.t[0] <= 20.0
-        out[name] = (identify(rec, base), spread.truth_theta(press))
+        # 8 optimiser steps (about 90 replays): the corners need 6 for 2 %; pressctl identify allows 30
+        out[name] = (identify(rec, base, max_nfev=8), spread.truth_theta(press))
     return out
 
 

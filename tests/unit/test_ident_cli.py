@@ -48,6 +48,25 @@ def test_json_and_patch(short_csv, tmp_path, capsys):
     assert "press configuration" in capsys.readouterr().out
 
 
+def test_scenario_out_is_a_valid_scenario_of_the_identified_press(short_csv, tmp_path, capsys):
+    scn = tmp_path / "identified.yaml"
+    assert main(["identify", "--csv", str(short_csv), "--config", str(ROOT / "config" / "press.yaml"),
+                 "--scenario", str(ROOT / "config" / "scenarios" / "moves.yaml"), "--max-steps", "1",
+                 "--scenario-out", str(scn)]) == 0
+    assert "identified" in capsys.readouterr().out
+    assert main(["config", "check", str(scn)]) == 0
+    loaded = load_scenario(scn)
+    out = capsys.readouterr().out
+    assert "scenario" in out
+    assert loaded.scenario.trajectory.kind == "moves" and loaded.scenario.identify is None
+    pl = loaded.scenario.plant
+    assert 0.2 <= pl.deviations.mass_factor <= 5.0 and 0.2 <= pl.valve.gain_a_factor <= 5.0
+    assert pl.valve.bandwidth_hz == 80.0 and pl.relief.chamber == "cap"  # the template's valve and relief
+    assert main(["identify", "--csv", str(short_csv), "--config", str(ROOT / "config" / "press.yaml"),
+                 "--scenario-out", str(scn)]) == 2
+    assert "--scenario-out" in capsys.readouterr().err
+
+
 def test_missing_columns_exit_2(tmp_path, capsys):
     bad = tmp_path / "bad.csv"
     bad.write_text("t_s,u_v\n0,0\n0.001,0\n")
