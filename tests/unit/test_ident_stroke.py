@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from pathlib import Path
 
@@ -141,11 +140,11 @@ def test_command_limited_and_done():
 
 
 def test_sim_runs_the_stroke_inside_the_window(tmp_path, config):
-    short = dataclasses.replace(load_stroke(RECIPE, config))
+    stroke = load_stroke(RECIPE, config)
     loaded = load_scenario(ROOT / "config" / "scenarios" / "identify.yaml")
     from presscontrol.sim import runner
 
-    res = runner.simulate(loaded, StrokeGenerator(short), duration_s=6.0)
+    res = runner.simulate(loaded, StrokeGenerator(stroke), duration_s=6.0)
     x = res.column("x1_m")
-    assert short.centre_m - short.window_m < x.min() and x.max() < short.centre_m + short.window_m
-    assert abs(res.column("u_v")).max() <= short.max_command_v + 1e-12
+    assert stroke.centre_m - stroke.window_m < x.min() and x.max() < stroke.centre_m + stroke.window_m
+    assert abs(res.column("u_v")).max() <= stroke.max_command_v + 1e-12
