@@ -259,6 +259,14 @@ def load_scenario(path) -> LoadedScenario:
         recipe_path, why = _named_file(path.parent, scn.recipe)
         if why:
             problems.append(("recipe", scn.recipe, f"an existing recipe file ({why})"))
+    if scn.identify is not None:
+        stroke_path, why = _named_file(path.parent, scn.identify)
+        if why:
+            problems.append(("identify", scn.identify, f"an existing identification stroke file ({why})"))
+        else:
+            from presscontrol.ident.stroke import load_stroke
+
+            load_stroke(stroke_path, cfg)  # its own errors name the recipe file
     if problems:
         raise ConfigError(problems, source=str(path))
     if scn.recipe is not None:  # the whole recipe, against this press and the simulated relief valve
@@ -321,6 +329,10 @@ def load_any(path):
         return "recipe", load_recipe(path)
     if {"frames", "bitrate_bps", "node_id"} & set(data):  # also a frame map truncated before its frames
         return "frame map", load_frame_map(path)
+    if "identify" in data and not ({"trajectory", "plant", "press_config"} & set(data)):
+        from presscontrol.ident.stroke import load_stroke
+
+        return "identification stroke", load_stroke(path)
     if {"trajectory", "plant", "loads", "duration_s", "press_config"} & set(data):
         return "scenario", load_scenario(path)
     return "press configuration", load_press_config(path, environment=True)
