@@ -8,8 +8,8 @@ windows started from the recorded state and fits flow gain per edge, overlap, nu
 viscous, Coulomb and Stribeck friction and the moving mass to the measured position and pressures
 (``presscontrol/ident/fit.py``). Prints each value with its 95 % interval and the replay error before (the
 configuration's model) and after. ``--json`` prints the values under their configuration key paths, SI units;
-``--out`` writes a press-configuration patch (``press:`` keys) that ``pressctl config check`` accepts, with the
-plant-side values (edges, overlap, leakage, Stribeck: scenario keys today) beside it as a commented block.
+``--out`` writes the press configuration with the identified ``press:`` values (complete: ``pressctl config
+check`` accepts it; the changed keys listed at its top), with the plant-side values (edges, overlap, leakage, Stribeck: scenario keys today) beside it as a commented block.
 ``--scenario-out`` writes a scenario whose plant is the identified press against the configuration's model
 (deviations, edges, overlap, leakage, Stribeck; the reference and sensors of ``--scenario`` if given): for
 ``pressctl sim`` and ``pressctl tune`` on the identified press. ``--scenario`` supplies the valve's data-sheet
@@ -54,7 +54,7 @@ def add_parser(sub) -> None:
     p.add_argument("--max-steps", metavar="N", type=_positive_int, default=30,
                    help="most optimiser steps (each costs about 11 replays of the stroke; default 30, 8-10 are typical)")
     p.add_argument("--json", action="store_true", help="print the result as JSON (values under their key paths, SI)")
-    p.add_argument("--out", metavar="PATCH.yaml", default=None, help="write a press-configuration patch")
+    p.add_argument("--out", metavar="PATCH.yaml", default=None, help="write the press configuration with the identified values (the changed keys listed at its top)")
     p.add_argument("--scenario-out", metavar="SCN.yaml", default=None,
                    help="write a scenario of the identified press (for pressctl sim / tune)")
     p.set_defaults(func=run)
@@ -90,7 +90,7 @@ def run(args) -> int:
         print(f"pressctl identify: the fit did not converge ({res.status}); nothing written", file=sys.stderr)
         return 1
     if out is not None:
-        out.write_text(patch_text(res, args.csv, args.config))
+        out.write_text(patch_text(res, args.csv, args.config, out))
     if scn_out is not None:
         write_scenario(scn_out, res, scn, args.config, args.csv)
     if args.json:
@@ -134,6 +134,7 @@ def write_scenario(path: Path, res, scenario, config_path: str, csv_path: str) -
     plant_p = dataclasses.replace(plant_p, relief=scenario.plant.relief, cavitation_pa=scenario.plant.cavitation_pa,
                                   initial_position_m=scenario.plant.initial_position_m,
                                   friction=dataclasses.replace(plant_p.friction, seal_coefficient=0.0))
+    plant_p = dataclasses.replace(plant_p, valve=_below_floor_to_zero(plant_p.valve))
     data = to_mapping(dataclasses.replace(scenario, plant=plant_p, identify=None))
     data["description"] = f"identified from {Path(csv_path).name}: {scenario.description}"[:200]
     data["press_config"] = os.path.relpath(Path(config_path).resolve(), path.resolve().parent)
@@ -143,6 +144,19 @@ def write_scenario(path: Path, res, scenario, config_path: str, csv_path: str) -
             f"{res.after['rms_x1_m'] * 1e6:.2f} um), as a plant against the model of {config_path}.\n"
             f"# Fitted constant force offset {offset:.0f} N (transducer offsets, a constant load): not a plant key, left out.\n")
     path.write_text(head + yaml.safe_dump(data, sort_keys=False))
+
+
+def _below_floor_to_zero(record):
+    """A record with every fitted value that lies between 0 and its key's declared physical floor (a key where 0
+    means none, e.g. an overlap of 5e-7 V) written as 0: below the floor the fit cannot tell it from none."""
+    import dataclasses
+
+    changes = {}
+    for f in dataclasses.fields(record):
+        lo, v = f.metadata.get("lo"), getattr(record, f.name)
+        if f.metadata.get("zero_ok") and isinstance(v, float) and lo is not None and 0.0 < abs(v) < lo:
+            changes[f.name] = 0.0
+    return dataclasses.replace(record, **changes) if changes else record
 
 
 def _g(v: float) -> str:
@@ -171,19 +185,32 @@ def format_result(res, csv_path: str, out: str | None) -> str:
     return "\n".join(lines)
 
 
-def patch_text(res, csv_path: str, config_path: str) -> str:
-    """A press-configuration patch: the ``press:`` keys to merge into the configuration, and the plant-side
-    values as a commented ``plant:`` block for a scenario of this press."""
+def patch_text(res, csv_path: str, config_path: str, out_path=None) -> str:
+    """The press configuration ``config_path`` with the identified ``press:`` values: a complete file that
+    ``pressctl config check`` accepts (its frame map re-pointed relative to ``out_path``), headed by the changed
+    keys as comments, and the plant-side values as a commented ``plant:`` block for a scenario of this press."""
+    import os
+
+    import yaml
+
+    from presscontrol.yamlio import read_yaml
+
     v = res.values
-    lines = [f"# Identified by pressctl identify from {csv_path}, starting from {config_path}.",
-             "# Merge the press: keys into the press configuration (then pressctl config check it).",
-             f"# Replay error: x1 RMS {res.before['rms_x1_m'] * 1e6:.1f} um with the model, "
-             f"{res.after['rms_x1_m'] * 1e6:.2f} um identified.",
-             "press:"]
+    data = read_yaml(config_path)
+    press = dict(data.get("press") or {})
     units = {"press.mass_kg": "kg", "press.bulk_modulus_pa": "Pa", "press.flow_gain": "m^3/(s V Pa^0.5), mean of the two edges",
              "press.viscous_damping_nspm": "N s/m", "press.coulomb_friction_n": "N"}
+    lines = [f"# Identified by pressctl identify from {csv_path}, starting from {config_path}.",
+             f"# Replay error: x1 RMS {res.before['rms_x1_m'] * 1e6:.1f} um with the model, "
+             f"{res.after['rms_x1_m'] * 1e6:.2f} um identified. Changed keys:"]
     for key in PRESS_KEYS:
-        lines.append(f"  {key.split('.', 1)[1]}: {v[key]:.6g}    # {units[key]}")
+        name = key.split(".", 1)[1]
+        lines.append(f"#   {key}: {press.get(name, '(default)')} -> {v[key]:.6g}    # {units[key]}")
+        press[name] = float(f"{v[key]:.6g}")
+    data["press"] = press
+    if out_path is not None and "frame_map" in data and not os.path.isabs(str(data["frame_map"])):
+        fm = (Path(config_path).parent / str(data["frame_map"])).resolve()
+        data["frame_map"] = os.path.relpath(fm, Path(out_path).resolve().parent)
     lines += ["# The valve and friction beyond the nominal model have no press configuration key yet; for a",
               "# scenario of this press (pressctl tune, pressctl sim), its plant: section:",
               "# plant:",
@@ -196,4 +223,5 @@ def patch_text(res, csv_path: str, config_path: str) -> str:
               f"#     stribeck_ratio: {v['plant.friction.stribeck_ratio']:.6g}    # -, static / Coulomb friction",
               f"#     stribeck_velocity_mps: {res.base.stribeck_velocity_mps:g}    # m/s, taken as known",
               ""]
-    return "\n".join(lines)
+    return "\n".join(lines) + yaml.safe_dump(data, sort_keys=False, default_flow_style=False)
+
