@@ -51,7 +51,7 @@ loop:
   gc_freeze: true                 # -, gc.collect(); gc.freeze(); gc.disable() after start-up
   ring_capacity_cycles: 120000    # cycles kept in the per-cycle ring buffer (2 min at 1 kHz)
   overrun_threshold_us: 0.0       # us, overrun = cycle ends after its deadline + this (0 = one period)
-  overrun_fault_slots: 0          # cycles skipped by one overrun that latch LOOP_OVERRUN (0 = never)
+  overrun_fault_slots: 100        # cycles skipped by one overrun (a stall) that latch LOOP_OVERRUN (0 = never)
   feedback_timeout_cycles: 3      # cycles without a fresh sensor sample -> FEEDBACK_LOST (<= 5)
   command_fail_cycles: 3          # cycles of failed valve-command sends -> COMMAND_LOST
   startup_timeout_s: 2.0          # s, the first complete sensor sample must arrive within this
@@ -77,10 +77,10 @@ control:
     phi_mps: 0.026                # m/s, tanh boundary layer (K = c1 + c2/phi = 405 1/s)
     c3_ps: 300.0                  # 1/s, force loop
     b0_nspm: 1.0e+5               # N s/m, b_hat(0)
-    b_min_nspm: 2.0e+4            # N s/m, projection
-    b_max_nspm: 3.0e+5            # N s/m
-    d_min_n: -2.0e+4              # N, projection (12)
-    d_max_n: 2.0e+4               # N
+    b_min_nspm: null              # N s/m, projection; null: 0.5 b (the declared spread)
+    b_max_nspm: null              # N s/m; null: 2 b
+    d_min_n: null                 # N, projection (12); null: from the press, A1 pt - A2 ps + G - Fc = -59.9 kN
+    d_max_n: null                 # N; null: A1 ps - A2 pt + G + Fc = 103.4 kN (a workpiece is a legitimate load)
     velocity_observer_radps: null  # rad/s, model-based velocity estimate (no filter lag; better on fast moves, worse with model errors: edo.py); null = the filtered x2
   edo_paper:                      # the paper's Table 2, literally; sgn(s)
     observer_bandwidth_radps: null    # use w1_nspm and k12 as written

@@ -154,6 +154,20 @@ class HydraulicModel:
         h1, h2 = self.h(x1)
         return self.A1 * h1 * self.g3(positive, p1, dp_floor) + self.A2 * h2 * self.g4(positive, p2, dp_floor)
 
+    # ---- bounds of what the press can do (projection bounds of the model-based controllers)
+    def force_range(self) -> tuple[float, float]:
+        """(lowest, highest) hydraulic force pL = A1 p1 - A2 p2 [N] the press can make: one chamber at supply,
+        the other at tank (a relief valve only narrows it)."""
+        return self.A1 * self.pt - self.A2 * self.ps, self.A1 * self.ps - self.A2 * self.pt
+
+    def disturbance_bounds(self) -> tuple[float, float]:
+        """(d_min, d_max) [N]: the lumped disturbance d of eq (1) (positive opposes +x) that the press can
+        balance at rest, pL + G - d = 0 over the force range, widened by the Coulomb friction Fc that can hold
+        a load as well. A load outside it cannot be held by the press at all, so a disturbance estimate
+        projected onto this range never clips a legitimate load (a pressing force, a workpiece)."""
+        lo, hi = self.force_range()
+        return lo + self.G - self.Fc, hi + self.G + self.Fc
+
     # ---- facts used by tests, docs and tuning
     def natural_frequency(self, x1: float) -> float:
         """Hydraulic natural frequency omega_h = sqrt(beta (A1^2/V1 + A2^2/V2) / m) [rad/s]."""

@@ -26,14 +26,12 @@ import math
 from dataclasses import dataclass
 
 from presscontrol.control.base import BASE_DIAG, Controller
+from presscontrol.control.edo import projection_bounds
 from presscontrol.hydraulics import HydraulicModel
 from presscontrol.params import param
 
 _tanh = math.tanh
 _sqrt = math.sqrt
-
-#: a measured period longer than this is integrated as this (a stall must not kick the estimates)
-DT_MAX_S = 0.01
 
 
 @dataclass(frozen=True)
@@ -49,10 +47,10 @@ class ArcGains:
     gamma_b: float = param(1e7, "N s^2/m^3", "adaptation rate of b^: b^' = -gamma_b x2 q", 0.0, 1e12)
     gamma_d: float = param(7e6, "N/m", "adaptation rate of d^: d^' = -gamma_d q", 0.0, 1e12)
     gamma_beta: float = param(0.0, "Pa/m^3", "adaptation rate of beta^: beta^' = gamma_beta w3 nu_a z3 (0: off; a 0.08 Hz trajectory does not excite it)", 0.0, 1e30)
-    b_min_nspm: float = param(2e4, "N s/m", "projection bound: lowest b^", 0.0, 1e8)
-    b_max_nspm: float = param(3e5, "N s/m", "projection bound: highest b^", 0.0, 1e8)
-    d_min_n: float = param(-2e4, "N", "projection bound: lowest d^ (positive d opposes +x)", -1e7, 1e7)
-    d_max_n: float = param(2e4, "N", "projection bound: highest d^", -1e7, 1e7)
+    b_min_nspm: float | None = param(None, "N s/m", "projection bound: lowest b^ (null: the press's b times 0.5, the declared spread; edo.B_SPREAD)", 0.0, 1e8)
+    b_max_nspm: float | None = param(None, "N s/m", "projection bound: highest b^ (null: b times 2)", 0.0, 1e8)
+    d_min_n: float | None = param(None, "N", "projection bound: lowest d^ (positive d opposes +x; null: from the press, HydraulicModel.disturbance_bounds)", -1e8, 1e8)
+    d_max_n: float | None = param(None, "N", "projection bound: highest d^ (null: from the press: A1 ps - A2 pt + G + Fc)", -1e8, 1e8)
     beta_min_pa: float = param(4e8, "Pa", "projection bound: lowest beta^", 1e6, 1e11)
     beta_max_pa: float = param(2.5e9, "Pa", "projection bound: highest beta^", 1e6, 1e11)
     b_init_nspm: float | None = param(None, "N s/m", "b^ at enable (null: the model's b)", 0.0, 1e8)
@@ -63,9 +61,10 @@ class ArcGains:
     def check(self):
         out = []
         for lo, hi in (("b_min_nspm", "b_max_nspm"), ("d_min_n", "d_max_n"), ("beta_min_pa", "beta_max_pa")):
-            if getattr(self, lo) >= getattr(self, hi):
+            if getattr(self, lo) is not None and getattr(self, hi) is not None and getattr(self, lo) >= getattr(self, hi):
                 out.append((hi, getattr(self, hi), f"greater than {lo} ({getattr(self, lo):g})"))
-        if self.b_init_nspm is not None and not self.b_min_nspm <= self.b_init_nspm <= self.b_max_nspm:
+        if self.b_init_nspm is not None and ((self.b_min_nspm is not None and self.b_init_nspm < self.b_min_nspm)
+                                             or (self.b_max_nspm is not None and self.b_init_nspm > self.b_max_nspm)):
             out.append(("b_init_nspm", self.b_init_nspm, f"within [b_min_nspm, b_max_nspm] = [{self.b_min_nspm:g}, {self.b_max_nspm:g}]"))
         if self.beta_init_pa is not None and not self.beta_min_pa <= self.beta_init_pa <= self.beta_max_pa:
             out.append(("beta_init_pa", self.beta_init_pa, f"within [beta_min_pa, beta_max_pa] = [{self.beta_min_pa:g}, {self.beta_max_pa:g}]"))
@@ -124,8 +123,7 @@ class ArcController(Controller):
         self.gb = g.gamma_b
         self.gd = g.gamma_d
         self.gbeta = g.gamma_beta
-        self.bmin, self.bmax = g.b_min_nspm, g.b_max_nspm
-        self.dmin, self.dmax = g.d_min_n, g.d_max_n
+        self.bmin, self.bmax, self.dmin, self.dmax = projection_bounds(model, g.b_min_nspm, g.b_max_nspm, g.d_min_n, g.d_max_n)
         self.betamin, self.betamax = g.beta_min_pa, g.beta_max_pa
         self.dp_floor = g.dp_floor_pa
         self.b0 = _clamp(model.b if g.b_init_nspm is None else g.b_init_nspm, self.bmin, self.bmax)
@@ -225,9 +223,8 @@ class ArcController(Controller):
         if u - u != 0.0:  # only from overflowing extreme inputs: leave the states alone (base reports it)
             return u
 
-        # integrate the estimates (forward Euler), clamp to the bounds
-        if dt > DT_MAX_S:
-            dt = DT_MAX_S
+        # integrate the estimates (forward Euler), clamp to the bounds (a stall's period is clamped by the
+        # pipeline's stall policy, the same for every controller)
         self.b_hat = _clamp_keep(bh + rb * dt, self.bmin, self.bmax, bh)
         self.d_hat = _clamp_keep(dh + rd * dt, self.dmin, self.dmax, dh)
         gbeta = self.gbeta

@@ -82,10 +82,12 @@ class EdoGains:
     phi_mps: float = param(0.026, "m/s", "boundary layer: tanh(s/phi) replaces sgn(s); 0 = the literal sgn", 0.0, 10.0)
     c3_ps: float = param(300.0, "1/s", "force-loop gain c3 of (33)", 0.0, 1e5)
     b0_nspm: float = param(1e5, "N s/m", "initial damping estimate b_hat(0)", 0.0, 1e8)
-    b_min_nspm: float = param(2e4, "N s/m", "projection: lower bound of b_hat", 0.0, 1e8)
-    b_max_nspm: float = param(3e5, "N s/m", "projection: upper bound of b_hat", 0.0, 1e8)
-    d_min_n: float = param(-2e4, "N", "projection (12): lower bound of d_hat", -1e7, 0.0)
-    d_max_n: float = param(2e4, "N", "projection (12): upper bound of d_hat", 0.0, 1e7)
+    b_min_nspm: float | None = param(None, "N s/m", "projection: lower bound of b_hat (null: the press's viscous damping b times B_SPREAD[0] = 0.5, the declared spread)", 0.0, 1e8)
+    b_max_nspm: float | None = param(None, "N s/m", "projection: upper bound of b_hat (null: b times B_SPREAD[1] = 2)", 0.0, 1e8)
+    d_min_n: float | None = param(None, "N", "projection (12): lower bound of d_hat (null: from the press, HydraulicModel.disturbance_bounds: "
+                                  "A1 pt - A2 ps + G - Fc, the largest upward load the press can hold)", -1e8, 1e8)
+    d_max_n: float | None = param(None, "N", "projection (12): upper bound of d_hat (null: A1 ps - A2 pt + G + Fc, the largest "
+                                  "downward load, e.g. a workpiece, the press can push against)", -1e8, 1e8)
     d_init_from_measurement: bool = param(
         True, "-", "on reset, d_hat starts where the model acceleration from the measured pressures equals the "
         "reference acceleration (bumpless enable); false: d_hat(0) = 0 as in Table 2")
@@ -98,11 +100,26 @@ class EdoGains:
 
     def check(self):
         out = []
-        if self.b_max_nspm < self.b_min_nspm:
-            out.append(("b_max_nspm", self.b_max_nspm, f"at least b_min_nspm ({self.b_min_nspm:g})"))
-        if not (self.b_min_nspm <= self.b0_nspm <= self.b_max_nspm):
-            out.append(("b0_nspm", self.b0_nspm, f"within [b_min_nspm, b_max_nspm] = [{self.b_min_nspm:g}, {self.b_max_nspm:g}]"))
+        bmin, bmax = self.b_min_nspm, self.b_max_nspm
+        if bmin is not None and bmax is not None and bmax < bmin:
+            out.append(("b_max_nspm", bmax, f"at least b_min_nspm ({bmin:g})"))
+        elif (bmin is not None and self.b0_nspm < bmin) or (bmax is not None and self.b0_nspm > bmax):
+            out.append(("b0_nspm", self.b0_nspm, f"within [b_min_nspm, b_max_nspm] = [{bmin}, {bmax}]"))
+        if self.d_min_n is not None and self.d_max_n is not None and self.d_max_n <= self.d_min_n:
+            out.append(("d_max_n", self.d_max_n, f"greater than d_min_n ({self.d_min_n:g})"))
         return out
+
+
+#: the declared spread of the viscous damping (plant / nominal) that b_hat's default projection covers
+B_SPREAD = (0.5, 2.0)
+
+
+def projection_bounds(model, b_min, b_max, d_min, d_max) -> tuple[float, float, float, float]:
+    """(b_min, b_max, d_min, d_max) of the projections: the given values, or for None the press's own
+    (B_SPREAD times the nominal damping; HydraulicModel.disturbance_bounds). Shared by the EDO and the ARC."""
+    dlo, dhi = model.disturbance_bounds()
+    return (B_SPREAD[0] * model.b if b_min is None else float(b_min), B_SPREAD[1] * model.b if b_max is None else float(b_max),
+            dlo if d_min is None else float(d_min), dhi if d_max is None else float(d_max))
 
 
 # Table 2 of the paper, literally (simulation): the observer pole w1/m = 34 rad/s and k12 = 8 make d_hat inert
@@ -150,8 +167,11 @@ class EdoController(Controller):
         self.phi = g.phi_mps
         self.c3 = g.c3_ps
         self.b0 = g.b0_nspm
-        self.bmin, self.bmax = g.b_min_nspm, g.b_max_nspm
-        self.dmin, self.dmax = g.d_min_n, g.d_max_n
+        self.bmin, self.bmax, self.dmin, self.dmax = projection_bounds(model, g.b_min_nspm, g.b_max_nspm, g.d_min_n, g.d_max_n)
+        if not self.bmin <= self.b0 <= self.bmax:
+            from presscontrol.errors import ConfigError
+
+            raise ConfigError([("b0_nspm", self.b0, f"within the projection [{self.bmin:g}, {self.bmax:g}] N s/m")])
         self.d_from_meas = bool(g.d_init_from_measurement)
         self.wv = 0.0 if g.velocity_observer_radps is None else float(g.velocity_observer_radps)
         self.xv1 = 0.0
@@ -321,4 +341,4 @@ def alpha2_terms(ctrl: EdoController, x1, x2, p1, p2, x1d, v1d, a1d, j1d):
     return alpha2, alpha2_dot
 
 
-__all__ = ["EdoController", "EdoGains", "EDO_PAPER", "alpha2_terms"]
+__all__ = ["EdoController", "EdoGains", "EDO_PAPER", "alpha2_terms", "projection_bounds", "B_SPREAD"]

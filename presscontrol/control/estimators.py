@@ -4,7 +4,13 @@ The paper's rig differentiates the position signal; so do we: a backward differe
 position over the *measured* period, through a 2nd-order Butterworth low-pass (bilinear transform with
 pre-warping). The filter coefficients are designed for the period in use and kept through ordinary jitter
 (changing them every sample would itself inject noise: 2 % on a ramp with 5 % jitter); they are redesigned
-only when the period moves by more than 25 % (a different loop rate). At 100 Hz the group delay is about 2 ms and
+only when the period stays more than 25 % away for ``REDESIGN_AFTER`` samples in a row (a different loop
+rate). A single long period (a stall) is differenced over its true length (the average velocity over the
+gap) through the unchanged filter.
+
+The estimate's low-frequency lag is part of the design: :meth:`VelocityEstimator.group_delay_s` = dt/2 (the
+backward difference) + sqrt(2)/(2 pi fc) (the Butterworth's group delay at DC), about 2.75 ms at 100 Hz and
+1 kHz; model-based controllers correct the velocity by it (x2 + tau a1d) instead of a tuned constant. At 100 Hz the group delay is about 2 ms and
 the noise of a 1 um quantised signal differentiated at 1 kHz drops to ~7e-5 m/s rms (control-law.md section 9).
 Pure numbers: no clock, no I/O.
 """
@@ -29,6 +35,21 @@ def butterworth2(cutoff_hz: float, dt_s: float) -> tuple[float, float, float, fl
     return b0, 2.0 * b0, b0, 2.0 * (K2 - 1.0) * n, (1.0 - _SQRT2 * K + K2) * n
 
 
+#: consecutive samples at a period more than 25 % off the design before the filter is redesigned
+REDESIGN_AFTER = 20
+
+
+def group_delay_s(cutoff_hz: float, dt_s: float) -> float:
+    """Low-frequency lag [s] of the estimate behind the true velocity: dt/2 of the backward difference plus
+    the DC group delay of the bilinear 2nd-order Butterworth (sqrt(2)/w_c of the pre-warped analogue
+    prototype, w_c = tan(pi fc dt) 2/dt; the bilinear map itself adds nothing at DC)."""
+    wc = cutoff_hz * dt_s
+    if wc > 0.45:
+        wc = 0.45
+    w_analog = 2.0 / dt_s * math.tan(math.pi * wc)
+    return 0.5 * dt_s + _SQRT2 / w_analog
+
+
 class VelocityEstimator:
     """x2 from x1: backward difference over the measured dt, then a 2nd-order Butterworth low-pass.
 
@@ -36,10 +57,11 @@ class VelocityEstimator:
     position) and sets ``fault`` = 1 until the next good sample; the filter never takes a NaN.
     """
 
-    __slots__ = ("cutoff_hz", "v", "fault", "_x", "_dt", "_b0", "_b1", "_b2", "_a1", "_a2", "_s1", "_s2")
+    __slots__ = ("cutoff_hz", "v", "fault", "_x", "_dt", "_b0", "_b1", "_b2", "_a1", "_a2", "_s1", "_s2", "_off")
 
     def __init__(self, cutoff_hz: float = 100.0, dt_s: float = 1e-3):
         self.cutoff_hz = float(cutoff_hz)
+        self._off = 0
         self._dt = -1.0
         self._set_dt(dt_s)
         self.reset(0.0)
@@ -47,6 +69,10 @@ class VelocityEstimator:
     def _set_dt(self, dt):
         self._b0, self._b1, self._b2, self._a1, self._a2 = butterworth2(self.cutoff_hz, dt)
         self._dt = dt
+
+    def group_delay_s(self) -> float:
+        """The estimate's low-frequency lag [s] at the designed period (module docstring)."""
+        return group_delay_s(self.cutoff_hz, self._dt)
 
     def reset(self, x1_m: float, v_mps: float = 0.0) -> None:
         """Start at position ``x1_m`` with the filter in steady state at ``v_mps`` (0: at rest)."""
@@ -64,7 +90,12 @@ class VelocityEstimator:
         self.fault = 0.0
         d = dt_s - self._dt
         if d > 0.25 * self._dt or d < -0.25 * self._dt:
-            self._set_dt(dt_s)
+            self._off += 1
+            if self._off >= REDESIGN_AFTER:
+                self._set_dt(dt_s)
+                self._off = 0
+        else:
+            self._off = 0
         raw = (x1_m - self._x) / dt_s
         self._x = x1_m
         y = self._b0 * raw + self._s1
@@ -74,4 +105,4 @@ class VelocityEstimator:
         return y
 
 
-__all__ = ["VelocityEstimator", "butterworth2"]
+__all__ = ["VelocityEstimator", "butterworth2", "group_delay_s", "REDESIGN_AFTER"]

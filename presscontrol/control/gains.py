@@ -41,6 +41,7 @@ CONTROLLERS = {
 _fields = [
     ("velocity_filter_hz", float, param(100.0, "Hz", "cutoff of the 2nd-order Butterworth low-pass on the backward-differenced position (the velocity x2 every controller uses)", 1.0, 5000.0)),
     ("dp_floor_pa", float, param(2e5, "Pa", "floor of the square-root arguments of g3/g4 in the EDO's inner loop (keeps f2 away from 0)", 1.0, 1e7)),
+    ("dt_max_periods", float, param(2.0, "periods", "stall policy of the pipeline, for every controller: a measured period longer than this many nominal periods (1/loop.rate_hz) is integrated by the controller as this many (no observer, adaptation or integral runs over the gap); a stall that long is still seen by the velocity estimator, and latched by the loop after loop.overrun_fault_slots", 1.0, 100.0)),
     ("hold_decel_mps2", float, param(1.0, "m/s^2", "peak deceleration of the smooth stop when the cycle is told to hold in motion", 0.01, 100.0)),
     ("default_controller", str, param("edo", "-", "controller used when none is named", choices=tuple(CONTROLLERS))),
     ("edo", EdoGains, section(EdoGains, "EDO, tuned: w1 = 2 m w_o, k12 = m^2 w_o^2 (w_o = 100 rad/s), lambda 150, lambda_i 3000, c3 300, tanh layer phi = 0.026 m/s")),

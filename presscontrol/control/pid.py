@@ -25,9 +25,6 @@ from presscontrol.control.base import BASE_DIAG, Controller
 from presscontrol.hydraulics import HydraulicModel
 from presscontrol.params import param
 
-#: a measured period longer than this is integrated as this
-DT_MAX_S = 0.01
-
 
 @dataclass(frozen=True)
 class PidGains:
@@ -138,7 +135,7 @@ class PidController(Controller):
         u_old = up + ui
         # conditional integration: not while saturated with the error pushing further out
         if not ((u_old >= umax and e > 0.0) or (u_old <= -umax and e < 0.0)):
-            ui += self.ki * e * (dt if dt < DT_MAX_S else DT_MAX_S)
+            ui += self.ki * e * dt  # a stall's dt is clamped by the pipeline
             lim = self.ilim
             ui = lim if ui > lim else (-lim if ui < -lim else ui)
             self.ui = ui

@@ -10,6 +10,13 @@ Per cycle, ``step(t_s, dt_s, x1_m, p1_pa, p2_pa) -> u_v`` runs
   Butterworth, cutoff ``control.velocity_filter_hz``);
 * ``reference``: the trajectory at t - t_reset (x1d, v1d, a1d, j1d);
 * ``control``: the controller's update (bumpless reset from the measurement on enable and on a switch);
+  the STALL POLICY, the same for every controller: a measured period longer than ``control.dt_max_periods``
+  nominal periods (a stall: the loop was late, or samples were lost) is given to the controller as that
+  many periods, so no observer, adaptation or integral is integrated over the gap (forward Euler over a
+  50 ms gap with a 200 1/s observer pole would kick the command). The velocity estimator still divides by
+  the true period (the average velocity over the gap is the right one) and keeps its filter design;
+  ``stalls`` counts the clamped periods. Latching a fault after too long a stall is the loop's
+  (``loop.overrun_fault_slots``);
 * ``limit``: clamp to +-``u_limit_v`` (the valve range unless the caller lowers it), non-finite -> 0 V;
 * ``publish(u_ctrl_v, u_v)``: refresh ``values`` (a caller running the stages one by one calls it after limit).
 
@@ -67,15 +74,21 @@ class Pipeline:
 
     __slots__ = ("model", "control_params", "controller", "controller_names", "estimator", "trajectory",
                  "columns", "values", "u_limit_v", "t0", "x1", "x2", "p1", "p2", "x1d", "v1d", "a1d", "j1d",
-                 "u", "holding", "_t_last", "_dmap", "_dslice", "_ndiag_cols", "_diag_start", "_ctrl_index")
+                 "u", "holding", "_t_last", "_dmap", "_dslice", "_ndiag_cols", "_diag_start", "_ctrl_index",
+                 "period_s", "dt_max_s", "stalls")
 
-    def __init__(self, model: HydraulicModel, control_params, controller_name: str, trajectory: Trajectory):
+    def __init__(self, model: HydraulicModel, control_params, controller_name: str, trajectory: Trajectory,
+                 period_s: float = 1e-3):
         self.model = model
         self.control_params = control_params
+        #: the nominal period [s] and the longest period a controller integrates (the stall policy)
+        self.period_s = float(period_s)
+        self.dt_max_s = float(control_params.dt_max_periods) * self.period_s
+        self.stalls = 0
         from presscontrol.control.gains import CONTROLLERS
 
         self.controller_names = tuple(CONTROLLERS)
-        self.estimator = VelocityEstimator(control_params.velocity_filter_hz)
+        self.estimator = VelocityEstimator(control_params.velocity_filter_hz, self.period_s)
         self.trajectory = trajectory
         diag_cols = _diag_names_of_all()
         self.columns = BASE_COLUMNS + diag_cols
@@ -165,6 +178,9 @@ class Pipeline:
         return self.x1d
 
     def control(self, dt_s: float) -> float:
+        if dt_s > self.dt_max_s:  # a stall: integrate one clamped period, not the gap
+            dt_s = self.dt_max_s
+            self.stalls += 1
         u = self.controller.update(self.x1, self.x2, self.p1, self.p2, self.x1d, self.v1d, self.a1d, self.j1d, dt_s)
         self.u = u
         return u
@@ -218,14 +234,15 @@ class Pipeline:
 
 
 def make_pipeline(press_config, controller_name: str | None, trajectory_params) -> Pipeline:
-    """The cycle's non-I/O stages for ``press_config`` (a PressConfig), the controller ``controller_name``
+    """The cycle's non-I/O stages for ``press_config`` (a PressConfig; its ``loop.rate_hz`` is the nominal
+    period of the stall policy), the controller ``controller_name``
     (None: ``control.default_controller``) and the reference ``trajectory_params`` (TrajectoryParams, or an
     already-built Trajectory)."""
     model = HydraulicModel(press_config.press)
     cp = press_config.control
     name = controller_name or cp.default_controller
     traj = trajectory_params if isinstance(trajectory_params, Trajectory) else make_trajectory(trajectory_params)
-    return Pipeline(model, cp, name, traj)
+    return Pipeline(model, cp, name, traj, period_s=1.0 / press_config.loop.rate_hz)
 
 
 __all__ = ["Pipeline", "make_pipeline", "BASE_COLUMNS", "CONTROLLERS"]

@@ -27,7 +27,7 @@ class LoopParams:
     gc_freeze: bool = param(True, "-", "after start-up: gc.collect(); gc.freeze(); gc.disable() (a full collection costs milliseconds)")
     ring_capacity_cycles: int = param(120_000, "cycles", "per-cycle rows kept in the preallocated ring buffer (oldest overwritten; 120000 = 2 min at 1 kHz)", 1, 100_000_000)
     overrun_threshold_us: float = param(0.0, "us", "a cycle counts as an overrun when it ends later than its deadline plus this (0 = one period: the cycle spilled into the next slot)", 0.0, 1e6)
-    overrun_fault_slots: int = param(0, "cycles", "latch LOOP_OVERRUN when one overrun skips at least this many slots (0 = never: overruns are only counted)", 0, 1_000_000)
+    overrun_fault_slots: int = param(100, "cycles", "latch LOOP_OVERRUN when one overrun (a stall) skips at least this many slots (0 = never: overruns are only counted). 100 at 1 kHz: the controllers ride through shorter stalls (the pipeline's stall policy, tests/sim/test_stall.py), and at trajectory I's peak speed (31 mm/s) the ram travels 3.1 mm under the held command in 0.1 s, inside the following-error window e0 + k_v v = 3.6 mm", 0, 1_000_000)
     feedback_timeout_cycles: int = param(3, "cycles", "consecutive cycles without a fresh sensor sample that latch FEEDBACK_LOST (the silent-plant detection)", 1, 5)
     command_fail_cycles: int = param(3, "cycles", "consecutive failed sends of the valve command that latch COMMAND_LOST", 1, 100)
     startup_timeout_s: float = param(2.0, "s", "the first complete sensor sample must arrive within this after start, else FEEDBACK_LOST latches", 0.01, 600.0)

@@ -414,7 +414,7 @@ def build(args, sock, shared_ring: bool = False):
             raise SystemExit("pressd: --backend inprocess needs --scenario FILE (which simulated press)")
         loaded = load_scenario(args.scenario)
         plant = Plant.from_scenario(loaded, dt_s=1.0 / cfg.loop.rate_hz)
-        inner = InProcessIO(plant)
+        inner = InProcessIO(plant, follow_clock=True)  # the press moves on while the loop stalls (as a real one)
     else:
         from pathlib import Path
 

@@ -119,8 +119,8 @@ def test_projection_bounds_and_saturation_hold_under_extreme_inputs(samples):
         u = c.update(*s)
         assert math.isfinite(u) and abs(u) <= MODEL.u_max
         d = names(c)
-        assert g.b_min_nspm <= c.b_hat <= g.b_max_nspm
-        assert g.d_min_n <= c.d_hat <= g.d_max_n
+        assert c.bmin <= c.b_hat <= c.bmax
+        assert c.dmin <= c.d_hat <= c.dmax
         assert g.beta_min_pa <= c.beta_hat <= g.beta_max_pa
         assert all(math.isfinite(v) for v in c.diag)
         if d["input_fault"] == 0.0:
@@ -134,12 +134,23 @@ def test_estimates_stop_at_the_bounds_and_leave_them_again():
     # the ram lags far behind (z1 < 0): d^ rises to its upper bound and stays there
     for _ in range(2000):
         u = c.update(0.05, 0.0, p1, p2, 0.1, 0.0, 0.0, 0.0, DT)
-        assert c.d_hat <= ARC_TUNED.d_max_n
-    assert c.d_hat == ARC_TUNED.d_max_n
+        assert c.d_hat <= c.dmax
+    assert c.d_hat == c.dmax
     assert u == MODEL.u_max and names(c)["sat"] == 1.0
     # the error reverses: the estimate leaves the bound at once (no windup beyond it)
     c.update(0.15, 0.0, p1, p2, 0.1, 0.0, 0.0, 0.0, DT)
-    assert c.d_hat < ARC_TUNED.d_max_n
+    assert c.d_hat < c.dmax
+
+
+def test_default_bounds_come_from_the_press():
+    """d^ may reach every load the press can hold: the force range (supply x areas) plus gravity and the
+    Coulomb friction; b^ the declared spread of the damping (0.5-2 x nominal)."""
+    c = ArcController(MODEL)
+    A1, A2, ps, pt = MODEL.A1, MODEL.A2, MODEL.ps, MODEL.pt
+    assert c.dmax == pytest.approx(A1 * ps - A2 * pt + MODEL.G + MODEL.Fc)
+    assert c.dmin == pytest.approx(A1 * pt - A2 * ps + MODEL.G - MODEL.Fc)
+    assert (c.bmin, c.bmax) == pytest.approx((0.5 * MODEL.b, 2.0 * MODEL.b))
+    assert c.dmax > 1e5 and c.dmin < -5.5e4  # a 50 kN workpiece is far inside
 
 
 def test_saturates_both_ways():
@@ -237,7 +248,7 @@ def test_tracks_under_an_unknown_constant_load():
     errs = run_loop(c, plant, 4.0)
     late = [abs(e) for t, e in errs if t >= 2.0]
     assert max(late) < 10e-6
-    assert ARC_TUNED.d_min_n < c.d_hat < ARC_TUNED.d_max_n
+    assert c.dmin < c.d_hat < c.dmax
 
 
 def test_without_adaptation_the_same_load_leaves_a_larger_error():

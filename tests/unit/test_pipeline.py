@@ -178,3 +178,44 @@ def test_publish_refreshes_values_after_the_stages_run_one_by_one():
         assert ub == ua
         assert b.values[i_u] == ub and b.values[i_ctrl] == u_ctrl
         assert b.values == a.values
+
+
+def test_stall_policy_clamps_the_period_every_controller_integrates():
+    """A stall (a period much longer than nominal) reaches the controller as dt_max_periods periods, for every
+    controller alike; ordinary periods pass unchanged."""
+    seen = []
+    for name in ("edo", "arc", "pid_ff"):
+        p = make_pipeline(CONFIG, name, PAPER)
+        assert p.dt_max_s == pytest.approx(CONFIG.control.dt_max_periods / CONFIG.loop.rate_hz)
+        p.reset(0.0, 0.125, 3e6, 6e6)
+        real = p.controller
+
+        class Spy:
+            diag = real.diag
+
+            def update(self, *a):
+                seen.append(a[-1])
+                return real.update(*a)
+
+        p.controller = Spy()
+        seen.clear()
+        p.step(1e-3, 1e-3, 0.125, 3e6, 6e6)
+        p.step(0.051, 0.05, 0.125, 3e6, 6e6)
+        assert seen == [1e-3, p.dt_max_s] and p.stalls == 1
+
+
+def test_one_long_period_does_not_redesign_the_velocity_filter():
+    from presscontrol.control.estimators import REDESIGN_AFTER, group_delay_s
+
+    est = VelocityEstimator(100.0)
+    coeffs = (est._b0, est._a1, est._a2)
+    est.reset(0.1)
+    est.update(0.1, 1e-3)
+    est.update(0.1 + 0.03 * 0.05, 0.05)     # a 50 ms stall at 30 mm/s: the average velocity enters the filter
+    assert (est._b0, est._a1, est._a2) == coeffs
+    for _ in range(REDESIGN_AFTER):          # a different loop rate, kept: redesigned
+        est.update(0.1, 2e-3)
+    assert (est._b0, est._a1, est._a2) != coeffs
+    # the design's lag: dt/2 + sqrt(2)/w_c, about 2.75 ms at 100 Hz and 1 kHz
+    assert group_delay_s(100.0, 1e-3) == pytest.approx(0.5e-3 + math.sqrt(2) / (2e3 * math.tan(math.pi * 0.1)))
+    assert 2.6e-3 < group_delay_s(100.0, 1e-3) < 2.9e-3
