@@ -6,7 +6,8 @@ For every scenario x controller: max |e| after the scenario's metric_start_s, ma
 step_window_s after each load step, RMS e, peak |u| and rms(du) per sample (e = true position - reference, at
 the sample instants). Default controllers: edo arc pid pid_ff edo_paper. Runs use both CPU cores (``--jobs``).
 ``--json FILE`` writes {"results": [{"scenario": stem, "controller": name, "max_abs_error_m": ...,
-"max_abs_error_outside_steps_m": ..., "rms_error_m": ..., "peak_abs_u_v": ..., ...}, ...]}. ``--plots DIR``
+"max_abs_error_outside_steps_m": ..., "rms_error_m": ..., "peak_abs_u_v": ..., "rms_du_v": ... (rms of the
+per-cycle command change, V), ...}, ...]}. ``--plots DIR``
 writes per scenario the PNGs of the paper's figures 4-11: tracking errors of all controllers on one axis,
 valve commands, chamber pressures, the EDO's parameter estimates. Exit 0, 1 if a run produced a non-finite
 signal or a command the plant rejected, 2 on bad input.
@@ -14,7 +15,7 @@ signal or a command the plant rejected, 2 on bad input.
 
 from __future__ import annotations
 
-from presscontrol.commands._args import positive_seconds
+from presscontrol.commands._args import controller_problems, positive_seconds
 
 import json
 import math
@@ -208,14 +209,10 @@ def write_plots(plot_dir: Path, results) -> list[Path]:
 # ------------------------------------------------------------------------------------------------ command
 def run(args) -> int:
     from presscontrol.config import load_scenario
-    from presscontrol.control.pipeline import CONTROLLERS
     from presscontrol.errors import ConfigError
 
-    problems = []
     names = list(args.controller or DEFAULT_CONTROLLERS)
-    for n in names:
-        if n not in CONTROLLERS:
-            problems.append(("--controller", n, "one of " + ", ".join(CONTROLLERS)))
+    problems = controller_problems(names)
     paths = []
     for f in args.scenario:
         if not Path(f).is_file():

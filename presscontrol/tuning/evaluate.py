@@ -1,0 +1,135 @@
+"""One closed-loop run as a picklable case, its figures, and running many cases on at most two processes.
+
+A :class:`Case` names a scenario file, a controller, gain overrides of that controller's record in the
+scenario's press configuration, an optional perturbed plant (:class:`~presscontrol.tuning.spread.PlantSample`)
+and a duration. :func:`run_case` builds the pipeline from the UNPERTURBED configuration (the controller keeps
+the nominal model and gets only the gain overrides) and the plant from the perturbed scenario, runs it with
+:func:`presscontrol.sim.runner.simulate` and returns the figures every tool here uses:
+
+* ``max_abs_error_m``, ``max_abs_error_outside_steps_m``, ``rms_error_m`` (true position minus reference
+  after the scenario's ``metric_start_s``), ``peak_abs_u_v``, ``rms_du_v`` (rms of the per-cycle command
+  change), as in ``pressctl compare``;
+* ``finite`` (position and command stayed finite, the plant never got a non-finite command) and
+  ``diverged``: not finite, or max|e| above :data:`DIVERGED_M` (1 mm).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass
+
+from presscontrol.tuning.spread import PlantSample, perturb
+
+#: a run whose max|e| exceeds this [m] (or that produced a non-finite signal) counts as diverged
+DIVERGED_M = 1e-3
+#: the most processes any tool here uses (the machine is shared)
+MAX_JOBS = 2
+
+
+@dataclass(frozen=True)
+class Case:
+    scenario: str
+    controller: str
+    gains: tuple = ()  # ((key, value), ...) overrides of control.<controller>
+    plant: PlantSample | None = None
+    duration_s: float | None = None  # None: the scenario's duration_s
+    tag: str = ""
+
+
+_loaded: dict = {}
+
+
+def _load(path):
+    from presscontrol.config import load_scenario
+
+    if path not in _loaded:
+        _loaded[path] = load_scenario(path)
+    return _loaded[path]
+
+
+def with_gains(config, controller: str, gains) -> object:
+    """``config`` (a PressConfig) with the gain record of ``controller`` changed by ``gains`` (a mapping or
+    (key, value) pairs). The record's own ``check()`` must pass (ConfigError otherwise)."""
+    from presscontrol.errors import ConfigError
+
+    gains = dict(gains)
+    if not gains:
+        return config
+    rec = getattr(config.control, controller)
+    rec2 = dataclasses.replace(rec, **gains)
+    problems = list(getattr(rec2, "check", lambda: [])())
+    if problems:
+        raise ConfigError([(f"control.{controller}.{k}", v, e) for k, v, e in problems])
+    return dataclasses.replace(config, control=dataclasses.replace(config.control, **{controller: rec2}))
+
+
+def run_case(case: Case) -> dict:
+    """Run one case in this process; the figures of the module docstring plus the case's identity."""
+    import numpy as np
+
+    from presscontrol.control.pipeline import make_pipeline
+    from presscontrol.sim.plant import Plant
+    from presscontrol.sim.runner import simulate
+
+    base = _load(case.scenario)
+    cfg = with_gains(base.config, case.controller, case.gains)
+    pipe = make_pipeline(cfg, case.controller, base.scenario.trajectory)
+    plant_scn = perturb(base, case.plant)
+    plant = Plant.from_scenario(plant_scn)
+    T = case.duration_s if case.duration_s is None else min(case.duration_s, base.scenario.duration_s)
+    res = simulate(base, pipe, duration_s=T, plant=plant, controller=case.controller)
+    s = res.summary()
+    cols = [res.columns.index(c) for c in ("x1_m", "u_v")]
+    finite = bool(np.isfinite(res.data[:, cols]).all()) and not plant.bad_commands
+    out = {k: s.get(k) for k in ("max_abs_error_m", "max_abs_error_outside_steps_m", "rms_error_m", "peak_abs_u_v",
+                                 "rms_du_v", "duration_s", "wall_s")}
+    for k, v in list(out.items()):
+        if isinstance(v, float) and not math.isfinite(v):
+            out[k] = math.inf
+            finite = False
+    emax = out["max_abs_error_m"]
+    out["finite"] = finite
+    out["diverged"] = (not finite) or emax is None or emax > DIVERGED_M
+    out["scenario"] = base.name
+    out["controller"] = case.controller
+    out["tag"] = case.tag
+    return out
+
+
+class Runner:
+    """Runs lists of cases, in order, on ``jobs`` processes (at most :data:`MAX_JOBS`; 1: in this process).
+    Use as a context manager so that the worker pool is closed."""
+
+    def __init__(self, jobs: int | None = None):
+        n = jobs if jobs is not None else min(MAX_JOBS, os.cpu_count() or 1)
+        self.jobs = max(1, min(int(n), MAX_JOBS))
+        self._pool = None
+
+    def __enter__(self):
+        if self.jobs > 1:
+            import multiprocessing as mp
+
+            ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+            self._pool = ctx.Pool(self.jobs)
+        return self
+
+    def __exit__(self, *exc):
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+        return False
+
+    def map(self, cases) -> list[dict]:
+        cases = list(cases)
+        if self._pool is None or len(cases) <= 1:
+            return [run_case(c) for c in cases]
+        # the longest first so that the two workers finish together
+        order = sorted(range(len(cases)), key=lambda i: -(cases[i].duration_s or 1e9))
+        out = self._pool.map(run_case, [cases[i] for i in order], chunksize=1)
+        res = [None] * len(cases)
+        for i, r in zip(order, out):
+            res[i] = r
+        return res
