@@ -19,6 +19,11 @@ press:
   gravity_mps2: 9.81              # m/s^2, G = m g acts downwards (+x)
   laminar_dp_pa: 1.0e+5           # Pa, orifice flow is linear below this pressure drop
   valve_max_v: 10.0               # V, command saturation +-10 V
+  # the valve's data sheet, as the controllers know it (each scenario's plant.valve is the valve itself)
+  valve_bandwidth_hz: 80.0        # Hz, -90 deg frequency of the spool (2nd-order model); lag 2 zeta/w = 2.8 ms
+  valve_damping: 0.7              # -, zeta of the spool model
+  valve_overlap_v: 0.0            # V, spool overlap (dead band); 0 = zero-lap valve (the paper's)
+  valve_null_leakage: 3.0e-13     # m^3/(s Pa) per metering edge (about 0.2 L/min at 10 MPa)
 
 sensors:
   position:
@@ -77,8 +82,8 @@ control:
     phi_mps: 0.026                # m/s, tanh boundary layer (K = c1 + c2/phi = 405 1/s)
     c3_ps: 300.0                  # 1/s, force loop
     b0_nspm: 1.0e+5               # N s/m, b_hat(0)
-    b_min_nspm: null              # N s/m, projection; null: 0.5 b (the declared spread)
-    b_max_nspm: null              # N s/m; null: 2 b
+    b_min_nspm: 5.0e+4            # N s/m, projection: 0.5 b (the declared spread; null = 0.5 x press b)
+    b_max_nspm: 2.0e+5            # N s/m, 2 b
     d_min_n: null                 # N, projection (12); null: from the press, A1 pt - A2 ps + G - Fc = -59.9 kN
     d_max_n: null                 # N; null: A1 ps - A2 pt + G + Fc = 103.4 kN (a workpiece is a legitimate load)
     velocity_observer_radps: null  # rad/s, model-based velocity estimate (no filter lag; better on fast moves, worse with model errors: edo.py); null = the filtered x2

@@ -47,7 +47,7 @@ class HydraulicModel:
     """
 
     __slots__ = ("m", "A1", "A2", "L", "V01", "V02", "ps", "pt", "beta", "kqv", "b", "Fc", "vs", "g", "G",
-                 "dp_lin", "inv_sqrt_lin", "u_max")
+                 "dp_lin", "inv_sqrt_lin", "u_max", "valve_wn", "valve_zeta", "valve_lag_s", "overlap_v", "null_leakage")
 
     def __init__(self, p: PressParams, *, mass_factor=1.0, damping_factor=1.0, bulk_modulus_factor=1.0,
                  coulomb_factor=1.0, flow_gain_factor=1.0, supply_pressure_factor=1.0):
@@ -69,6 +69,12 @@ class HydraulicModel:
         self.dp_lin = p.laminar_dp_pa
         self.inv_sqrt_lin = 1.0 / math.sqrt(p.laminar_dp_pa)
         self.u_max = p.valve_max_v
+        # the valve's data sheet (the controllers' knowledge; the simulated valve has its own, plant.valve)
+        self.valve_wn = 2.0 * math.pi * p.valve_bandwidth_hz
+        self.valve_zeta = p.valve_damping
+        self.valve_lag_s = 2.0 * p.valve_damping / self.valve_wn  # low-frequency lag of the 2nd-order spool
+        self.overlap_v = p.valve_overlap_v
+        self.null_leakage = p.valve_null_leakage
 
     @classmethod
     def with_factors(cls, p: PressParams, dev) -> "HydraulicModel":

@@ -398,6 +398,18 @@ class PressParams:
     gravity_mps2: float = param(9.81, "m/s^2", "gravity acceleration; G = m g acts in +x (downwards)", 0.0, 20.0)
     laminar_dp_pa: float = param(1e5, "Pa", "below this pressure drop the orifice flow is linear (laminar) instead of sqrt, so dQ/dp stays finite", 1.0, 1e6)
     valve_max_v: float = param(10.0, "V", "valve command range +-u_max (saturation)", 0.1, 100.0)
+    # the valve's data sheet, as the model-based controllers know it (the simulated valve's own values are the
+    # scenario's plant.valve section; they may differ, as a real valve differs from its data sheet)
+    valve_bandwidth_hz: float = param(80.0, "Hz", "valve data sheet: frequency of the -90 deg phase lag of the spool "
+                                      "(modelled as a 2nd-order lag of this natural frequency); its low-frequency lag "
+                                      "2 zeta / (2 pi f) is what the controllers' feed-forward leads by", 1.0, 2000.0)
+    valve_damping: float = param(0.7, "-", "valve data sheet: damping ratio zeta of the 2nd-order spool model", 0.05, 5.0)
+    valve_overlap_v: float = param(0.0, "V", "valve data sheet: spool overlap (positive lap, dead band) in command volts, "
+                                   "e.g. 0.5 % of 10 V = 0.05 V: no flow for |spool| below it (0 = zero lap); the "
+                                   "controllers add it in the direction of the reference velocity", 0.0, 5.0)
+    valve_null_leakage: float = param(3e-13, "m^3/(s Pa)", "valve data sheet: null (internal) leakage per metering edge, "
+                                      "laminar: flow into chamber i = k_l (ps + pt - 2 p_i) (3e-13: about 0.2 L/min per "
+                                      "edge at 10 MPa); the EDO's flow estimate bounds its leakage to 3x this", 0.0, 1e-9)
 
     def check(self):
         out = []

@@ -16,9 +16,10 @@ def controller_names() -> tuple[str, ...]:
     return tuple(CONTROLLERS)
 
 
-def make_controller(name: str, model, control_params=None) -> Controller:
+def make_controller(name: str, model, control_params=None, period_s: float = 1e-3) -> Controller:
     """A fresh controller ``name`` for the HydraulicModel ``model`` with the gains of ``control_params``
-    (a ControlParams record; None: the declared defaults). Unknown names raise ConfigError."""
+    (a ControlParams record; None: the declared defaults), for a loop of nominal period ``period_s`` (the
+    velocity estimate's lag and the hold's half sample follow from it). Unknown names raise ConfigError."""
     from presscontrol.control.gains import CONTROLLERS, ControlParams
     from presscontrol.errors import ConfigError
 
@@ -29,7 +30,10 @@ def make_controller(name: str, model, control_params=None) -> Controller:
     if name in ("edo", "edo_paper"):
         from presscontrol.control.edo import EdoController
 
-        return EdoController(model, gains, dp_floor_pa=cp.dp_floor_pa, name=name)
+        from presscontrol.control.estimators import group_delay_s
+
+        return EdoController(model, gains, dp_floor_pa=cp.dp_floor_pa, name=name, period_s=period_s,
+                             velocity_lag_s=group_delay_s(cp.velocity_filter_hz, period_s))
     if name in ("arc", "arc_soft"):
         from presscontrol.control.arc import ArcController
 

@@ -95,6 +95,12 @@ class Controller:
         self.last_u = u
         return u
 
+    def gap(self) -> None:
+        """The pipeline's stall policy: the next sample follows a gap (a stall) much longer than the period
+        it is integrated with. States integrated with dt are already protected by the clamped dt; a
+        controller whose estimates difference measurements over the interval (the EDO's flow estimate)
+        re-anchors them here instead of learning from the gap. Default: nothing."""
+
     # ---- what a controller implements
     def _reset(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d) -> None:  # pragma: no cover - abstract
         raise NotImplementedError

@@ -82,8 +82,8 @@ class EdoGains:
     phi_mps: float = param(0.026, "m/s", "boundary layer: tanh(s/phi) replaces sgn(s); 0 = the literal sgn", 0.0, 10.0)
     c3_ps: float = param(300.0, "1/s", "force-loop gain c3 of (33)", 0.0, 1e5)
     b0_nspm: float = param(1e5, "N s/m", "initial damping estimate b_hat(0)", 0.0, 1e8)
-    b_min_nspm: float | None = param(None, "N s/m", "projection: lower bound of b_hat (null: the press's viscous damping b times B_SPREAD[0] = 0.5, the declared spread)", 0.0, 1e8)
-    b_max_nspm: float | None = param(None, "N s/m", "projection: upper bound of b_hat (null: b times B_SPREAD[1] = 2)", 0.0, 1e8)
+    b_min_nspm: float | None = param(5e4, "N s/m", "projection: lower bound of b_hat: the declared spread of the viscous damping, 0.5 x the press's b (1e5 N s/m); null: 0.5 x press.viscous_damping_nspm", 0.0, 1e8)
+    b_max_nspm: float | None = param(2e5, "N s/m", "projection: upper bound of b_hat: 2 x the press's b; null: 2 x press.viscous_damping_nspm", 0.0, 1e8)
     d_min_n: float | None = param(None, "N", "projection (12): lower bound of d_hat (null: from the press, HydraulicModel.disturbance_bounds: "
                                   "A1 pt - A2 ps + G - Fc, the largest upward load the press can hold)", -1e8, 1e8)
     d_max_n: float | None = param(None, "N", "projection (12): upper bound of d_hat (null: A1 ps - A2 pt + G + Fc, the largest "
@@ -91,6 +91,24 @@ class EdoGains:
     d_init_from_measurement: bool = param(
         True, "-", "on reset, d_hat starts where the model acceleration from the measured pressures equals the "
         "reference acceleration (bumpless enable); false: d_hat(0) = 0 as in Table 2")
+    flow_window_s: float | None = param(
+        0.5, "s", "valve flow-gain and leakage estimate (estimators.FlowEstimator, not in the paper): the window of its "
+        "excitation-weighted least squares on the two pressure equations; the law then uses the estimated flow gain "
+        "of each edge pair in f2 and the estimated null leakage in the force rate; null: off (flow gain = the model's, "
+        "no leakage)", 0.01, 100.0)
+    flow_gain_min: float = param(0.6, "-", "projection of the flow-gain estimate: lowest plant/model ratio (the declared spread of real valves)", 0.05, 1.0)
+    flow_gain_max: float = param(1.5, "-", "projection of the flow-gain estimate: highest plant/model ratio", 1.0, 20.0)
+    leakage_max_factor: float = param(3.0, "-", "projection of the leakage estimate: at most this times the data sheet's press.valve_null_leakage", 0.0, 100.0)
+    velocity_lag_correction: bool = param(
+        True, "-", "use x2 + tau_v a1d for the velocity, tau_v the velocity estimator's own group delay "
+        "(estimators.group_delay_s: dt/2 + sqrt(2)/w_c, 2.75 ms at 100 Hz), so that the law is not fed a velocity "
+        "2.75 ms old (not in the paper)")
+    valve_lead: bool = param(
+        True, "-", "lead the feed-forward part of the command by the valve's lag (2 zeta/w_n of the data sheet) plus "
+        "half a sample (the hold): (f1 a1d + b_hat j1d) tau added to the numerator of (33) (not in the paper)")
+    overlap_compensation: bool = param(
+        True, "-", "add the data sheet's spool overlap press.valve_overlap_v in the direction of the reference "
+        "velocity, smoothly: overlap tanh(v1d/v_s) (not in the paper)")
     velocity_observer_radps: float | None = param(
         None, "rad/s", "model-based velocity estimate: a position-corrected (position, velocity, acceleration-bias) observer "
         "that integrates the model acceleration of the measured pressures (no filter lag), its three error poles "
@@ -128,7 +146,8 @@ def projection_bounds(model, b_min, b_max, d_min, d_max) -> tuple[float, float, 
 # otherwise step the command by ~0.5 V); with k12 = 8 d_hat then simply stays near that value.
 EDO_PAPER = EdoGains(observer_bandwidth_radps=None, w1_nspm=6000.0, k12=8.0, k11=5e5, k2=100.0, k31=1.0,
                      lam_ps=60.0, lam_i_ps2=0.0, c1_ps=20.0, c2_mps2=10.0, phi_mps=0.0, c3_ps=150.0,
-                     b0_nspm=1e5, d_init_from_measurement=True)
+                     b0_nspm=1e5, d_init_from_measurement=True, flow_window_s=None, velocity_lag_correction=False,
+                     valve_lead=False, overlap_compensation=False)
 
 
 class EdoController(Controller):
@@ -137,13 +156,18 @@ class EdoController(Controller):
 
     NAME = "edo"
     diag_names = ("x2_hat_mps", "b_hat_nspm", "d_hat_n", "s_mps", "z2_n", "alpha2_n", "alpha2_dot_nps",
-                  "int_z1_ms") + BASE_DIAG
+                  "int_z1_ms", "kq_a_hat", "kq_b_hat") + BASE_DIAG
 
     __slots__ = ("gains", "dp_floor", "m", "A1", "A2", "L", "V01", "V02", "ps", "pt", "beta", "kqv", "Fc", "vs",
                  "G", "w1", "k12", "k11", "k2", "k31", "lam", "lam_i", "c1", "c2", "phi", "c3", "b0",
-                 "bmin", "bmax", "dmin", "dmax", "x2h", "bh", "dh", "iz", "d_from_meas", "wv", "xv1", "vv", "av")
+                 "bmin", "bmax", "dmin", "dmax", "x2h", "bh", "dh", "iz", "d_from_meas", "wv", "xv1", "vv", "av",
+                 "flow", "tau_v", "tau_ff", "ov")
 
-    def __init__(self, model, gains: EdoGains = EdoGains(), dp_floor_pa: float = 2e5, name: str | None = None):
+    def __init__(self, model, gains: EdoGains = EdoGains(), dp_floor_pa: float = 2e5, name: str | None = None,
+                 velocity_lag_s: float = 0.0, period_s: float = 1e-3):
+        """``velocity_lag_s``: the group delay of the velocity estimate fed to the law (the pipeline's
+        estimator, estimators.group_delay_s), used by ``velocity_lag_correction``; ``period_s`` the nominal
+        period (the hold's half sample in the valve lead, the flow estimate's reference)."""
         super().__init__(model, name)
         self.gains = gains
         self.dp_floor = float(dp_floor_pa)
@@ -174,6 +198,15 @@ class EdoController(Controller):
             raise ConfigError([("b0_nspm", self.b0, f"within the projection [{self.bmin:g}, {self.bmax:g}] N s/m")])
         self.d_from_meas = bool(g.d_init_from_measurement)
         self.wv = 0.0 if g.velocity_observer_radps is None else float(g.velocity_observer_radps)
+        self.flow = None
+        if g.flow_window_s is not None:
+            from presscontrol.control.estimators import FlowEstimator
+
+            self.flow = FlowEstimator(model, g.flow_window_s, g.flow_gain_min, g.flow_gain_max,
+                                      g.leakage_max_factor * model.null_leakage, dp_floor_pa, period_s)
+        self.tau_v = float(velocity_lag_s) if g.velocity_lag_correction else 0.0
+        self.tau_ff = (model.valve_lag_s + 0.5 * period_s) if g.valve_lead else 0.0
+        self.ov = model.overlap_v if g.overlap_compensation else 0.0
         self.xv1 = 0.0
         self.vv = 0.0
         self.av = 0.0
@@ -182,7 +215,13 @@ class EdoController(Controller):
         self.dh = 0.0
         self.iz = 0.0
 
+    def gap(self) -> None:
+        if self.flow is not None:
+            self.flow.skip = True
+
     def _reset(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d):
+        if self.flow is not None:
+            self.flow.reset(x1, p1, p2, self.last_u, self.model.null_leakage)
         self.x2h = x2
         self.xv1 = x1
         self.vv = x2
@@ -200,9 +239,18 @@ class EdoController(Controller):
         diag[0] = self.x2h
         diag[1] = self.bh
         diag[2] = self.dh
+        diag[8] = diag[9] = 1.0
 
     def _law(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d, dt):
         m = self.m
+        fe = self.flow
+        if fe is not None:
+            fe.update(x1, p1, p2, self.last_u, dt)
+            ka, kb = fe.ka, fe.kb
+        else:
+            ka = kb = 1.0
+        # the velocity estimate's own lag (its design), corrected along the reference's acceleration
+        x2 += self.tau_v * a1d
         wv = self.wv
         if wv > 0.0:
             # model-based velocity, replacing x2 in the whole law: a (position, velocity, acceleration-bias) observer, alpha-beta-gamma gains placing all three error
@@ -264,7 +312,11 @@ class EdoController(Controller):
         h1 = beta / (self.V01 + A1 * x)
         h2 = beta / (self.V02 + A2 * (L - x))
         f1 = A1 * A1 * h1 + A2 * A2 * h2
-        num = f1 * x2 + alpha2_dot - self.c3 * z2 - self.k31 * s / (self.k2 * m)
+        num = f1 * x2 + alpha2_dot - self.c3 * z2 - self.k31 * s / (self.k2 * m) + self.tau_ff * (f1 * a1d + bh * j1d)
+        if fe is not None:
+            # the estimated null leakage's force rate: A1 h1 q_l1 - A2 h2 q_l2, q_li = c_i (ps + pt - 2 p_i)
+            pp = self.ps + self.pt
+            num -= A1 * h1 * fe.ca * (pp - 2.0 * p1) - A2 * h2 * fe.cb * (pp - 2.0 * p2)
         dpf = self.dp_floor
         if num >= 0.0:
             d3 = self.ps - p1
@@ -274,7 +326,10 @@ class EdoController(Controller):
             d4 = self.ps - p2
         g3 = _sqrt(d3 if d3 > dpf else dpf)
         g4 = _sqrt(d4 if d4 > dpf else dpf)
-        u = num / (self.kqv * (A1 * h1 * g3 + A2 * h2 * g4))
+        u = num / (self.kqv * (A1 * h1 * ka * g3 + A2 * h2 * kb * g4))
+        ov = self.ov
+        if ov != 0.0:
+            u += ov * _tanh(v1d / vs)
         # integrate the states (forward Euler), projection by clamping after the update
         if wv > 0.0:
             # predict the velocity observer: exponential integration of the linearised friction + damping
@@ -307,6 +362,8 @@ class EdoController(Controller):
         diag[5] = alpha2
         diag[6] = alpha2_dot
         diag[7] = self.iz
+        diag[8] = ka
+        diag[9] = kb
         return u
 
 

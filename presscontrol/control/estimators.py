@@ -105,4 +105,150 @@ class VelocityEstimator:
         return y
 
 
-__all__ = ["VelocityEstimator", "butterworth2", "group_delay_s", "REDESIGN_AFTER"]
+
+
+class FlowEstimator:
+    """Online estimate of the valve's flow gain per chamber (edge pair) and of its null leakage, from the two
+    pressure equations (2) of the model, which the EDO's mechanical-side observer cannot see.
+
+    Over each sample interval, for chamber 1 (cap) and chamber 2 (rod), the oil balance
+
+        (V1/beta) dp1 + A1 dx1 = theta_a kqv int(ue g3) + c_a int(ps + pt - 2 p1)            [m^3]
+        A2 dx1 - (V2/beta) dp2 = theta_b kqv int(ue g4) - c_b int(ps + pt - 2 p2)
+
+    is a linear regression in (theta, c): theta the edge pair's flow gain over the model's kqv, c the laminar
+    null-leakage conductance (flow into chamber i = c (ps + pt - 2 p_i)). The left side uses the position
+    DIFFERENCE (no velocity estimate, so no filter lag) and measured pressures; ue is the effective spool
+    opening: the command applied over the interval through the valve data sheet's lag (a first-order lag of
+    2 zeta/w_n, averaged over the interval) and dead band (overlap). It is solved by exponentially weighted
+    least squares whose forgetting is proportional to the excitation: a sample forgets dt/window_s of the
+    past times min(1, (r/r_ref)^2), r the flow regressor and r_ref its value at 0.5 V and ps/2; at rest the
+    flow gain is therefore held (nothing to learn it from), not forgotten. The sums start from a prior worth
+    0.1 s of well-excited data at theta = 1 and c = the data sheet's leakage. Projection: theta in
+    [theta_min, theta_max] (the declared spread of the valve's flow gain), c in [0, c_max]; a clipped
+    parameter is held at the bound and the other re-solved given it.
+
+    Per sample: a few dozen float operations and two square roots (no allocation). ``update(x1, p1, p2,
+    u_applied, dt)`` takes the command that was applied over the interval since the previous call; after
+    ``skip = True`` (the pipeline's stall policy, via the controller's ``gap()``) the next call only
+    re-anchors at its sample.
+    """
+
+    __slots__ = ("A1", "A2", "L", "V01", "V02", "ps", "pt", "ibeta", "kqv", "floor", "tau", "ov", "window",
+                 "lo", "hi", "cmax", "r_ref2", "l_ref2", "prior", "spool", "x1", "p1", "p2",
+                 "ka", "kb", "ca", "cb", "Sa", "Sb", "skip")
+
+    def __init__(self, model, window_s: float, theta_min: float, theta_max: float, leak_max: float,
+                 dp_floor_pa: float = 2e5, dt_s: float = 1e-3):
+        self.A1, self.A2, self.L = model.A1, model.A2, model.L
+        self.V01, self.V02 = model.V01, model.V02
+        self.ps, self.pt = model.ps, model.pt
+        self.ibeta = 1.0 / model.beta
+        self.kqv = model.kqv
+        self.floor = float(dp_floor_pa)
+        self.tau = model.valve_lag_s
+        self.ov = model.overlap_v
+        self.window = float(window_s)
+        self.lo, self.hi = float(theta_min), float(theta_max)
+        self.cmax = float(leak_max)
+        r_ref = model.kqv * 0.5 * math.sqrt(0.5 * (model.ps - model.pt)) * dt_s
+        self.r_ref2 = r_ref * r_ref
+        l_ref = (model.ps - model.pt) * dt_s
+        self.l_ref2 = l_ref * l_ref
+        self.prior = 0.1 / dt_s  # samples' worth of prior information
+        self.Sa = [0.0] * 5  # rr, rl, ll, ry, ly
+        self.Sb = [0.0] * 5
+        self.reset(0.0, 0.0, 0.0, 0.0, model.null_leakage)
+
+    def reset(self, x1, p1, p2, u0=0.0, leak=None) -> None:
+        """Start at the measurement with theta = 1 and c = ``leak`` (None: keep the present c's start)."""
+        self.x1, self.p1, self.p2 = x1, p1, p2
+        self.spool = u0
+        self.skip = False
+        c0 = self.cmax / 3.0 if leak is None else min(max(float(leak), 0.0), self.cmax)
+        self.ka = self.kb = 1.0
+        self.ca = self.cb = c0
+        n = self.prior
+        for S in (self.Sa, self.Sb):
+            S[0] = n * self.r_ref2
+            S[1] = 0.0
+            S[2] = n * self.l_ref2
+            S[3] = n * self.r_ref2 * 1.0
+            S[4] = n * self.l_ref2 * c0
+
+    def _solve(self, S, th, c):
+        rr, rl, ll, ry, ly = S
+        det = rr * ll - rl * rl
+        cmax = self.cmax
+        if cmax > 0.0 and det > 1e-12 * rr * ll:
+            th = (ry * ll - ly * rl) / det
+            c = (ly * rr - ry * rl) / det
+            if c < 0.0 or c > cmax:
+                c = 0.0 if c < 0.0 else cmax
+                th = (ry - c * rl) / rr
+        elif rr > 0.0:
+            c = 0.0 if cmax <= 0.0 else c
+            th = (ry - c * rl) / rr
+        if th < self.lo or th > self.hi:
+            th = self.lo if th < self.lo else self.hi
+            if cmax > 0.0 and ll > 0.0:
+                c = (ly - th * rl) / ll
+                c = 0.0 if c < 0.0 else (cmax if c > cmax else c)
+        return th, c
+
+    def update(self, x1, p1, p2, u, dt) -> None:
+        if self.skip:  # after a gap (a stall): re-anchor at this sample, learn nothing from the gap
+            self.skip = False
+            self.x1, self.p1, self.p2 = x1, p1, p2
+            self.spool = u
+            return
+        # the spool over the interval: first-order lag of the data sheet, its interval average, the dead band
+        s0 = self.spool
+        tau = self.tau
+        if tau > 0.0:
+            a = math.exp(-dt / tau)
+            self.spool = u + (s0 - u) * a
+            avg = u + (s0 - u) * (tau / dt) * (1.0 - a)
+        else:
+            self.spool = avg = u
+        ov = self.ov
+        ue = avg - ov if avg > ov else (avg + ov if avg < -ov else 0.0)
+        p1o, p2o, x1o = self.p1, self.p2, self.x1
+        ps, pt, fl = self.ps, self.pt, self.floor
+        if ue >= 0.0:
+            d3 = ps - p1o
+            d4 = p2o - pt
+        else:
+            d3 = p1o - pt
+            d4 = ps - p2o
+        k = self.kqv * ue * dt
+        ra = k * math.sqrt(d3 if d3 > fl else fl)
+        rb = k * math.sqrt(d4 if d4 > fl else fl)
+        la = (ps + pt - 2.0 * p1o) * dt
+        lb = -(ps + pt - 2.0 * p2o) * dt
+        A1, A2, L = self.A1, self.A2, self.L
+        dx = x1 - x1o
+        xm = 0.5 * (x1 + x1o)
+        xm = 0.0 if xm < 0.0 else (L if xm > L else xm)
+        ya = (self.V01 + A1 * xm) * self.ibeta * (p1 - p1o) + A1 * dx
+        yb = A2 * dx - (self.V02 + A2 * (L - xm)) * self.ibeta * (p2 - p2o)
+        self.x1, self.p1, self.p2 = x1, p1, p2
+        g = dt / self.window
+        _accumulate(self.Sa, ra, la, ya, g, self.r_ref2)
+        _accumulate(self.Sb, rb, lb, yb, g, self.r_ref2)
+        self.ka, self.ca = self._solve(self.Sa, self.ka, self.ca)
+        self.kb, self.cb = self._solve(self.Sb, self.kb, self.cb)
+
+
+def _accumulate(S, r, l, y, g, r_ref2):
+    """One sample into the weighted sums [rr, rl, ll, ry, ly], forgetting g * min(1, r^2/r_ref^2) of them."""
+    w = r * r / r_ref2
+    f = 1.0 - g * (w if w < 1.0 else 1.0)
+    S[0] = f * S[0] + r * r
+    S[1] = f * S[1] + r * l
+    S[2] = f * S[2] + l * l
+    S[3] = f * S[3] + r * y
+    S[4] = f * S[4] + l * y
+
+
+__all__ = ["VelocityEstimator", "FlowEstimator", "butterworth2", "group_delay_s", "REDESIGN_AFTER"]

@@ -15,6 +15,8 @@ Per cycle, ``step(t_s, dt_s, x1_m, p1_pa, p2_pa) -> u_v`` runs
   many periods, so no observer, adaptation or integral is integrated over the gap (forward Euler over a
   50 ms gap with a 200 1/s observer pole would kick the command). The velocity estimator still divides by
   the true period (the average velocity over the gap is the right one) and keeps its filter design;
+  the controller's ``gap()`` lets estimates that difference the measurements (the EDO's flow estimate)
+  re-anchor instead of learning from the gap;
   ``stalls`` counts the clamped periods. Latching a fault after too long a stall is the loop's
   (``loop.overrun_fault_slots``);
 * ``limit``: clamp to +-``u_limit_v`` (the valve range unless the caller lowers it), non-finite -> 0 V;
@@ -104,7 +106,7 @@ class Pipeline:
         self.holding = False
         self._t_last = 0.0
         self.controller = None
-        self._use(make_controller(controller_name, model, control_params))
+        self._use(make_controller(controller_name, model, control_params, self.period_s))
 
     # ---- set-up (not per cycle)
     def _use(self, ctrl) -> None:
@@ -136,7 +138,7 @@ class Pipeline:
 
     def switch_controller(self, name: str) -> None:
         """Bumpless switch: the new controller starts from the present measurement and reference."""
-        ctrl = make_controller(name, self.model, self.control_params)
+        ctrl = make_controller(name, self.model, self.control_params, self.period_s)
         ctrl.reset(self.x1, self.x2, self.p1, self.p2, self.x1d, self.v1d, self.a1d, self.j1d, self.u)
         self._use(ctrl)
 
@@ -181,6 +183,7 @@ class Pipeline:
         if dt_s > self.dt_max_s:  # a stall: integrate one clamped period, not the gap
             dt_s = self.dt_max_s
             self.stalls += 1
+            self.controller.gap()
         u = self.controller.update(self.x1, self.x2, self.p1, self.p2, self.x1d, self.v1d, self.a1d, self.j1d, dt_s)
         self.u = u
         return u

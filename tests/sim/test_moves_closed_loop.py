@@ -1,7 +1,7 @@
 """Fast jerk-limited moves (config/scenarios/moves.yaml: 20 <-> 180 mm, up to 0.2 m/s, 1 m/s^2, 20 m/s^3) in
-closed loop on the nominal press. The bounds record what each controller achieves today (see edo.py's
-docstring for why the EDO lags the ARC here) with some margin, so that a regression fails; they are not a
-specification of the press."""
+closed loop on the nominal press. The EDO's bound is the issue's target (40 um; it measures 16 um with the
+velocity-lag correction and the valve lead, docs/control.md); the others record what each achieves today
+with some margin, so that a regression fails; they are not a specification of the press."""
 
 from pathlib import Path
 
@@ -27,10 +27,10 @@ def run(controller, **edo_gains):
     return simulate(loaded, pipe, controller=controller).summary()
 
 
-# (controller, EDO gain overrides, bound on max|e| [um], bound on RMS e [um]); measured 190/39, 80/20, 39/8
+# (controller, EDO gain overrides, bound on max|e| [um], bound on RMS e [um]); measured 16/1.4, 17/1.4, 39/8
 CASES = [
-    ("edo", {}, 230.0, 50.0),
-    ("edo", {"velocity_observer_radps": 1000.0}, 100.0, 25.0),
+    ("edo", {}, 40.0, 5.0),
+    ("edo", {"velocity_observer_radps": 1000.0}, 40.0, 5.0),
     ("arc", {}, 50.0, 11.0),
 ]
 
@@ -44,8 +44,9 @@ def test_moves_tracking_bound(controller, gains, bound, bound_rms):
     assert s.get("bad_commands", 0) == 0
 
 
-def test_velocity_observer_removes_most_of_the_edo_lag_on_moves():
-    """The model-based velocity estimate (no filter lag) more than halves the EDO's error on fast moves."""
+def test_lag_corrections_remove_most_of_the_edo_error_on_moves():
+    """The velocity-lag correction (the estimator's own group delay) and the valve lead (the data sheet's lag)
+    more than halve the EDO's error on fast moves; the paper's law without them lags in every jerk phase."""
     base = run("edo")["max_abs_error_m"]
-    vo = run("edo", velocity_observer_radps=1000.0)["max_abs_error_m"]
-    assert vo < 0.6 * base
+    plain = run("edo", velocity_lag_correction=False, valve_lead=False)["max_abs_error_m"]
+    assert base < 0.5 * plain

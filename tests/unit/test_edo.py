@@ -171,8 +171,8 @@ def test_enable_at_rest_is_bumpless(name, p2):
 
 def test_valve_branch_follows_the_numerator_sign():
     """u = numerator / (kqv f2) with f2 of the branch that the numerator's sign selects (g3/g4 of eq 7 with
-    floored arguments), the same f2 as the shared model's."""
-    c = EdoController(MODEL, EdoGains(lam_i_ps2=0.0))
+    floored arguments), the same f2 as the shared model's (the paper's law: no flow estimate, no leakage term)."""
+    c = EdoController(MODEL, EdoGains(lam_i_ps2=0.0, flow_window_s=None))
     names = c.diag_names
     p1, p2 = 2e6, (MODEL.A1 * 2e6 + MODEL.G) / MODEL.A2
     for x1d in (0.1 + 2e-6, 0.1 - 2e-6):
@@ -244,3 +244,54 @@ def test_velocity_observer_has_no_filter_lag_on_a_model_consistent_motion(wv):
         a += j * dt
     assert worst_filt > 2e-3
     assert worst_obs < 0.25 * worst_filt and worst_obs < 6e-4, (worst_obs, worst_filt)
+
+
+def _flow_plant_run(est, model, ka, kb, kl, seconds=3.0, u_of_t=None):
+    """Integrate eqs (1)-(5) (with per-edge gains and laminar null leakage) under a command, no valve lag,
+    feeding the estimator 1 ms samples with 1 um position quantisation."""
+    x1, x2, p1, p2 = 0.1, 0.0, 4e6, 8e6
+    h, n_sub = 1e-4, 10
+    u = 0.0
+    mid = model.ps + model.pt
+    for k in range(int(seconds * 1000)):
+        t = k * 1e-3
+        u = u_of_t(t)
+        for _ in range(n_sub):
+            q1 = kl * (mid - 2.0 * p1)
+            q2 = kl * (mid - 2.0 * p2)
+            dx, a, dp1, dp2 = model.derivative(x1, x2, p1, p2, u, 0.0, q1_extra=q1, q2_extra=q2, gain_a=ka, gain_b=kb)
+            x1, x2, p1, p2 = x1 + h * dx, x2 + h * a, p1 + h * dp1, p2 + h * dp2
+        est.update(round(x1 * 1e6) / 1e6, p1, p2, u, 1e-3)
+    return x1
+
+
+@pytest.mark.parametrize("ka, kb, leak", [(1.3, 0.8, 2.0), (0.65, 1.45, 0.0), (1.0, 1.0, 1.0)])
+def test_flow_estimator_learns_each_edge_pair_and_the_leakage(ka, kb, leak):
+    """Moving back and forth, the estimate converges to each chamber's flow-gain factor (the pressure
+    equations, not the tracking error, drive it) and stays inside the declared spread."""
+    from presscontrol.control.estimators import FlowEstimator
+
+    model = HydraulicModel(PressParams(valve_bandwidth_hz=2000.0))
+    kl = leak * model.null_leakage
+    est = FlowEstimator(model, 0.5, 0.6, 1.5, 3.0 * model.null_leakage)
+    est.reset(0.1, 4e6, 8e6, 0.0, model.null_leakage)
+    _flow_plant_run(est, model, ka, kb, kl, 3.0, lambda t: 0.8 * math.sin(2 * math.pi * 0.5 * t))
+    assert est.ka == pytest.approx(ka, abs=0.03) and est.kb == pytest.approx(kb, abs=0.03)
+    assert 0.0 <= est.ca <= 3.0 * model.null_leakage
+
+
+def test_flow_estimator_holds_at_rest_and_respects_the_projection():
+    from presscontrol.control.estimators import FlowEstimator
+
+    model = HydraulicModel(PressParams(valve_bandwidth_hz=2000.0))
+    est = FlowEstimator(model, 0.5, 0.6, 1.5, 3.0 * model.null_leakage)
+    est.reset(0.1, 4e6, 8e6)
+    # a valve twice as strong as the model: the estimate stops at the spread's upper bound
+    _flow_plant_run(est, model, 2.0, 2.0, model.null_leakage, 2.0, lambda t: 0.6 * math.sin(2 * math.pi * 0.5 * t))
+    assert est.ka == 1.5 and est.kb == 1.5
+    # learnt, then at rest (a null command): nothing to learn from, the estimate is held
+    est.reset(0.1, 4e6, 8e6)
+    _flow_plant_run(est, model, 1.3, 1.3, model.null_leakage, 2.0, lambda t: 0.6 * math.sin(2 * math.pi * 0.5 * t))
+    ka = est.ka
+    _flow_plant_run(est, model, 1.3, 1.3, model.null_leakage, 1.0, lambda t: 0.0)
+    assert est.ka == pytest.approx(ka, abs=0.02)
