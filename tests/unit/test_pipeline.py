@@ -190,8 +190,14 @@ def test_stall_policy_clamps_the_period_every_controller_integrates():
         p.reset(0.0, 0.125, 3e6, 6e6)
         real = p.controller
 
+        gaps = []
+
         class Spy:
             diag = real.diag
+
+            def gap(self):
+                gaps.append(1)
+                real.gap()
 
             def update(self, *a):
                 seen.append(a[-1])
@@ -201,7 +207,7 @@ def test_stall_policy_clamps_the_period_every_controller_integrates():
         seen.clear()
         p.step(1e-3, 1e-3, 0.125, 3e6, 6e6)
         p.step(0.051, 0.05, 0.125, 3e6, 6e6)
-        assert seen == [1e-3, p.dt_max_s] and p.stalls == 1
+        assert seen == [1e-3, p.dt_max_s] and p.stalls == 1 and gaps == [1]
 
 
 def test_one_long_period_does_not_redesign_the_velocity_filter():
