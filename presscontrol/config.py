@@ -115,6 +115,12 @@ def load_scenario(path) -> LoadedScenario:
     if not press_path.is_file():
         raise ConfigError([("press_config", scn.press_config, f"a press configuration file (looked for {press_path})")], source=str(path))
     cfg = load_press_config(press_path)
+    if scn.press:  # this press's own press: values (e.g. its valve's data sheet), validated as press: keys
+        try:
+            press = from_mapping(PressParams, {**dataclasses.asdict(cfg.press), **scn.press}, "press")
+        except ConfigError as exc:
+            raise ConfigError(exc.problems, source=str(path)) from None
+        cfg = dataclasses.replace(cfg, press=press)
     problems = check_scenario_against_press(scn, cfg.press)
     for i, load in enumerate(scn.loads):
         if getattr(load, "TYPE", "") == "csv" and not (path.parent / load.file).is_file():

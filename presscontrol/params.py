@@ -631,6 +631,9 @@ class Scenario:
 
     description: str = param("", "-", "one line shown in reports")
     press_config: str = param("../press.yaml", "-", "the press configuration (nominal model, gains), relative to this file")
+    press: dict = param({}, "-", "this press's own values of press: keys (e.g. its valve's data sheet: valve_overlap_v, "
+                        "valve_bandwidth_hz), replacing those of press_config for this scenario; the controllers use them "
+                        "(what a user would write into the press configuration of that press)")
     duration_s: float = param(120.0, "s", "simulated time", 1e-3, 1e6)
     seed: int = param(1, "-", "random seed of the sensor noise", 0, 2**32 - 1)
     trajectory: TrajectoryParams = section(TrajectoryParams, "the reference")

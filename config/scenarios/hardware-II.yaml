@@ -4,6 +4,9 @@
 # Units are SI and end each key's name; every key and its range: docs/configuration.md.
 description: "trajectory II, hardware-like: mismatch, Stribeck + seal friction, overlap, 60 Hz valve, 1-sample delay"  # -, shown in reports
 press_config: ../press.yaml       # the nominal press (what the controllers know), relative to this file
+press:                            # this press's valve data sheet (the controllers know it; plant.valve is the valve)
+  valve_overlap_v: 0.05           # V, spool overlap 0.5 % of 10 V (the plant's overlap_v below)
+  valve_bandwidth_hz: 60.0        # Hz, the data sheet's -90 deg frequency (the plant's bandwidth_hz below)
 duration_s: 6.0                   # s, simulated time
 seed: 5                           # -, random seed of the sensor noise
 metric_start_s: 0.5               # s, errors are counted from here

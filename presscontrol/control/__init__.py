@@ -27,20 +27,25 @@ def make_controller(name: str, model, control_params=None, period_s: float = 1e-
         raise ConfigError([("controller", name, "one of " + ", ".join(CONTROLLERS))])
     cp = ControlParams() if control_params is None else control_params
     gains = getattr(cp, name, None)
+    from presscontrol.control.base import NO_TERMS, model_terms
+
+    # the paper's literal laws get none of the terms beyond the paper
+    terms = NO_TERMS if name in PAPER_LITERAL else model_terms(model, cp, period_s)
     if name in ("edo", "edo_paper"):
         from presscontrol.control.edo import EdoController
 
-        from presscontrol.control.estimators import group_delay_s
-
-        return EdoController(model, gains, dp_floor_pa=cp.dp_floor_pa, name=name, period_s=period_s,
-                             velocity_lag_s=group_delay_s(cp.velocity_filter_hz, period_s))
+        return EdoController(model, gains, dp_floor_pa=cp.dp_floor_pa, name=name, period_s=period_s, terms=terms)
     if name in ("arc", "arc_soft"):
         from presscontrol.control.arc import ArcController
 
-        return ArcController(model, gains, name=name)
+        return ArcController(model, gains, name=name, terms=terms)
     from presscontrol.control.pid import PidController
 
-    return PidController(model, gains, name=name)
+    return PidController(model, gains, name=name, terms=terms)
+
+
+#: the controllers that are the paper's laws as printed (no velocity-lag correction, valve lead or overlap)
+PAPER_LITERAL = ("edo_paper", "pid", "pid_e")
 
 
 __all__ = ["Controller", "make_controller", "controller_names"]

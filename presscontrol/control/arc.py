@@ -25,7 +25,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from presscontrol.control.base import BASE_DIAG, Controller
+from presscontrol.control.base import BASE_DIAG, NO_TERMS, Controller, ModelTerms
 from presscontrol.control.edo import projection_bounds
 from presscontrol.hydraulics import HydraulicModel
 from presscontrol.params import param
@@ -97,10 +97,16 @@ class ArcController(Controller):
                  "k1", "k2s", "k3s", "w3", "gb", "gd", "gbeta", "bmin", "bmax", "dmin", "dmax",
                  "betamin", "betamax", "dp_floor", "b0", "beta0", "d_preset",
                  # states
-                 "b_hat", "d_hat", "beta_hat")
+                 "b_hat", "d_hat", "beta_hat",
+                 # declared model terms (base.ModelTerms)
+                 "tau_v", "tau_ff", "ov", "ov_v")
 
-    def __init__(self, model: HydraulicModel, gains: ArcGains | None = None, name: str | None = None):
+    def __init__(self, model: HydraulicModel, gains: ArcGains | None = None, name: str | None = None,
+                 terms: ModelTerms = NO_TERMS):
+        """``terms``: the declared model terms beyond the law (base.ModelTerms): velocity-lag correction,
+        valve lead, overlap compensation, as in the EDO."""
         super().__init__(model, name)
+        self.tau_v, self.tau_ff, self.ov, self.ov_v = terms
         g = ARC_TUNED if gains is None else gains
         self.gains = g
         self.m = model.m
@@ -164,6 +170,7 @@ class ArcController(Controller):
     # ------------------------------------------------------------------------------------------------
     def _law(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d, dt):
         m = self.m
+        x2 += self.tau_v * a1d  # the velocity estimate's own lag, along the reference acceleration
         A1 = self.A1
         A2 = self.A2
         k1 = self.k1
@@ -208,7 +215,9 @@ class ArcController(Controller):
                         + k2s * (a1d - k1 * ev) + da_dx2 * x2hat_dot + x2 * rb + rd)
 
         nu_a = (alpha2_dot_c - z2 / w3) / betah
-        num = (A1 * A1 * iV1 + A2 * A2 * iV2) * x2 + nu_a - self.k3s * z3 / betah
+        f1p = A1 * A1 * iV1 + A2 * A2 * iV2
+        # the feed-forward's valve lead: tau (d/dt of the command's reference part) ~ tau (f1' a1d + b^ j1d / beta^)
+        num = f1p * x2 + nu_a - self.k3s * z3 / betah + self.tau_ff * (f1p * a1d + bh * j1d / betah)
 
         # valve branch from the sign of the numerator (kqv f2' > 0), floored square-root arguments
         fl = self.dp_floor
@@ -220,6 +229,8 @@ class ArcController(Controller):
             d4 = self.ps - p2
         f2 = A1 * _sqrt(d3 if d3 > fl else fl) * iV1 + A2 * _sqrt(d4 if d4 > fl else fl) * iV2
         u = num / (self.kqv * f2)
+        if self.ov != 0.0:
+            u += self.ov * _tanh(v1d / self.ov_v)
         if u - u != 0.0:  # only from overflowing extreme inputs: leave the states alone (base reports it)
             return u
 

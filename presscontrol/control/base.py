@@ -25,7 +25,43 @@ previous update, 0 after reset) for anti-windup, and ``self.u_max``.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 BASE_DIAG = ("sat", "input_fault")
+
+
+class ModelTerms(NamedTuple):
+    """The terms beyond the paper that every model-based controller (edo, arc, pid_ff's feed-forward) takes
+    from the press's declarations, one definition for all (``control.velocity_lag_correction``,
+    ``valve_lead``, ``overlap_compensation``; :func:`model_terms`):
+
+    * ``tau_v`` [s]: the velocity estimate's own lag (its design, estimators.group_delay_s); the law uses
+      x2 + tau_v a1d;
+    * ``tau_ff`` [s]: the valve data sheet's lag 2 zeta/w_n plus half a sample (the hold): the feed-forward
+      part of the command is led by it;
+    * ``overlap_v`` [V], ``overlap_switch_mps`` [m/s]: the data sheet's spool overlap, added as
+      overlap tanh(v1d/overlap_switch_mps) in the direction of the reference velocity.
+    """
+
+    tau_v: float = 0.0
+    tau_ff: float = 0.0
+    overlap_v: float = 0.0
+    overlap_switch_mps: float = 1.0
+
+
+#: none of them (the paper's literal laws)
+NO_TERMS = ModelTerms()
+
+
+def model_terms(model, control_params, period_s: float) -> ModelTerms:
+    """The ModelTerms of ``control_params`` (a ControlParams record) for ``model`` at the nominal period."""
+    from presscontrol.control.estimators import group_delay_s
+
+    cp = control_params
+    return ModelTerms(group_delay_s(cp.velocity_filter_hz, period_s) if cp.velocity_lag_correction else 0.0,
+                      (model.valve_lag_s + 0.5 * period_s) if cp.valve_lead else 0.0,
+                      model.overlap_v if cp.overlap_compensation else 0.0,
+                      cp.overlap_switch_mps)
 
 
 class Controller:
@@ -117,4 +153,4 @@ def _fin(v, default):
     return v if v - v == 0.0 else default
 
 
-__all__ = ["Controller", "BASE_DIAG"]
+__all__ = ["Controller", "BASE_DIAG", "ModelTerms", "NO_TERMS", "model_terms"]

@@ -56,7 +56,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from presscontrol.control.base import BASE_DIAG, Controller
+from presscontrol.control.base import BASE_DIAG, NO_TERMS, Controller, ModelTerms
 from presscontrol.params import param
 
 _tanh = math.tanh
@@ -69,7 +69,14 @@ class EdoGains:
 
     observer_bandwidth_radps: float | None = param(
         100.0, "rad/s", "observer bandwidth w_o; when set, w1 = 2 m w_o and k12 = m^2 w_o^2 (critically damped x2_hat/d_hat "
-        "estimator) override w1_nspm and k12; null uses them literally", 1.0, 2000.0)
+        "estimator; with disturbance_rate: w1 = 3 m w_o, k12 = 3 m^2 w_o^2, k13 = m^2 w_o^3, three poles at -w_o) override "
+        "w1_nspm and k12; null uses them literally", 1.0, 2000.0)
+    disturbance_rate: bool = param(
+        False, "-", "ramp-tracking disturbance observer (not in the paper): a third observer state r_hat, the rate of d, "
+        "dd_hat/dt = -(k12/m) x2~ + r_hat, dr_hat/dt = -(k13/m) x2~, so that a load that changes at a steady rate (friction "
+        "reversing through a velocity reversal, a pressing force building up) is followed without a lag error; only with "
+        "observer_bandwidth_radps set. Off by default: hardware-I 11.7 against 15.1 um, but its overshoot when a ramp "
+        "stops (a workpiece released on the return stroke) costs 370 against 135 um there")
     w1_nspm: float = param(3.5e4, "N s/m", "observer injection gain w1 of (8) (observer pole w1/m)", 0.0, 1e9)
     k12: float = param(3.0625e8, "kg N/m", "disturbance adaptation gain k12 of (11): dd_hat/dt = -(k12/m) x2~", 0.0, 1e14)
     k11: float = param(5e5, "kg N s/m^3", "damping adaptation gain k11 of (11)", 0.0, 1e14)
@@ -99,16 +106,6 @@ class EdoGains:
     flow_gain_min: float = param(0.6, "-", "projection of the flow-gain estimate: lowest plant/model ratio (the declared spread of real valves)", 0.05, 1.0)
     flow_gain_max: float = param(1.5, "-", "projection of the flow-gain estimate: highest plant/model ratio", 1.0, 20.0)
     leakage_max_factor: float = param(3.0, "-", "projection of the leakage estimate: at most this times the data sheet's press.valve_null_leakage", 0.0, 100.0)
-    velocity_lag_correction: bool = param(
-        True, "-", "use x2 + tau_v a1d for the velocity, tau_v the velocity estimator's own group delay "
-        "(estimators.group_delay_s: dt/2 + sqrt(2)/w_c, 2.75 ms at 100 Hz), so that the law is not fed a velocity "
-        "2.75 ms old (not in the paper)")
-    valve_lead: bool = param(
-        True, "-", "lead the feed-forward part of the command by the valve's lag (2 zeta/w_n of the data sheet) plus "
-        "half a sample (the hold): (f1 a1d + b_hat j1d) tau added to the numerator of (33) (not in the paper)")
-    overlap_compensation: bool = param(
-        True, "-", "add the data sheet's spool overlap press.valve_overlap_v in the direction of the reference "
-        "velocity, smoothly: overlap tanh(v1d/v_s) (not in the paper)")
     velocity_observer_radps: float | None = param(
         None, "rad/s", "model-based velocity estimate: a position-corrected (position, velocity, acceleration-bias) observer "
         "that integrates the model acceleration of the measured pressures (no filter lag), its three error poles "
@@ -146,8 +143,7 @@ def projection_bounds(model, b_min, b_max, d_min, d_max) -> tuple[float, float, 
 # otherwise step the command by ~0.5 V); with k12 = 8 d_hat then simply stays near that value.
 EDO_PAPER = EdoGains(observer_bandwidth_radps=None, w1_nspm=6000.0, k12=8.0, k11=5e5, k2=100.0, k31=1.0,
                      lam_ps=60.0, lam_i_ps2=0.0, c1_ps=20.0, c2_mps2=10.0, phi_mps=0.0, c3_ps=150.0,
-                     b0_nspm=1e5, d_init_from_measurement=True, flow_window_s=None, velocity_lag_correction=False,
-                     valve_lead=False, overlap_compensation=False)
+                     b0_nspm=1e5, d_init_from_measurement=True, flow_window_s=None, disturbance_rate=False)
 
 
 class EdoController(Controller):
@@ -161,23 +157,28 @@ class EdoController(Controller):
     __slots__ = ("gains", "dp_floor", "m", "A1", "A2", "L", "V01", "V02", "ps", "pt", "beta", "kqv", "Fc", "vs",
                  "G", "w1", "k12", "k11", "k2", "k31", "lam", "lam_i", "c1", "c2", "phi", "c3", "b0",
                  "bmin", "bmax", "dmin", "dmax", "x2h", "bh", "dh", "iz", "d_from_meas", "wv", "xv1", "vv", "av",
-                 "flow", "tau_v", "tau_ff", "ov")
+                 "flow", "tau_v", "tau_ff", "ov", "ov_v", "k13", "rh")
 
     def __init__(self, model, gains: EdoGains = EdoGains(), dp_floor_pa: float = 2e5, name: str | None = None,
-                 velocity_lag_s: float = 0.0, period_s: float = 1e-3):
-        """``velocity_lag_s``: the group delay of the velocity estimate fed to the law (the pipeline's
-        estimator, estimators.group_delay_s), used by ``velocity_lag_correction``; ``period_s`` the nominal
-        period (the hold's half sample in the valve lead, the flow estimate's reference)."""
+                 terms: ModelTerms = NO_TERMS, period_s: float = 1e-3):
+        """``terms``: the model terms beyond the paper (base.ModelTerms: velocity-lag correction, valve lead,
+        overlap compensation); ``period_s`` the nominal period (the flow estimate's reference)."""
         super().__init__(model, name)
         self.gains = gains
         self.dp_floor = float(dp_floor_pa)
         for k in ("m", "A1", "A2", "L", "V01", "V02", "ps", "pt", "beta", "kqv", "Fc", "vs", "G"):
             setattr(self, k, float(getattr(model, k)))
         g = gains
+        self.k13 = 0.0
         if g.observer_bandwidth_radps is not None:
             wo = g.observer_bandwidth_radps
-            self.w1 = 2.0 * self.m * wo
-            self.k12 = self.m * self.m * wo * wo
+            if g.disturbance_rate:  # (s + w_o)^3 = s^3 + (w1/m) s^2 + (k12/m^2) s + k13/m^2
+                self.w1 = 3.0 * self.m * wo
+                self.k12 = 3.0 * self.m * self.m * wo * wo
+                self.k13 = self.m * self.m * wo * wo * wo
+            else:
+                self.w1 = 2.0 * self.m * wo
+                self.k12 = self.m * self.m * wo * wo
         else:
             self.w1 = g.w1_nspm
             self.k12 = g.k12
@@ -204,15 +205,14 @@ class EdoController(Controller):
 
             self.flow = FlowEstimator(model, g.flow_window_s, g.flow_gain_min, g.flow_gain_max,
                                       g.leakage_max_factor * model.null_leakage, dp_floor_pa, period_s)
-        self.tau_v = float(velocity_lag_s) if g.velocity_lag_correction else 0.0
-        self.tau_ff = (model.valve_lag_s + 0.5 * period_s) if g.valve_lead else 0.0
-        self.ov = model.overlap_v if g.overlap_compensation else 0.0
+        self.tau_v, self.tau_ff, self.ov, self.ov_v = terms
         self.xv1 = 0.0
         self.vv = 0.0
         self.av = 0.0
         self.x2h = 0.0
         self.bh = self.b0
         self.dh = 0.0
+        self.rh = 0.0
         self.iz = 0.0
 
     def gap(self) -> None:
@@ -228,6 +228,7 @@ class EdoController(Controller):
         self.av = 0.0
         self.bh = self.b0
         self.iz = 0.0
+        self.rh = 0.0
         if self.d_from_meas:
             # d_hat such that the model acceleration from the measured pressures is the reference acceleration
             pL = self.A1 * p1 - self.A2 * p2
@@ -280,7 +281,8 @@ class EdoController(Controller):
         bdot = -(self.k11 / m) * x2 * (xt + s / self.k2)
         if (bh >= self.bmax and bdot > 0.0) or (bh <= self.bmin and bdot < 0.0):
             bdot = 0.0
-        ddot = -(self.k12 / m) * xt
+        rh = self.rh
+        ddot = -(self.k12 / m) * xt + rh
         if (dh >= self.dmax and ddot > 0.0) or (dh <= self.dmin and ddot < 0.0):
             ddot = 0.0
         # model acceleration from the measured pressures and the estimates (observer RHS without injection)
@@ -329,7 +331,7 @@ class EdoController(Controller):
         u = num / (self.kqv * (A1 * h1 * ka * g3 + A2 * h2 * kb * g4))
         ov = self.ov
         if ov != 0.0:
-            u += ov * _tanh(v1d / vs)
+            u += ov * _tanh(v1d / self.ov_v)
         # integrate the states (forward Euler), projection by clamping after the update
         if wv > 0.0:
             # predict the velocity observer: exponential integration of the linearised friction + damping
@@ -349,6 +351,14 @@ class EdoController(Controller):
         self.bh = self.bmin if bh < self.bmin else (self.bmax if bh > self.bmax else bh)
         dh += dt * ddot
         self.dh = self.dmin if dh < self.dmin else (self.dmax if dh > self.dmax else dh)
+        k13 = self.k13
+        if k13 != 0.0:
+            rdot = -(k13 / m) * xt
+            # the rate does not wind up against the projection: held while d_hat sits on a bound it pushes past
+            if not ((self.dh >= self.dmax and rh + dt * rdot > 0.0) or (self.dh <= self.dmin and rh + dt * rdot < 0.0)):
+                self.rh = rh + dt * rdot
+            else:
+                self.rh = 0.0
         # conditional integration: do not wind the integral further into a saturated command
         um = self.u_max
         if not ((u >= um and z1 < 0.0) or (u <= -um and z1 > 0.0)):
@@ -379,7 +389,7 @@ def alpha2_terms(ctrl: EdoController, x1, x2, p1, p2, x1d, v1d, a1d, j1d):
     bdot = -(ctrl.k11 / m) * x2 * (xt + s / ctrl.k2)
     if (ctrl.bh >= ctrl.bmax and bdot > 0.0) or (ctrl.bh <= ctrl.bmin and bdot < 0.0):
         bdot = 0.0
-    ddot = -(ctrl.k12 / m) * xt
+    ddot = -(ctrl.k12 / m) * xt + ctrl.rh
     if (ctrl.dh >= ctrl.dmax and ddot > 0.0) or (ctrl.dh <= ctrl.dmin and ddot < 0.0):
         ddot = 0.0
     a2h = (pL + ctrl.G - ctrl.Fc * _tanh(x2 / ctrl.vs) - ctrl.bh * x2 - ctrl.dh) / m

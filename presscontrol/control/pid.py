@@ -21,7 +21,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from presscontrol.control.base import BASE_DIAG, Controller
+from presscontrol.control.base import BASE_DIAG, NO_TERMS, Controller, ModelTerms
 from presscontrol.hydraulics import HydraulicModel
 from presscontrol.params import param
 
@@ -69,9 +69,12 @@ class PidController(Controller):
     NAME = "pid"
     diag_names = ("e_m", "u_i_v", "u_ff_v") + BASE_DIAG
 
-    __slots__ = ("gains", "kp", "ki", "kd", "ff", "ikv_ext", "ikv_ret", "ilim", "ui")
+    __slots__ = ("gains", "kp", "ki", "kd", "ff", "ikv_ext", "ikv_ret", "ilim", "ui", "tau_v", "tau_ff", "ov", "ov_v")
 
-    def __init__(self, model: HydraulicModel, gains: PidGains | None = None, name: str | None = None):
+    def __init__(self, model: HydraulicModel, gains: PidGains | None = None, name: str | None = None,
+                 terms: ModelTerms = NO_TERMS):
+        """``terms`` (base.ModelTerms; with feed-forward only): the velocity-lag correction of the Kd term,
+        the valve lead tau_ff a1d / Kv and the overlap compensation of the feed-forward."""
         super().__init__(model, name)
         g = PID_39 if gains is None else gains
         self.gains = g
@@ -88,6 +91,7 @@ class PidController(Controller):
         self.ikv_ret = 1.0 / kv_ret
         self.ilim = g.integral_limit_v
         self.ui = 0.0
+        self.tau_v, self.tau_ff, self.ov, self.ov_v = terms if self.ff else NO_TERMS
 
     @property
     def kv(self) -> tuple[float, float]:
@@ -126,7 +130,10 @@ class PidController(Controller):
     def _law(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d, dt):
         e = x1d - x1
         if self.ff:
-            uff = v1d * (self.ikv_ext if v1d > 0.0 else self.ikv_ret)
+            x2 += self.tau_v * a1d
+            uff = (v1d + self.tau_ff * a1d) * (self.ikv_ext if v1d > 0.0 else self.ikv_ret)
+            if self.ov != 0.0:
+                uff += self.ov * math.tanh(v1d / self.ov_v)
         else:
             uff = 0.0
         up = self.kp * e + self.kd * (v1d - x2) + uff

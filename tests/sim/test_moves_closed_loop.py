@@ -17,11 +17,11 @@ SCN = Path(__file__).resolve().parents[2] / "config" / "scenarios"
 UM = 1e-6
 
 
-def run(controller, **edo_gains):
+def run(controller, control=None, **edo_gains):
     loaded = load_scenario(SCN / "moves.yaml")
     cfg = loaded.config
-    if edo_gains:
-        cp = dataclasses.replace(cfg.control, edo=dataclasses.replace(cfg.control.edo, **edo_gains))
+    if edo_gains or control:
+        cp = dataclasses.replace(cfg.control, edo=dataclasses.replace(cfg.control.edo, **edo_gains), **(control or {}))
         cfg = dataclasses.replace(cfg, control=cp)
     pipe = make_pipeline(cfg, controller, loaded.scenario.trajectory)
     return simulate(loaded, pipe, controller=controller).summary()
@@ -48,5 +48,5 @@ def test_lag_corrections_remove_most_of_the_edo_error_on_moves():
     """The velocity-lag correction (the estimator's own group delay) and the valve lead (the data sheet's lag)
     more than halve the EDO's error on fast moves; the paper's law without them lags in every jerk phase."""
     base = run("edo")["max_abs_error_m"]
-    plain = run("edo", velocity_lag_correction=False, valve_lead=False)["max_abs_error_m"]
+    plain = run("edo", control=dict(velocity_lag_correction=False, valve_lead=False))["max_abs_error_m"]
     assert base < 0.5 * plain

@@ -205,3 +205,27 @@ def test_switch_in_motion_keeps_the_command_in_force(gains, u0):
     lim = PidController(MODEL, dataclasses.replace(gains, integral_limit_v=0.2))
     lim.reset(0.1, v, *REST, 0.1, v, 0.0, 0.0, u0=5.0)
     assert abs(names(lim)["u_i_v"]) <= 0.2
+
+
+def test_feedforward_takes_the_declared_valve_lead_and_overlap():
+    """pid_ff's feed-forward: (v1d + tau_ff a1d)/Kv + overlap tanh(v1d/overlap_switch), the same terms as the
+    model-based controllers (base.ModelTerms from the press's valve data sheet); the paper's sets get none."""
+    from presscontrol.control import make_controller
+    from presscontrol.control.base import NO_TERMS, ModelTerms, model_terms
+    from presscontrol.control.gains import ControlParams
+
+    model = HydraulicModel(PressParams(valve_overlap_v=0.05, valve_bandwidth_hz=60.0))
+    terms = model_terms(model, ControlParams(), 1e-3)
+    assert terms.tau_ff == pytest.approx(2 * 0.7 / (2 * math.pi * 60.0) + 0.5e-3)
+    assert terms.overlap_v == 0.05 and 2.6e-3 < terms.tau_v < 2.9e-3
+    g = dataclasses.replace(PID_FF, kv_extend_mps_per_v=0.025, kv_retract_mps_per_v=0.02)
+    c = PidController(model, g, terms=ModelTerms(0.0, 3e-3, 0.05, 5e-4))
+    c.reset(0.1, 0.0, *REST, 0.1, 0.0, 0.0, 0.0)
+    c.update(0.1, 0.03, *REST, 0.1, 0.03, 1.0, 0.0, DT)
+    assert names(c)["u_ff_v"] == pytest.approx((0.03 + 3e-3) / 0.025 + 0.05 * math.tanh(0.03 / 5e-4))
+    for name in ("pid", "pid_e", "edo_paper"):
+        k = make_controller(name, model, ControlParams())
+        assert (k.tau_v, k.tau_ff, k.ov) == (NO_TERMS.tau_v, NO_TERMS.tau_ff, NO_TERMS.overlap_v)
+    for name in ("pid_ff", "arc", "edo"):
+        k = make_controller(name, model, ControlParams())
+        assert (k.tau_v, k.tau_ff, k.ov) == (terms.tau_v, terms.tau_ff, terms.overlap_v)
