@@ -1,12 +1,18 @@
 """The paper's EDO controller (extended disturbance observer + sliding-mode outer loop + backstepping inner
-pressure loop), corrected as in ``notes/control-law.md``.
+pressure loop), corrected as in ``notes/control-law.md``, with what a real press needs (docs/control.md lists
+every departure from the paper and why).
 
-Per sample (forward Euler at the measured dt, states x2_hat, b_hat, d_hat and the integral of z1):
+Per sample (forward Euler at the measured dt, clamped by the pipeline's stall policy; states x2_hat, b_hat,
+d_hat, the integral of z1, and the flow estimate's sums):
 
+    flow estimate  (estimators.FlowEstimator, from the two pressure equations of the previous interval):
+                   theta_a, theta_b (flow gain of each edge pair / kqv, projected onto [0.6, 1.5]) and the
+                   null-leakage conductances c_a, c_b (projected onto [0, 3 x the data sheet's])
+    x2 <- x2 + tau_v a1d                                           the velocity estimate's own lag (ModelTerms)
     pL    = A1 p1 - A2 p2                                        (the hydraulic force, N)
     x2~   = x2 - x2_hat
-    db/dt = -(k11/m) x2 (x2~ + s/k2)                              (11) + corrector (25)
-    dd/dt = Proj(-(k12/m) x2~)                                    (11), (12): clamp after the update
+    db/dt = Proj(-(k11/m) x2 (x2~ + s/k2))                        (11) + corrector (25), b_hat in [0.5 b, 2 b]
+    dd/dt = Proj(-(k12/m) x2~ [+ r_hat])                          (11), (12); d_hat in the press's force range
     m dx2_hat/dt = pL + G - Fc tanh(x2/vs) - b_hat x2 - d_hat + w1 x2~                       (8)
     z1 = x1 - x1d,  s = (x2 - v1d) + lam z1 + lam_i int(z1)                                  (18) + integral
     alpha2 = -G + Fc tanh(v1d/vs) + b_hat x2 + d_hat
@@ -14,41 +20,28 @@ Per sample (forward Euler at the measured dt, states x2_hat, b_hat, d_hat and th
     alpha2_dot (analytic, section 3 of the note) from the model acceleration a2_hat of the measured pressures and
              the estimates, the adaptation rates of the same sample and the trajectory's jerk
     z2 = pL - alpha2
-    u = [f1 x2 + alpha2_dot - c3 z2 - k31 s/(k2 m)] / (kqv f2)                              (33)
+    num = f1 x2 + alpha2_dot - c3 z2 - k31 s/(k2 m)                                          (33)
+          + tau_ff (f1 a1d + b_hat j1d)                           valve lead of the feed-forward (ModelTerms)
+          - [A1 h1 c_a (ps + pt - 2 p1) - A2 h2 c_b (ps + pt - 2 p2)]   the estimated leakage's force rate
+    u = num / (kqv (A1 h1 theta_a g3 + A2 h2 theta_b g4)) + overlap tanh(v1d / overlap_switch)
 
 sw(s) = tanh(s/phi) with its analytic derivative; phi = 0 is the literal sgn(s) (derivative dropped: a Dirac).
 f2's valve branch (g3/g4) follows the sign of the numerator (f2 > 0), square-root arguments are floored at
 dp_floor. Friction compensation is evaluated at the desired velocity (analytic derivative); the observer uses
 the measured one. x1 is clamped to [0, L] in the volumes. All constants come from the HydraulicModel.
 
-Fast moves: the cause and the limit (config/scenarios/moves.yaml: 20 <-> 180 mm at up to 0.2 m/s, 1 m/s^2,
-20 m/s^3, nominal press). The EDO reaches 190 um max (RMS 39) where the ARC reaches 39 (8); the errors
-peak in the jerk phases at the start and end of each acceleration. Two causes, measured:
+Why the flow estimate: the law divides by the model's kqv. With the real valve 1.3x stronger, the command
+over-opens the valve by 30 % in every term; with the integral term this diverged on trajectory I (22 mm) at
+any valve bandwidth, and 0.65x reached 237 um. Learning theta per edge pair from the pressure equations (position
+differences and measured pressures, so neither the velocity filter's lag nor the tracking error drives it)
+removes the cause instead of detuning the loop: 1.3x 1.8 um, 0.65x 3.1 um (valve-gain-high/low.yaml).
 
-1. The velocity estimate's lag, about 60 % of it. The Butterworth x2 lags by ~2.7 ms (the backward difference
-   plus the filter's group delay), i.e. 2.7 mm/s at 1 m/s^2, and it enters s (times m K = 7e4 N s/m), alpha2
-   (b_hat x2: 1e5 N s/m, 270 N) and f1 x2 in (33) at once. Fed the TRUE velocity instead, the EDO drops to
-   78 um. It is not the observer: on this model-consistent plant the lag biases d_hat by only m j tau ~ 10 N.
-   ``velocity_observer_radps`` (off by default) removes it: a position-corrected (position, velocity,
-   acceleration-bias) observer that integrates the model acceleration (pL + G - Ff - b_hat x2 - d_hat)/m of
-   the measured pressures (exponential integration of the friction/damping slope, which explicit Euler
-   cannot take at rest), all three error poles at exp(-w dt), so it has no lag for the modelled part of the
-   motion; its estimate replaces x2 everywhere in the law. Moves: 190 -> 80 um (w = 1000 rad/s), paper-I/II
-   unchanged or better. It is not the default because where the model is wrong it is worse: mismatch-I
-   outside the steps 2.0 -> 7.0 um, mismatch-II 1.4 -> 3.4, hardware-I 45 -> 53, hardware-II 5.1 -> 5.8
-   (the model error, e.g. a 5 kN step or seal friction, reaches the velocity estimate until the bias state
-   and d_hat take it over, instead of being filtered out). A 2-state version (no bias state) was worse
-   still (mismatch-II 9 um at 600 rad/s). Turn it on for fast point-to-point work on a well-modelled press.
-2. The rest (78 um vs the ARC's 29 with the true velocity) is the valve: the 80 Hz spool lags the command by
-   ~2.8 ms, ~0.12 V at the 40 V/s command ramp of a 20 m/s^3 jerk phase, so the force loop runs ~900 N
-   short (z2) through each jerk phase. The EDO's d_hat, an observer of the *mechanical* disturbance, rightly
-   sees no disturbance and does not compensate it; only the loop gains (K, lambda, lambda_i, c3) do. The ARC's
-   d_hat adapts from the tracking error (tuning function) and learns the ~700 N deficit within ~50 ms, which
-   is why it is better here (and worse wherever the slow sine makes that adaptation a bias). Closing this
-   would need the valve's dynamics in the law (outside the paper's structure) or the tracking-driven d_hat
-   corrector of control-law.md section 2 (destabilised at lower loop gains there); neither is done.
-Friction compensation at v1d and the boundary layer are not the cause (|s|/phi < 0.7 in the jerk phases;
-friction is flat, tanh = +-1, at these speeds).
+Fast moves (moves.yaml: 0.2 m/s, 1 m/s^2, 20 m/s^3): the paper's law reached 190 um, from the velocity
+estimate's 2.75 ms lag (60 %) and the 80 Hz valve's 2.8 ms lag (the rest; the force loop ran ~900 N short
+through each jerk phase). Both lags are known from their designs, so they are corrected where they act: the
+velocity by tau_v a1d (estimators.group_delay_s), the feed-forward led by the valve data sheet's 2 zeta/w_n
+plus half a sample: 16 um. ``velocity_observer_radps`` (a model-based velocity estimate without filter lag,
+off) is an alternative for the first; with the lag correction it no longer improves moves (17 um).
 """
 
 from __future__ import annotations
