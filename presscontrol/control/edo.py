@@ -61,7 +61,7 @@ class EdoGains:
     """Gains of the EDO controller (paper eqs 8-33; names follow the paper, units in the key)."""
 
     observer_bandwidth_radps: float | None = param(
-        100.0, "rad/s", "observer bandwidth w_o; when set, w1 = 2 m w_o and k12 = m^2 w_o^2 (critically damped x2_hat/d_hat "
+        200.0, "rad/s", "observer bandwidth w_o; when set, w1 = 2 m w_o and k12 = m^2 w_o^2 (critically damped x2_hat/d_hat "
         "estimator; with disturbance_rate: w1 = 3 m w_o, k12 = 3 m^2 w_o^2, k13 = m^2 w_o^3, three poles at -w_o) override "
         "w1_nspm and k12; null uses them literally", 1.0, 2000.0)
     disturbance_rate: bool = param(

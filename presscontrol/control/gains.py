@@ -29,7 +29,7 @@ def _gain_set(value, doc: str):
 
 #: controller names and what they are (``make_controller`` builds them)
 CONTROLLERS = {
-    "edo": "EDO, corrected and tuned (control-law.md): observer 100 rad/s, tanh layer, integral term",
+    "edo": "EDO, corrected, with the flow-gain/leakage estimate and the valve data sheet's terms (docs/control.md): observer 200 rad/s, tanh layer, integral term",
     "edo_paper": "EDO with the paper's Table 2 gains, literal sgn(s)",
     "arc": "adaptive robust control (Yao et al. 2000) with the same loop gains as the EDO",
     "arc_soft": "ARC with softer loop gains (robust to a 25 Hz valve)",
@@ -48,7 +48,7 @@ _fields = [
     ("overlap_switch_mps", float, param(5e-4, "m/s", "the overlap compensation is overlap tanh(v1d / this): it changes sign within this reference velocity (0.5 mm/s: trajectory I passes it 30 ms from a reversal; a reference at rest gets none)", 1e-6, 1.0)),
     ("hold_decel_mps2", float, param(1.0, "m/s^2", "peak deceleration of the smooth stop when the cycle is told to hold in motion", 0.01, 100.0)),
     ("default_controller", str, param("edo", "-", "controller used when none is named", choices=tuple(CONTROLLERS))),
-    ("edo", EdoGains, section(EdoGains, "EDO, tuned: w1 = 2 m w_o, k12 = m^2 w_o^2 (w_o = 100 rad/s), lambda 150, lambda_i 3000, c3 300, tanh layer phi = 0.026 m/s")),
+    ("edo", EdoGains, section(EdoGains, "EDO: w1 = 2 m w_o, k12 = m^2 w_o^2 (w_o = 200 rad/s), lambda 150, lambda_i 3000, c3 300, tanh layer phi = 0.026 m/s, flow estimate (0.5 s window)")),
     ("edo_paper", EdoGains, _gain_set(EDO_PAPER, "EDO, the paper's Table 2 literally (w1 6000, k12 8, lambda 60, c3 150), sgn(s) (phi = 0), no integral term")),
 ]
 if ArcGains is not None:

@@ -205,8 +205,8 @@ def test_paper_gain_set_is_table_2():
 
 def test_tuned_observer_gains_follow_the_bandwidth():
     c = make_controller("edo", MODEL, ControlParams())
-    assert c.w1 == pytest.approx(2 * 175.0 * 100.0)
-    assert c.k12 == pytest.approx(175.0 ** 2 * 100.0 ** 2)
+    assert c.w1 == pytest.approx(2 * 175.0 * 200.0)
+    assert c.k12 == pytest.approx(175.0 ** 2 * 200.0 ** 2)
 
 
 def test_velocity_observer_is_declared_and_off_by_default():
