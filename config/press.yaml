@@ -101,6 +101,8 @@ control:
     phi_mps: 0.0                  # m/s, 0 = literal sgn(s)
     c3_ps: 150.0                  # 1/s
     b0_nspm: 1.0e+5               # N s/m
+    flow_window_s: null           # no flow-gain/leakage estimate (not in the paper)
+    disturbance_rate: false       # -, no ramp-tracking observer
   arc:                            # same loop gains as the tuned EDO
     k1_per_s: 150.0               # 1/s
     k2_per_s: 400.0               # 1/s (k2s = m k2)

@@ -136,7 +136,7 @@ class FlowEstimator:
 
     __slots__ = ("A1", "A2", "L", "V01", "V02", "ps", "pt", "ibeta", "kqv", "floor", "tau", "ov", "window",
                  "lo", "hi", "cmax", "r_ref2", "l_ref2", "prior", "spool", "x1", "p1", "p2",
-                 "ka", "kb", "ca", "cb", "Sa", "Sb", "skip")
+                 "ka", "kb", "ca", "cb", "Sa", "Sb", "skip", "_dt_a", "_a", "_avg")
 
     def __init__(self, model, window_s: float, theta_min: float, theta_max: float, leak_max: float,
                  dp_floor_pa: float = 2e5, dt_s: float = 1e-3):
@@ -156,6 +156,8 @@ class FlowEstimator:
         l_ref = (model.ps - model.pt) * dt_s
         self.l_ref2 = l_ref * l_ref
         self.prior = 0.1 / dt_s  # samples' worth of prior information
+        self._dt_a = -1.0  # the period the lag's coefficients below are for
+        self._a = self._avg = 0.0
         self.Sa = [0.0] * 5  # rr, rl, ll, ry, ly
         self.Sb = [0.0] * 5
         self.reset(0.0, 0.0, 0.0, 0.0, model.null_leakage)
@@ -206,9 +208,13 @@ class FlowEstimator:
         s0 = self.spool
         tau = self.tau
         if tau > 0.0:
-            a = math.exp(-dt / tau)
-            self.spool = u + (s0 - u) * a
-            avg = u + (s0 - u) * (tau / dt) * (1.0 - a)
+            if dt != self._dt_a:
+                self._dt_a = dt
+                self._a = math.exp(-dt / tau)
+                self._avg = (tau / dt) * (1.0 - self._a)
+            d0 = s0 - u
+            self.spool = u + d0 * self._a
+            avg = u + d0 * self._avg
         else:
             self.spool = avg = u
         ov = self.ov
@@ -234,21 +240,25 @@ class FlowEstimator:
         yb = A2 * dx - (self.V02 + A2 * (L - xm)) * self.ibeta * (p2 - p2o)
         self.x1, self.p1, self.p2 = x1, p1, p2
         g = dt / self.window
-        _accumulate(self.Sa, ra, la, ya, g, self.r_ref2)
-        _accumulate(self.Sb, rb, lb, yb, g, self.r_ref2)
+        r2 = self.r_ref2
+        w = ra * ra / r2
+        f = 1.0 - g * (w if w < 1.0 else 1.0)
+        S = self.Sa
+        S[0] = f * S[0] + ra * ra
+        S[1] = f * S[1] + ra * la
+        S[2] = f * S[2] + la * la
+        S[3] = f * S[3] + ra * ya
+        S[4] = f * S[4] + la * ya
+        w = rb * rb / r2
+        f = 1.0 - g * (w if w < 1.0 else 1.0)
+        S = self.Sb
+        S[0] = f * S[0] + rb * rb
+        S[1] = f * S[1] + rb * lb
+        S[2] = f * S[2] + lb * lb
+        S[3] = f * S[3] + rb * yb
+        S[4] = f * S[4] + lb * yb
         self.ka, self.ca = self._solve(self.Sa, self.ka, self.ca)
         self.kb, self.cb = self._solve(self.Sb, self.kb, self.cb)
-
-
-def _accumulate(S, r, l, y, g, r_ref2):
-    """One sample into the weighted sums [rr, rl, ll, ry, ly], forgetting g * min(1, r^2/r_ref^2) of them."""
-    w = r * r / r_ref2
-    f = 1.0 - g * (w if w < 1.0 else 1.0)
-    S[0] = f * S[0] + r * r
-    S[1] = f * S[1] + r * l
-    S[2] = f * S[2] + l * l
-    S[3] = f * S[3] + r * y
-    S[4] = f * S[4] + l * y
 
 
 __all__ = ["VelocityEstimator", "FlowEstimator", "butterworth2", "group_delay_s", "REDESIGN_AFTER"]
