@@ -240,25 +240,21 @@ class FlowEstimator:
         yb = A2 * dx - (self.V02 + A2 * (L - xm)) * self.ibeta * (p2 - p2o)
         self.x1, self.p1, self.p2 = x1, p1, p2
         g = dt / self.window
-        r2 = self.r_ref2
-        w = ra * ra / r2
-        f = 1.0 - g * (w if w < 1.0 else 1.0)
-        S = self.Sa
-        S[0] = f * S[0] + ra * ra
-        S[1] = f * S[1] + ra * la
-        S[2] = f * S[2] + la * la
-        S[3] = f * S[3] + ra * ya
-        S[4] = f * S[4] + la * ya
-        w = rb * rb / r2
-        f = 1.0 - g * (w if w < 1.0 else 1.0)
-        S = self.Sb
-        S[0] = f * S[0] + rb * rb
-        S[1] = f * S[1] + rb * lb
-        S[2] = f * S[2] + lb * lb
-        S[3] = f * S[3] + rb * yb
-        S[4] = f * S[4] + lb * yb
+        _accumulate(self.Sa, ra, la, ya, g, self.r_ref2)
+        _accumulate(self.Sb, rb, lb, yb, g, self.r_ref2)
         self.ka, self.ca = self._solve(self.Sa, self.ka, self.ca)
         self.kb, self.cb = self._solve(self.Sb, self.kb, self.cb)
+
+
+def _accumulate(S, r, l, y, g, r_ref2):
+    """One sample into the weighted sums S = [rr, rl, ll, ry, ly], forgetting g min(1, r^2/r_ref^2) of them."""
+    w = r * r / r_ref2
+    f = 1.0 - g * (w if w < 1.0 else 1.0)
+    S[0] = f * S[0] + r * r
+    S[1] = f * S[1] + r * l
+    S[2] = f * S[2] + l * l
+    S[3] = f * S[3] + r * y
+    S[4] = f * S[4] + l * y
 
 
 __all__ = ["VelocityEstimator", "FlowEstimator", "butterworth2", "group_delay_s", "REDESIGN_AFTER"]
