@@ -20,6 +20,11 @@ press:
   laminar_dp_pa: 1.0e+5           # Pa, orifice flow is linear below this pressure drop
   valve_max_v: 10.0               # V, command saturation +-10 V
   relief_pressure_pa: 1.4e+7      # Pa, cap-side relief (tonnage limiter, the paper's item 7): recipes are checked against A1 x 14 MPa = 70 kN
+  # the valve's data sheet, as the controllers know it (each scenario's plant.valve is the valve itself)
+  valve_bandwidth_hz: 80.0        # Hz, -90 deg frequency of the spool (2nd-order model); lag 2 zeta/w = 2.8 ms
+  valve_damping: 0.7              # -, zeta of the spool model
+  valve_overlap_v: 0.0            # V, spool overlap (dead band); 0 = zero-lap valve (the paper's)
+  valve_null_leakage: 3.0e-13     # m^3/(s Pa) per metering edge (about 0.2 L/min at 10 MPa)
 
 sensors:
   position:
@@ -52,7 +57,7 @@ loop:
   gc_freeze: true                 # -, gc.collect(); gc.freeze(); gc.disable() after start-up
   ring_capacity_cycles: 120000    # cycles kept in the per-cycle ring buffer (2 min at 1 kHz)
   overrun_threshold_us: 0.0       # us, overrun = cycle ends after its deadline + this (0 = one period)
-  overrun_fault_slots: 0          # cycles skipped by one overrun that latch LOOP_OVERRUN (0 = never)
+  overrun_fault_slots: 100        # cycles skipped by one overrun (a stall) that latch LOOP_OVERRUN (0 = never)
   feedback_timeout_cycles: 3      # cycles without a fresh sensor sample -> FEEDBACK_LOST (<= 5)
   command_fail_cycles: 3          # cycles of failed valve-command sends -> COMMAND_LOST
   startup_timeout_s: 2.0          # s, the first complete sensor sample must arrive within this
@@ -66,8 +71,8 @@ control:
   dp_floor_pa: 2.0e+5             # Pa, floor of the sqrt arguments in the EDO's f2
   hold_decel_mps2: 1.0            # m/s^2, smooth stop when told to hold in motion
   default_controller: edo
-  edo:                            # tuned (notes/control-law.md section 5)
-    observer_bandwidth_radps: 100.0   # rad/s, w1 = 2 m w_o, k12 = m^2 w_o^2 (overrides w1_nspm, k12)
+  edo:                            # hand-set (docs/control.md); the tuner's gains replace these
+    observer_bandwidth_radps: 200.0   # rad/s, w1 = 2 m w_o, k12 = m^2 w_o^2 (overrides w1_nspm, k12)
     k11: 5.0e+5                   # kg N s/m^3
     k2: 100.0                     # -
     k31: 1.0                      # -
@@ -78,10 +83,10 @@ control:
     phi_mps: 0.026                # m/s, tanh boundary layer (K = c1 + c2/phi = 405 1/s)
     c3_ps: 300.0                  # 1/s, force loop
     b0_nspm: 1.0e+5               # N s/m, b_hat(0)
-    b_min_nspm: 2.0e+4            # N s/m, projection
-    b_max_nspm: 3.0e+5            # N s/m
-    d_min_n: -2.0e+4              # N, projection (12)
-    d_max_n: 2.0e+4               # N
+    b_min_nspm: 5.0e+4            # N s/m, projection: 0.5 b (the declared spread; null = 0.5 x press b)
+    b_max_nspm: 2.0e+5            # N s/m, 2 b
+    d_min_n: null                 # N, projection (12); null: from the press, A1 pt - A2 ps + G - Fc = -59.9 kN
+    d_max_n: null                 # N; null: A1 ps - A2 pt + G + Fc = 103.4 kN (a workpiece is a legitimate load)
     velocity_observer_radps: null  # rad/s, model-based velocity estimate (no filter lag; better on fast moves, worse with model errors: edo.py); null = the filtered x2
   edo_paper:                      # the paper's Table 2, literally; sgn(s)
     observer_bandwidth_radps: null    # use w1_nspm and k12 as written
@@ -97,6 +102,8 @@ control:
     phi_mps: 0.0                  # m/s, 0 = literal sgn(s)
     c3_ps: 150.0                  # 1/s
     b0_nspm: 1.0e+5               # N s/m
+    flow_window_s: null           # no flow-gain/leakage estimate (not in the paper)
+    disturbance_rate: false       # -, no ramp-tracking observer
   arc:                            # same loop gains as the tuned EDO
     k1_per_s: 150.0               # 1/s
     k2_per_s: 400.0               # 1/s (k2s = m k2)

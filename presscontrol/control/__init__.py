@@ -16,9 +16,10 @@ def controller_names() -> tuple[str, ...]:
     return tuple(CONTROLLERS)
 
 
-def make_controller(name: str, model, control_params=None) -> Controller:
+def make_controller(name: str, model, control_params=None, period_s: float = 1e-3) -> Controller:
     """A fresh controller ``name`` for the HydraulicModel ``model`` with the gains of ``control_params``
-    (a ControlParams record; None: the declared defaults). Unknown names raise ConfigError."""
+    (a ControlParams record; None: the declared defaults), for a loop of nominal period ``period_s`` (the
+    velocity estimate's lag and the hold's half sample follow from it). Unknown names raise ConfigError."""
     from presscontrol.control.gains import CONTROLLERS, ControlParams
     from presscontrol.errors import ConfigError
 
@@ -26,17 +27,25 @@ def make_controller(name: str, model, control_params=None) -> Controller:
         raise ConfigError([("controller", name, "one of " + ", ".join(CONTROLLERS))])
     cp = ControlParams() if control_params is None else control_params
     gains = getattr(cp, name, None)
+    from presscontrol.control.base import NO_TERMS, model_terms
+
+    # the paper's literal laws get none of the terms beyond the paper
+    terms = NO_TERMS if name in PAPER_LITERAL else model_terms(model, cp, period_s)
     if name in ("edo", "edo_paper"):
         from presscontrol.control.edo import EdoController
 
-        return EdoController(model, gains, dp_floor_pa=cp.dp_floor_pa, name=name)
+        return EdoController(model, gains, dp_floor_pa=cp.dp_floor_pa, name=name, period_s=period_s, terms=terms)
     if name in ("arc", "arc_soft"):
         from presscontrol.control.arc import ArcController
 
-        return ArcController(model, gains, name=name)
+        return ArcController(model, gains, name=name, terms=terms)
     from presscontrol.control.pid import PidController
 
-    return PidController(model, gains, name=name)
+    return PidController(model, gains, name=name, terms=terms)
+
+
+#: the controllers that are the paper's laws as printed (no velocity-lag correction, valve lead or overlap)
+PAPER_LITERAL = ("edo_paper", "pid", "pid_e")
 
 
 __all__ = ["Controller", "make_controller", "controller_names"]

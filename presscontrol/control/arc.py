@@ -25,15 +25,13 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from presscontrol.control.base import BASE_DIAG, Controller
+from presscontrol.control.base import BASE_DIAG, NO_TERMS, Controller, ModelTerms
+from presscontrol.control.edo import projection_bounds
 from presscontrol.hydraulics import HydraulicModel
 from presscontrol.params import param
 
 _tanh = math.tanh
 _sqrt = math.sqrt
-
-#: a measured period longer than this is integrated as this (a stall must not kick the estimates)
-DT_MAX_S = 0.01
 
 
 @dataclass(frozen=True)
@@ -49,10 +47,10 @@ class ArcGains:
     gamma_b: float = param(1e7, "N s^2/m^3", "adaptation rate of b^: b^' = -gamma_b x2 q", 0.0, 1e12)
     gamma_d: float = param(7e6, "N/m", "adaptation rate of d^: d^' = -gamma_d q", 0.0, 1e12)
     gamma_beta: float = param(0.0, "Pa/m^3", "adaptation rate of beta^: beta^' = gamma_beta w3 nu_a z3 (0: off; a 0.08 Hz trajectory does not excite it)", 0.0, 1e30)
-    b_min_nspm: float = param(2e4, "N s/m", "projection bound: lowest b^", 0.0, 1e8)
-    b_max_nspm: float = param(3e5, "N s/m", "projection bound: highest b^", 0.0, 1e8)
-    d_min_n: float = param(-2e4, "N", "projection bound: lowest d^ (positive d opposes +x)", -1e7, 1e7)
-    d_max_n: float = param(2e4, "N", "projection bound: highest d^", -1e7, 1e7)
+    b_min_nspm: float | None = param(5e4, "N s/m", "projection bound: lowest b^: 0.5 x the press's b (the declared spread; edo.B_SPREAD); null: 0.5 x press.viscous_damping_nspm", 0.0, 1e8)
+    b_max_nspm: float | None = param(2e5, "N s/m", "projection bound: highest b^: 2 x the press's b; null: 2 x press.viscous_damping_nspm", 0.0, 1e8)
+    d_min_n: float | None = param(None, "N", "projection bound: lowest d^ (positive d opposes +x; null: from the press, HydraulicModel.disturbance_bounds)", -1e8, 1e8)
+    d_max_n: float | None = param(None, "N", "projection bound: highest d^ (null: from the press: A1 ps - A2 pt + G + Fc)", -1e8, 1e8)
     beta_min_pa: float = param(4e8, "Pa", "projection bound: lowest beta^", 1e6, 1e11)
     beta_max_pa: float = param(2.5e9, "Pa", "projection bound: highest beta^", 1e6, 1e11)
     b_init_nspm: float | None = param(None, "N s/m", "b^ at enable (null: the model's b)", 0.0, 1e8)
@@ -63,9 +61,10 @@ class ArcGains:
     def check(self):
         out = []
         for lo, hi in (("b_min_nspm", "b_max_nspm"), ("d_min_n", "d_max_n"), ("beta_min_pa", "beta_max_pa")):
-            if getattr(self, lo) >= getattr(self, hi):
+            if getattr(self, lo) is not None and getattr(self, hi) is not None and getattr(self, lo) >= getattr(self, hi):
                 out.append((hi, getattr(self, hi), f"greater than {lo} ({getattr(self, lo):g})"))
-        if self.b_init_nspm is not None and not self.b_min_nspm <= self.b_init_nspm <= self.b_max_nspm:
+        if self.b_init_nspm is not None and ((self.b_min_nspm is not None and self.b_init_nspm < self.b_min_nspm)
+                                             or (self.b_max_nspm is not None and self.b_init_nspm > self.b_max_nspm)):
             out.append(("b_init_nspm", self.b_init_nspm, f"within [b_min_nspm, b_max_nspm] = [{self.b_min_nspm:g}, {self.b_max_nspm:g}]"))
         if self.beta_init_pa is not None and not self.beta_min_pa <= self.beta_init_pa <= self.beta_max_pa:
             out.append(("beta_init_pa", self.beta_init_pa, f"within [beta_min_pa, beta_max_pa] = [{self.beta_min_pa:g}, {self.beta_max_pa:g}]"))
@@ -98,10 +97,16 @@ class ArcController(Controller):
                  "k1", "k2s", "k3s", "w3", "gb", "gd", "gbeta", "bmin", "bmax", "dmin", "dmax",
                  "betamin", "betamax", "dp_floor", "b0", "beta0", "d_preset",
                  # states
-                 "b_hat", "d_hat", "beta_hat")
+                 "b_hat", "d_hat", "beta_hat",
+                 # declared model terms (base.ModelTerms)
+                 "tau_v", "tau_ff", "ov", "ov_v")
 
-    def __init__(self, model: HydraulicModel, gains: ArcGains | None = None, name: str | None = None):
+    def __init__(self, model: HydraulicModel, gains: ArcGains | None = None, name: str | None = None,
+                 terms: ModelTerms = NO_TERMS):
+        """``terms``: the declared model terms beyond the law (base.ModelTerms): velocity-lag correction,
+        valve lead, overlap compensation, as in the EDO."""
         super().__init__(model, name)
+        self.tau_v, self.tau_ff, self.ov, self.ov_v = terms
         g = ARC_TUNED if gains is None else gains
         self.gains = g
         self.m = model.m
@@ -124,8 +129,7 @@ class ArcController(Controller):
         self.gb = g.gamma_b
         self.gd = g.gamma_d
         self.gbeta = g.gamma_beta
-        self.bmin, self.bmax = g.b_min_nspm, g.b_max_nspm
-        self.dmin, self.dmax = g.d_min_n, g.d_max_n
+        self.bmin, self.bmax, self.dmin, self.dmax = projection_bounds(model, g.b_min_nspm, g.b_max_nspm, g.d_min_n, g.d_max_n)
         self.betamin, self.betamax = g.beta_min_pa, g.beta_max_pa
         self.dp_floor = g.dp_floor_pa
         self.b0 = _clamp(model.b if g.b_init_nspm is None else g.b_init_nspm, self.bmin, self.bmax)
@@ -166,6 +170,7 @@ class ArcController(Controller):
     # ------------------------------------------------------------------------------------------------
     def _law(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d, dt):
         m = self.m
+        x2 += self.tau_v * a1d  # the velocity estimate's own lag, along the reference acceleration
         A1 = self.A1
         A2 = self.A2
         k1 = self.k1
@@ -210,7 +215,9 @@ class ArcController(Controller):
                         + k2s * (a1d - k1 * ev) + da_dx2 * x2hat_dot + x2 * rb + rd)
 
         nu_a = (alpha2_dot_c - z2 / w3) / betah
-        num = (A1 * A1 * iV1 + A2 * A2 * iV2) * x2 + nu_a - self.k3s * z3 / betah
+        f1p = A1 * A1 * iV1 + A2 * A2 * iV2
+        # the feed-forward's valve lead: tau (d/dt of the command's reference part) ~ tau (f1' a1d + b^ j1d / beta^)
+        num = f1p * x2 + nu_a - self.k3s * z3 / betah + self.tau_ff * (f1p * a1d + bh * j1d / betah)
 
         # valve branch from the sign of the numerator (kqv f2' > 0), floored square-root arguments
         fl = self.dp_floor
@@ -222,12 +229,13 @@ class ArcController(Controller):
             d4 = self.ps - p2
         f2 = A1 * _sqrt(d3 if d3 > fl else fl) * iV1 + A2 * _sqrt(d4 if d4 > fl else fl) * iV2
         u = num / (self.kqv * f2)
+        if self.ov != 0.0:
+            u += self.ov * _tanh(v1d / self.ov_v)
         if u - u != 0.0:  # only from overflowing extreme inputs: leave the states alone (base reports it)
             return u
 
-        # integrate the estimates (forward Euler), clamp to the bounds
-        if dt > DT_MAX_S:
-            dt = DT_MAX_S
+        # integrate the estimates (forward Euler), clamp to the bounds (a stall's period is clamped by the
+        # pipeline's stall policy, the same for every controller)
         self.b_hat = _clamp_keep(bh + rb * dt, self.bmin, self.bmax, bh)
         self.d_hat = _clamp_keep(dh + rd * dt, self.dmin, self.dmax, dh)
         gbeta = self.gbeta
