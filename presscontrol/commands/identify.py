@@ -146,6 +146,15 @@ def write_scenario(path: Path, res, scenario, config_path: str, csv_path: str) -
     path.write_text(head + yaml.safe_dump(data, sort_keys=False))
 
 
+def _declared_floor_or_zero(record_cls, name: str, value: float) -> float:
+    """``value``, or 0 where it lies between 0 and the key's declared physical floor (a key where 0 means none)."""
+    import dataclasses
+
+    meta = {f.name: f.metadata for f in dataclasses.fields(record_cls)}[name]
+    lo = meta.get("lo")
+    return 0.0 if meta.get("zero_ok") and lo is not None and 0.0 < abs(value) < lo else value
+
+
 def _below_floor_to_zero(record):
     """A record with every fitted value that lies between 0 and its key's declared physical floor (a key where 0
     means none, e.g. an overlap of 5e-7 V) written as 0: below the floor the fit cannot tell it from none."""
@@ -193,6 +202,7 @@ def patch_text(res, csv_path: str, config_path: str, out_path=None) -> str:
 
     import yaml
 
+    from presscontrol.params import PressParams
     from presscontrol.yamlio import read_yaml
 
     v = res.values
@@ -207,11 +217,17 @@ def patch_text(res, csv_path: str, config_path: str, out_path=None) -> str:
         name = key.split(".", 1)[1]
         lines.append(f"#   {key}: {press.get(name, '(default)')} -> {v[key]:.6g}    # {units[key]}")
         press[name] = float(f"{v[key]:.6g}")
+    # the valve's data sheet as the controllers know it (press.valve_*): the fitted overlap and null leakage
+    for key, name, unit in (("plant.valve.overlap_v", "valve_overlap_v", "V"),
+                            ("plant.valve.null_leakage", "valve_null_leakage", "m^3/(s Pa) per edge")):
+        value = _declared_floor_or_zero(PressParams, name, v[key])
+        lines.append(f"#   press.{name}: {press.get(name, '(default)')} -> {value:.6g}    # {unit}")
+        press[name] = float(f"{value:.6g}")
     data["press"] = press
     if out_path is not None and "frame_map" in data and not os.path.isabs(str(data["frame_map"])):
         fm = (Path(config_path).parent / str(data["frame_map"])).resolve()
         data["frame_map"] = os.path.relpath(fm, Path(out_path).resolve().parent)
-    lines += ["# The valve and friction beyond the nominal model have no press configuration key yet; for a",
+    lines += ["# The valve edges and Stribeck friction have no press configuration key; for a",
               "# scenario of this press (pressctl tune, pressctl sim), its plant: section:",
               "# plant:",
               "#   valve:",
