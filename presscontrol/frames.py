@@ -35,6 +35,7 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
+from presscontrol.data import data_path
 from presscontrol.errors import ConfigError
 from presscontrol.params import from_mapping, param
 
@@ -42,7 +43,7 @@ from presscontrol.params import from_mapping, param
 # constants
 
 #: the default map (CANopen, one analog I/O node at 1 Mbit/s)
-DEFAULT_FRAME_MAP = Path(__file__).resolve().parent.parent / "config" / "frames" / "canopen-aio.yaml"
+DEFAULT_FRAME_MAP = data_path("config/frames/canopen-aio.yaml")  # the checkout's, or the installed wheel's copy
 
 #: a map whose worst-case load is above this share of the bitrate is refused
 MAX_BUS_LOAD = 0.70

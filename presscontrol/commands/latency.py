@@ -17,9 +17,10 @@ import json
 import sys
 from pathlib import Path
 
+from presscontrol.data import data_path
 from presscontrol.errors import ConfigError
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "press.yaml"
+DEFAULT_CONFIG = data_path("config/press.yaml")  # the checkout's, or the installed wheel's copy
 
 
 def add_parser(subparsers) -> None:
