@@ -129,6 +129,21 @@ def format_table(summaries) -> str:
 
 
 # ------------------------------------------------------------------------------------------------ plots
+#: controllers whose command chatters (the paper's literal sgn(s) at 1 kHz): drawn so they hide no other
+CHATTERING = ("edo_paper",)
+
+
+def _drawing_order(runs):
+    """The chattering controllers first (underneath), the others in their order on top."""
+    return [r for r in runs if r[0] in CHATTERING] + [r for r in runs if r[0] not in CHATTERING]
+
+
+def _line_style(name: str, base_lw: float = 0.8) -> dict:
+    if name in CHATTERING:
+        return {"lw": 0.4, "alpha": 0.45, "color": "0.55", "zorder": 1}
+    return {"lw": base_lw, "zorder": 3}
+
+
 def write_plots(plot_dir: Path, results) -> list[Path]:
     """PNGs per scenario: tracking errors (figs 4/5), commands (6/7), pressures (8/9), estimates (10/11)."""
     import matplotlib
@@ -151,12 +166,14 @@ def write_plots(plot_dir: Path, results) -> list[Path]:
         written.append(p)
 
     for scn, runs in by_scn.items():
-        # errors (fig 4/5), clipped to the metric window: the first samples are the enable
+        # errors (fig 4/5), clipped to the metric window: the first samples are the enable. The chattering
+        # controllers (the paper's own gains) are drawn first, thin, pale and underneath, so they hide none
+        # of the others
         fig, ax = plt.subplots(figsize=(10, 4.5))
-        for name, d in runs:
+        for name, d in _drawing_order(runs):
             t = d["t_s"]
             m = t >= d["metric_start_s"]
-            ax.plot(t[m], d["e_m"][m] * 1e6, lw=0.8, label=name)
+            ax.plot(t[m], d["e_m"][m] * 1e6, label=name, **_line_style(name))
         for edge in runs[0][1]["step_edges"]:
             ax.axvline(edge, color="0.6", lw=0.6, ls=":")
         ax.set_xlabel("t [s]")
@@ -166,15 +183,21 @@ def write_plots(plot_dir: Path, results) -> list[Path]:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
         save(fig, f"{scn}-error.png")
-        # commands (fig 6/7)
-        fig, ax = plt.subplots(figsize=(10, 4.5))
-        for name, d in runs:
-            ax.plot(d["t_s"], d["u_v"], lw=0.7, label=name)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("valve command u [V]")
-        ax.set_title(f"{scn}: valve command")
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
+        # commands (fig 6/7): a chattering controller's +-9 V would set the scale and cover the others' 2 V,
+        # so it gets its own axis below them
+        loud = [(n, d) for n, d in runs if n in CHATTERING]
+        quiet = [(n, d) for n, d in runs if n not in CHATTERING]
+        groups = [g for g in (quiet, loud) if g]
+        fig, axes = plt.subplots(len(groups), 1, figsize=(10, 4.5 if len(groups) == 1 else 6.5), sharex=True,
+                                 squeeze=False, gridspec_kw={"height_ratios": [2, 1][: len(groups)]})
+        for ax, group in zip(axes[:, 0], groups):
+            for name, d in group:
+                ax.plot(d["t_s"], d["u_v"], label=name, **_line_style(name, base_lw=0.7))
+            ax.set_ylabel("valve command u [V]")
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="upper right", fontsize=8)
+        axes[-1, 0].set_xlabel("t [s]")
+        axes[0, 0].set_title(f"{scn}: valve command" + ("" if len(groups) == 1 else " (the paper's gains chatter: own axis below)"))
         save(fig, f"{scn}-command.png")
         # pressures (fig 8/9): one panel per controller
         fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.2 * len(runs) + 0.6), sharex=True, squeeze=False)
@@ -191,9 +214,9 @@ def write_plots(plot_dir: Path, results) -> list[Path]:
         est = [(n, d) for n, d in runs if "d_hat_n" in d and "b_hat_nspm" in d and n.startswith(("edo", "arc"))]
         if est:
             fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
-            for name, d in est:
-                a1.plot(d["t_s"], d["b_hat_nspm"] * 1e-3, lw=0.8, label=name)
-                a2.plot(d["t_s"], d["d_hat_n"] * 1e-3, lw=0.8, label=name)
+            for name, d in _drawing_order(est):
+                a1.plot(d["t_s"], d["b_hat_nspm"] * 1e-3, label=name, **_line_style(name))
+                a2.plot(d["t_s"], d["d_hat_n"] * 1e-3, label=name, **_line_style(name))
             a1.set_ylabel("b_hat [kN s/m]")
             a2.set_ylabel("d_hat [kN]")
             a2.set_xlabel("t [s]")

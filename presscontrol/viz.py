@@ -1,0 +1,74 @@
+"""What operators see: the display unit of a recorded signal, the hydraulic force, fault spans.
+
+Inside the program everything is SI and a column name ends in its unit (``x1_m``, ``p1_pa``, ``u_v``,
+:mod:`presscontrol.record`). On screen and in plots the press engineer's units are used, one per quantity:
+positions in mm, velocities in mm/s, pressures in bar, forces in kN, the valve command in V, loop timing in
+us. Shared by ``pressctl plot``, ``pressctl watch`` and ``pressctl status``.
+"""
+
+from __future__ import annotations
+
+import math
+
+#: column-name suffix -> (factor from SI, display unit, quantity); longest suffix first
+UNITS = (
+    ("_mps3", 1e3, "mm/s^3", "jerk"),
+    ("_mps2", 1e3, "mm/s^2", "acceleration"),
+    ("_nspm", 1e-3, "kN s/m", "damping"),
+    ("_nps", 1e-3, "kN/s", "force rate"),
+    ("_n_per_s", 1e-3, "kN/s", "force rate"),
+    ("_mps", 1e3, "mm/s", "velocity"),
+    ("_ms", 1e3, "mm s", "integral of position"),
+    ("_pa", 1e-5, "bar", "pressure"),
+    ("_us", 1.0, "us", "time"),
+    ("_m", 1e3, "mm", "position"),
+    ("_n", 1e-3, "kN", "force"),
+    ("_v", 1.0, "V", "voltage"),
+    ("_s", 1.0, "s", "time"),
+)
+#: bar per Pa, the one pressure unit on screen
+BAR = 1e-5
+
+
+def display_unit(column: str) -> tuple[float, str]:
+    """(factor, unit) to show an SI column in the operator's unit; (1, '') for flags and counters."""
+    for suffix, k, unit, _q in UNITS:
+        if column.endswith(suffix):
+            return k, unit
+    return 1.0, ""
+
+
+def label(column: str) -> str:
+    k, unit = display_unit(column)
+    return f"{column} [{unit}]" if unit else f"{column} [-]"
+
+
+def hydraulic_force_n(p1_pa: float, p2_pa: float, area_cap_m2: float, area_rod_m2: float) -> float:
+    """A1 p1 - A2 p2 [N]: the force of the oil on the piston (+ = down, toward larger x)."""
+    return area_cap_m2 * p1_pa - area_rod_m2 * p2_pa
+
+
+def press_areas(config_path=None) -> tuple[float, float]:
+    """(A1, A2) [m^2] of the press configuration (default: the shipped config/press.yaml)."""
+    from presscontrol.config import load_press_config
+    from presscontrol.data import data_path
+
+    cfg = load_press_config(config_path or data_path("config/press.yaml"))
+    return float(cfg.press.area_cap_m2), float(cfg.press.area_rod_m2)
+
+
+def fault_spans(t, bits) -> list[tuple[float, float, int]]:
+    """Contiguous runs of rows where ``bits`` != 0: (t of the first row, t of the row after the run (or the
+    last row), OR of the bits in the run)."""
+    import numpy as np
+
+    t = np.asarray(t, dtype=float)
+    b = np.nan_to_num(np.asarray(bits, dtype=float)).astype(np.int64)
+    on = b != 0
+    if not on.any():
+        return []
+    edges = np.flatnonzero(np.diff(np.concatenate(([False], on, [False])).astype(np.int8)))
+    out = []
+    for lo, hi in zip(edges[::2], edges[1::2]):
+        out.append((float(t[lo]), float(t[min(hi, len(t) - 1)]), int(np.bitwise_or.reduce(b[lo:hi]))))
+    return out
