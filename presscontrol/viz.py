@@ -72,3 +72,38 @@ def fault_spans(t, bits) -> list[tuple[float, float, int]]:
     for lo, hi in zip(edges[::2], edges[1::2]):
         out.append((float(t[lo]), float(t[min(hi, len(t) - 1)]), int(np.bitwise_or.reduce(b[lo:hi]))))
     return out
+
+
+#: CiA 301 NMT states of the I/O node (io_device_state), as the heartbeat reports them
+NMT_STATES = {0: "BOOT-UP", 4: "STOPPED", 5: "OPERATIONAL", 127: "PRE-OPERATIONAL"}
+
+
+def nmt_name(state) -> str:
+    if state is None or state != state:
+        return "-"
+    s = int(state)
+    return f"{NMT_STATES.get(s, 'UNKNOWN')} ({s})"
+
+
+#: the daemon's SI request fields -> the pressctl option the operator typed (in mm, mm/s)
+OPERATOR_FIELDS = {"to_m": "--to", "speed_mps": "--speed", "velocity_mps": "--velocity", "distance_m": "--distance",
+                   "lease_s": "--lease", "seconds": "--seconds", "out": "--out"}
+
+_NUM = r"([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)"
+
+
+def in_operator_units(message: str) -> str:
+    """A daemon refusal in the units the operator typed: ``field 'to_m': 0.3 m is outside the soft limits
+    [0.005, 0.205] m`` -> ``--to (field 'to_m'): 300 mm is outside the soft limits [5, 205] mm``. Lengths in m and speeds in
+    m/s become mm and mm/s; SI field names become the pressctl options."""
+    import re
+
+    def mm(v: str) -> str:
+        return f"{float(v) * 1e3:g}"
+
+    out = re.sub(r"field '(\w+)'", lambda m: f"{OPERATOR_FIELDS[m.group(1)]} (field '{m.group(1)}')"
+                 if m.group(1) in OPERATOR_FIELDS else m.group(0), message)
+    out = re.sub(r"([\[(])" + _NUM + r", " + _NUM + r"([\])]) (m/s|m)\b",
+                 lambda m: f"{m.group(1)}{mm(m.group(2))}, {mm(m.group(3))}{m.group(4)} m{m.group(5)}", out)
+    out = re.sub(_NUM + r" (m/s|m)\b", lambda m: f"{mm(m.group(1))} m{m.group(2)}", out)
+    return out

@@ -65,21 +65,29 @@ def _one(args, req: dict) -> int:
         c = Connection(args.socket)
         try:
             rep = c.request(req)
+            if rep.get("ok") and getattr(args, "wait", False) and not getattr(args, "json", False):
+                _print_reply(args, rep, req["cmd"])
+                from presscontrol.ui import wait_motion
+
+                return wait_motion(c.request, args.command, args.wait_timeout)
         finally:
             c.close()
     except Unreachable as exc:
         print(f"pressctl {req['cmd']}: {exc}", file=sys.stderr)
         return EXIT_UNREACHABLE
-    return _print_reply(args, rep)
+    return _print_reply(args, rep, req["cmd"])
 
 
-def _print_reply(args, rep: dict) -> int:
+def _print_reply(args, rep: dict, cmd: str = "?") -> int:
+    from presscontrol.viz import in_operator_units
+
+    cmd = rep.get("cmd") or cmd
     if getattr(args, "json", False):
         print(json.dumps(rep))
     elif rep.get("ok"):
-        print(f"{rep.get('cmd', '?')}: ok" + (f" (state {rep['state']})" if rep.get("state") else ""))
+        print(f"{cmd}: ok" + (f" (state {rep['state']})" if rep.get("state") else ""))
     else:
-        print(f"pressctl {rep.get('cmd', '?')}: refused: {rep.get('error')}", file=sys.stderr)
+        print(f"pressctl {cmd}: refused: {in_operator_units(str(rep.get('error')))}", file=sys.stderr)
     return EXIT_OK if rep.get("ok") else EXIT_REFUSED
 
 
@@ -105,17 +113,21 @@ def cmd_status(args) -> int:
     if rep.get("state") == "STARTING":
         print("state      STARTING (the RT loop has not reported yet)")
         return EXIT_OK
+    from presscontrol.viz import nmt_name
+
     lines = [
         f"state      {rep['state']}" + ("" if rep.get("rt_alive", True) else "   (RT loop not reporting!)"),
         f"faults     {', '.join(rep['faults']) or 'none'}" + (f"   (present now: {', '.join(rep['active_faults'])})" if rep.get("active_faults") else ""),
         f"position   {_fmt(rep['x1_m'], 1e3, 3, ' mm')}   reference {_fmt(rep['x1d_m'], 1e3, 3, ' mm')}   target {_fmt(rep['target_m'], 1e3, 3, ' mm')}",
+        f"velocity   {_fmt(rep.get('x2_mps'), 1e3, 2, ' mm/s')}   reference {_fmt(rep.get('v1d_mps'), 1e3, 2, ' mm/s')}",
+        f"force      {_fmt(rep.get('force_n'), 1e-3, 2, ' kN')} (A1 p1 - A2 p2)",
         f"pressures  p1 {_fmt(rep['p1_pa'], 1e-5, 2, ' bar')}   p2 {_fmt(rep['p2_pa'], 1e-5, 2, ' bar')}",
         f"command    {_fmt(rep['u_v'], 1.0, 4, ' V')}   holding valve {'open' if rep['hold_open'] else 'closed'}",
         f"soft lim   [{_fmt(rep['soft_min_m'], 1e3, 1)}, {_fmt(rep['soft_max_m'], 1e3, 1)}] mm",
         f"loop       cycle {rep['cycle']}  period {_fmt(rep['period_us'], 1, 0, ' us')} (max {_fmt(rep['period_max_us'], 1, 0, ' us')})  "
         f"lateness {_fmt(rep['lateness_us'], 1, 0, ' us')} (max {_fmt(rep['lateness_max_us'], 1, 0, ' us')})  overruns {rep['overruns']}  missed {rep['missed_slots']}",
         f"io         {rep.get('backend')}  rx {rep['io_rx_frames']:.0f}  tx {rep['io_tx_frames']:.0f}  tx_fail {rep['io_tx_fail']:.0f}  "
-        f"bus_off {rep['io_bus_off']:.0f}  device_state {rep['io_device_state']:.0f}  sensor_age {_fmt(rep['io_sensor_age_s'], 1e3, 1, ' ms')}",
+        f"bus_off {rep['io_bus_off']:.0f}  node {nmt_name(rep['io_device_state'])}  sensor_age {_fmt(rep['io_sensor_age_s'], 1e3, 1, ' ms')}",
     ]
     print("\n".join(lines))
     return EXIT_OK
@@ -138,6 +150,8 @@ def cmd_jog(args) -> int:
         if not (math.isfinite(args.distance) and args.distance > 0):
             return _usage("jog", f"--distance {args.distance} mm must be > 0 (the direction is the velocity's sign)")
         return _one(args, {"cmd": "jog", "velocity_mps": args.velocity * 1e-3, "distance_m": args.distance * 1e-3})
+    if args.wait:
+        return _usage("jog", "--wait needs --distance (a continuous jog runs while the command runs)")
     if not (0.02 <= args.lease <= 1.0):
         return _usage("jog", f"--lease {args.lease} s must be in [0.02, 1] s")
     if args.seconds is not None and not (args.seconds > 0):
@@ -161,7 +175,7 @@ def cmd_jog(args) -> int:
     try:
         rep = c.request(req)
         if not rep.get("ok"):
-            return _print_reply(args, rep)
+            return _print_reply(args, rep, "jog")
         print(f"jogging at {args.velocity:g} mm/s (Ctrl-C to stop)", file=sys.stderr)
         period = args.lease / 3.0
         while not stop["flag"] and (t_end is None or time.monotonic() < t_end):
@@ -213,6 +227,12 @@ def cmd_capture(args) -> int:
     return EXIT_OK if rep.get("ok") else EXIT_REFUSED
 
 
+def _wait_options(p) -> None:
+    p.add_argument("--wait", action="store_true", help="wait for the move to end, show its progress, then the final "
+                                                       "position and error (Ctrl-C sends stop); exit 1 if it ended otherwise")
+    p.add_argument("--wait-timeout", type=float, default=600.0, metavar="S", help="--wait: longest wait [s] (default 600)")
+
+
 def add_parser(sub) -> None:
     def common(p, json_flag=True):
         p.add_argument("--socket", default=DEFAULT_SOCKET, metavar="PATH",
@@ -233,6 +253,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("start", help="pressd: a jerk-limited move to a position (mm, mm/s)")
     p.add_argument("--to", type=float, required=True, metavar="MM", help="target position [mm] (within the soft limits)")
     p.add_argument("--speed", type=float, required=True, metavar="MMPS", help="speed limit of the move [mm/s]")
+    _wait_options(p)
     common(p)
     p.set_defaults(func=cmd_start)
     p = sub.add_parser("jog", help="pressd: jog (continuous with a deadman lease, or incremental with --distance); mm, mm/s")
@@ -240,6 +261,7 @@ def add_parser(sub) -> None:
     p.add_argument("--distance", type=float, default=None, metavar="MM", help="incremental jog of this length [mm] in the velocity's direction")
     p.add_argument("--lease", type=float, default=0.2, metavar="S", help="continuous jog: deadman lease [s], renewed every lease/3 (default 0.2)")
     p.add_argument("--seconds", type=float, default=None, metavar="S", help="continuous jog: end after this long [s] (default: until Ctrl-C)")
+    _wait_options(p)
     common(p)
     p.set_defaults(func=cmd_jog)
     p = sub.add_parser("capture", help="pressd: write the last N seconds of per-cycle rows (every column, every cycle) "

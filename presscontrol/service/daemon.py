@@ -18,7 +18,10 @@ DEFAULT_SOCKET = "/run/presscontrol/pressd.sock"
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from presscontrol import __version__
+
     p = argparse.ArgumentParser(prog="pressd", description=__doc__.split("\n\n")[0])
+    p.add_argument("--version", action="version", version=f"pressd (presscontrol) {__version__}")
     p.add_argument("--config", required=True, metavar="FILE", help="press configuration (YAML; optional 'service:' section)")
     p.add_argument("--backend", choices=("can", "inprocess"), default="can",
                    help="plant I/O: 'can' (the press) or 'inprocess' (the simulated press, with --scenario)")

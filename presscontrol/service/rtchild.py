@@ -476,6 +476,10 @@ class SharedRing:
         except OSError as exc:
             print(json.dumps({"event": "capture_ring_unavailable", "error": str(exc)}), file=sys.stderr)
             return None
+        try:  # the service's group (operators) may map it read-only: pressctl watch
+            os.chmod(os.path.join("/dev/shm", name), 0o640)
+        except OSError:
+            pass
         try:
             ring = RingBuffer(columns, capacity, buffer=shm.buf)
         except BaseException:

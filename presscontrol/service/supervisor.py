@@ -62,6 +62,20 @@ def make_logger():
     return structlog.get_logger("pressd")
 
 
+def _status_extras(rep: dict, cfg, ring) -> None:
+    """What operators read besides the RT status record: the hydraulic force A1 p1 - A2 p2 [N], the
+    velocity estimate of the newest cycle [m/s] and the per-cycle ring (name, columns, rate) that
+    ``pressctl watch`` maps read-only."""
+    p1, p2 = rep.get("p1_pa"), rep.get("p2_pa")
+    rep["force_n"] = None if p1 is None or p2 is None else cfg.press.area_cap_m2 * p1 - cfg.press.area_rod_m2 * p2
+    rep["x2_mps"] = None
+    if ring is not None:
+        if "x2_est_mps" in ring.view.index:
+            v = ring.view.newest("x2_est_mps")
+            rep["x2_mps"] = v if v == v else None
+        rep["ring"] = {"name": ring.name, "path": ring.path, "columns": list(ring.columns), "rate_hz": ring.rate_hz}
+
+
 class Client:
     def __init__(self, sock: socket.socket):
         self.sock = sock
@@ -442,6 +456,7 @@ class Supervisor:
         if self.rt_report:
             rt = self.rt_report.get("rt", {})
             rep["rt_setup"] = {k: (v.get("ok") if isinstance(v, dict) else v) for k, v in rt.items() if k != "kernel"}
+        _status_extras(rep, self.cfg, self.ring)
         return rep
 
     def _reply(self, cl: Client | None, rep: dict, req) -> None:
