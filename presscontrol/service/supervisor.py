@@ -73,7 +73,8 @@ def _status_extras(rep: dict, cfg, ring) -> None:
         if "x2_est_mps" in ring.view.index:
             v = ring.view.newest("x2_est_mps")
             rep["x2_mps"] = v if v == v else None
-        rep["ring"] = {"name": ring.name, "path": ring.path, "columns": list(ring.columns), "rate_hz": ring.rate_hz}
+        rep["ring"] = {"name": ring.name, "path": ring.path, "columns": list(ring.columns), "rate_hz": ring.rate_hz,
+                       "areas_m2": [cfg.press.area_cap_m2, cfg.press.area_rod_m2]}
 
 
 class Client:

@@ -76,3 +76,16 @@ def test_status_into_head_ends_without_a_traceback(daemon):
     p = subprocess.run(f"{sys.executable} -m presscontrol.cli status --socket {daemon.sock_path} | head -n 0",
                        shell=True, capture_output=True, text=True, timeout=60, cwd=REPO)
     assert "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr, p.stderr
+
+
+def test_watch_once_from_the_daemons_ring(daemon):
+    r = pressctl("watch", "--once", "--scope", "--socket", daemon.sock_path)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("pressd ") and "position x1" in r.stdout and "loop    period" in r.stdout
+    assert "x1_m [mm]" in r.stdout and "e_m [um]" in r.stdout and "u_v [V]" in r.stdout
+    m = re.search(r"every cycle of the last [\d.]+ s, (\d+) cycles", r.stdout)
+    assert m and int(m.group(1)) > 500, r.stdout
+    r = pressctl("watch", "--once", "--scope", "nosuch_m", "--socket", daemon.sock_path)
+    assert r.returncode == 2 and "nosuch_m" in r.stderr
+    r = pressctl("watch", "--hz", "50", "--socket", daemon.sock_path)
+    assert r.returncode == 2 and "--hz" in r.stderr
