@@ -14,7 +14,7 @@ config/press.yaml, config/frames/*      /etc/presscontrol/ (the configuration)  
 systemd/presscontrol.sysusers           /usr/lib/sysusers.d/presscontrol.conf            replaced
 systemd/presscontrol.tmpfiles           /usr/lib/tmpfiles.d/presscontrol.conf            replaced
 config/ (templates, scenarios)          /usr/share/presscontrol/config/                  replaced
-docs/*.md                               /usr/share/doc/presscontrol/                     replaced
+docs/*.md, docs/*.json (Grafana)        /usr/share/doc/presscontrol/                     replaced
 ======================================  ===============================================  ==================
 
 Nothing under ``/etc`` is ever overwritten: a file there that differs from the shipped one is kept and
@@ -61,7 +61,7 @@ def plan(root: Path) -> list[Item]:
     for f in sorted((root / "config").rglob("*.yaml")):
         rel = f.relative_to(root).as_posix()
         items.append(Item(rel, "/usr/share/presscontrol/" + rel, False))
-    for f in sorted((root / "docs").glob("*.md")):
+    for f in sorted([*(root / "docs").glob("*.md"), *(root / "docs").glob("*.json")]):
         items.append(Item(f"docs/{f.name}", f"/usr/share/doc/presscontrol/{f.name}", False))
     return items
 

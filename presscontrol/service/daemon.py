@@ -29,6 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--socket", metavar="PATH", default=DEFAULT_SOCKET, help=f"operator socket (default {DEFAULT_SOCKET})")
     p.add_argument("--record-dir", metavar="DIR", default=None, help="where the event/fault log (events.jsonl) is kept")
     p.add_argument("--no-rt", action="store_true", help="request no real-time settings (SCHED_FIFO, mlockall, ...) in the RT child")
+    p.add_argument("--metrics", metavar="LISTEN", default=None,
+                   help="serve Prometheus/OpenMetrics on 127.0.0.1:PORT, [::1]:PORT or unix:/PATH (default: off; docs/metrics.md)")
     return p
 
 
@@ -41,6 +43,16 @@ def main(argv: list[str] | None = None) -> int:
     log = make_logger()
     try:
         cfg, sp = load_daemon_config(args.config)
+        if args.metrics:
+            from presscontrol.metrics import ListenError, parse_listen
+
+            try:
+                parse_listen(args.metrics)
+                import prometheus_client  # noqa: F401
+            except ListenError as exc:
+                raise ConfigError([("--metrics", args.metrics, str(exc))]) from None
+            except ImportError:
+                raise ConfigError([("--metrics", args.metrics, "prometheus_client installed (pip install 'presscontrol[metrics]')")]) from None
         if args.backend == "inprocess":
             if not args.scenario:
                 raise ConfigError([("--scenario", None, "a scenario file with --backend inprocess")])

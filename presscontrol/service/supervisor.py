@@ -131,6 +131,7 @@ class Supervisor:
         self._done: queue.SimpleQueue = queue.SimpleQueue()
         self._worker = None
         self._wake_r = self._wake_w = None
+        self.metrics = None  # presscontrol.metrics.PressMetrics with --metrics
 
     # ------------------------------------------------------------------ set-up
     def start(self) -> None:
@@ -156,10 +157,21 @@ class Supervisor:
         self._worker = threading.Thread(target=self._capture_worker, name="capture", daemon=True)
         self._worker.start()
         self._listen()
+        self._start_metrics()
         self.events.write("start", pid=os.getpid(), rt_pid=self.child.pid, backend=self.args.backend,
                           config=str(self.args.config), socket=str(self.args.socket))
         self.log.info("started", rt_pid=self.child.pid, socket=str(self.args.socket), backend=self.args.backend,
                       notify=self.notifier.address, watchdog_interval_s=self.wd_interval)
+
+    def _start_metrics(self) -> None:
+        listen = getattr(self.args, "metrics", None)
+        if not listen:
+            return
+        from presscontrol.metrics import PressMetrics
+
+        self.metrics = PressMetrics(backend=self.args.backend, stall_timeout_s=self.sp.stall_timeout_s,
+                                    areas_m2=(self.cfg.press.area_cap_m2, self.cfg.press.area_rod_m2))
+        self.log.info("metrics", listen=self.metrics.start(listen))
 
     def _listen(self) -> None:
         path = str(self.args.socket)
@@ -236,6 +248,8 @@ class Supervisor:
             self.events.write("rt_resumed")
         if self.fault_captures:
             self._due_fault_captures(now)
+        if self.metrics is not None:
+            self.metrics.tick(self.ring)
         if self.wd_interval and alive and self.ready and not self.stopping and now - self.last_wd >= self.wd_interval:
             self.last_wd = now
             if self.notifier.notify("WATCHDOG=1"):
@@ -279,6 +293,8 @@ class Supervisor:
         self.status = st
         self.status_mono = time.monotonic()
         self.statuses += 1
+        if self.metrics is not None:
+            self.metrics.on_status(st)
         if not self.ready and st["cycle"] >= self.sp.ready_after_cycles:
             self.ready = True
             self.notifier.notify("READY=1", f"STATUS={st['state']}", f"MAINPID={os.getpid()}")
@@ -461,6 +477,8 @@ class Supervisor:
         return rep
 
     def _reply(self, cl: Client | None, rep: dict, req) -> None:
+        if self.metrics is not None:
+            self.metrics.on_reply(req, rep)
         if cl is None:
             return
         if isinstance(req, dict) and "id" in req and isinstance(req["id"], (str, int)) and not isinstance(req["id"], bool):
@@ -502,6 +520,8 @@ class Supervisor:
                 self.child.kill()
                 self.child.wait()
         self._due_fault_captures(time.monotonic(), force=True)
+        if self.metrics is not None:
+            self.metrics.stop()
         self._jobs.put(None)
         if self._worker is not None:
             self._worker.join(timeout=60.0)
