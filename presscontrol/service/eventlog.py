@@ -9,15 +9,36 @@ import time
 from pathlib import Path
 
 
+#: the event log rotates by size: events.jsonl -> events.jsonl.1 -> ... -> events.jsonl.<KEEP> (dropped)
+MAX_BYTES = 16 * 1024 * 1024
+KEEP = 5
+
+
 class EventLog:
-    def __init__(self, directory: str | os.PathLike | None, name: str = "events.jsonl"):
+    def __init__(self, directory: str | os.PathLike | None, name: str = "events.jsonl",
+                 max_bytes: int = MAX_BYTES, keep: int = KEEP):
         self.path = None
         self._f = None
+        self.max_bytes = int(max_bytes)
+        self.keep = int(keep)
         if directory:
             d = Path(directory)
             d.mkdir(parents=True, exist_ok=True)
             self.path = d / name
             self._f = open(self.path, "a", buffering=1, encoding="utf-8")
+
+    def _rotate(self) -> None:
+        """Past max_bytes: events.jsonl.N-1 -> .N for N = keep..2 (the old .keep goes), events.jsonl -> .1,
+        and a new, empty events.jsonl."""
+        self._f.close()
+        name = self.path.name
+        for i in range(self.keep, 1, -1):
+            try:
+                os.replace(self.path.with_name(f"{name}.{i - 1}"), self.path.with_name(f"{name}.{i}"))
+            except FileNotFoundError:
+                pass
+        os.replace(self.path, self.path.with_name(f"{name}.1"))
+        self._f = open(self.path, "a", buffering=1, encoding="utf-8")
 
     def write(self, event: str, **fields) -> dict:
         rec = {"ts": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()) + f".{int(time.time() * 1000) % 1000:03d}Z",
@@ -27,6 +48,8 @@ class EventLog:
             try:
                 self._f.write(json.dumps(rec, default=str) + "\n")
                 self._f.flush()
+                if self.max_bytes and self._f.tell() >= self.max_bytes:
+                    self._rotate()
             except OSError:
                 pass
         return rec

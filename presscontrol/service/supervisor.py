@@ -40,6 +40,7 @@ from pathlib import Path
 
 import structlog
 
+from presscontrol.journal import JournalLoggerFactory
 from presscontrol.rt.loop import fault_names
 from presscontrol.service import capture as CAP
 from presscontrol.service import protocol as P
@@ -56,7 +57,7 @@ def make_logger():
             structlog.processors.TimeStamper(fmt="iso", utc=True),
             structlog.processors.JSONRenderer(),
         ],
-        logger_factory=structlog.PrintLoggerFactory(file=sys.stderr),
+        logger_factory=JournalLoggerFactory(file=sys.stderr),  # native journal fields + PRIORITY under systemd
         cache_logger_on_first_use=True,
     )
     return structlog.get_logger("pressd")
@@ -83,6 +84,7 @@ class Client:
         self.buf = b""
         self.out = b""
         self.jogging = False
+        self.jog_renewals = 0  # accepted lease renewals not logged one by one
         try:
             cred = sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
             self.pid, self.uid, self.gid = struct.unpack("3i", cred)
@@ -336,9 +338,18 @@ class Supervisor:
             rep = {"ok": False, "cmd": cmd, "error": reason}
             if code == P.R_CAUSE_PRESENT:
                 rep["faults"] = fault_names(extra)
-        self.log.info("command", cmd=cmd, ok=rep["ok"], error=rep.get("error"), **(cl.peer if cl else {}))
-        self.events.write("command", cmd=cmd, ok=rep["ok"], error=rep.get("error"), request=req,
-                          **(cl.peer if cl else {}))
+        # a continuous jog renews its lease every lease/3: the first jog and the jog_end are logged (with the
+        # number of renewals), the accepted renewals in between are counted, not logged one by one
+        renewal = cl is not None and cmd == "jog" and rep["ok"] and "distance_m" not in req and cl.jogging
+        if renewal:
+            cl.jog_renewals += 1
+        else:
+            extra = {"jog_renewals": cl.jog_renewals} if cl is not None and cl.jog_renewals else {}
+            if cl is not None and cmd != "jog":
+                cl.jog_renewals = 0
+            self.log.info("command", cmd=cmd, ok=rep["ok"], error=rep.get("error"), **extra, **(cl.peer if cl else {}))
+            self.events.write("command", cmd=cmd, ok=rep["ok"], error=rep.get("error"), request=req, **extra,
+                              **(cl.peer if cl else {}))
         if cl is not None:
             if cmd == "jog" and rep["ok"] and "distance_m" not in req:
                 cl.jogging = True
