@@ -21,7 +21,10 @@ DEFAULT_SOCKET = "/run/presscontrol/pressd.sock"
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from presscontrol import __version__
+
     p = argparse.ArgumentParser(prog="pressd", description=__doc__.split("\n\n")[0])
+    p.add_argument("--version", action="version", version=f"pressd (presscontrol) {__version__}")
     p.add_argument("--config", required=True, metavar="FILE", help="press configuration (YAML; optional 'service:' section)")
     p.add_argument("--backend", choices=("can", "inprocess"), default="can",
                    help="plant I/O: 'can' (the press) or 'inprocess' (the simulated press, with --scenario)")
@@ -29,6 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--socket", metavar="PATH", default=DEFAULT_SOCKET, help=f"operator socket (default {DEFAULT_SOCKET})")
     p.add_argument("--record-dir", metavar="DIR", default=None, help="where the event/fault log (events.jsonl) is kept")
     p.add_argument("--no-rt", action="store_true", help="request no real-time settings (SCHED_FIFO, mlockall, ...) in the RT child")
+    p.add_argument("--metrics", metavar="LISTEN", default=None,
+                   help="serve Prometheus/OpenMetrics on 127.0.0.1:PORT, [::1]:PORT or unix:/PATH (default: off; docs/metrics.md)")
     return p
 
 
@@ -98,6 +103,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg, sp = load_daemon_config(args.config, backend=args.backend)
         limits = limits_of(cfg, sp)
+        if args.metrics:
+            from presscontrol.metrics import ListenError, parse_listen
+
+            try:
+                parse_listen(args.metrics)
+                import prometheus_client  # noqa: F401
+            except ListenError as exc:
+                raise ConfigError([("--metrics", args.metrics, str(exc))]) from None
+            except ImportError:
+                raise ConfigError([("--metrics", args.metrics, "prometheus_client installed (pip install 'presscontrol[metrics]')")]) from None
         if args.backend == "inprocess":
             if not args.scenario:
                 raise ConfigError([("--scenario", None, "a scenario file with --backend inprocess")])

@@ -62,6 +62,7 @@ from pathlib import Path
 
 import structlog
 
+from presscontrol.journal import JournalLoggerFactory
 from presscontrol.rt.loop import fault_names
 from presscontrol.service import capture as CAP
 from presscontrol.service import protocol as P
@@ -119,7 +120,7 @@ def make_logger():
             structlog.processors.TimeStamper(fmt="iso", utc=True),
             structlog.processors.JSONRenderer(default=str),
         ],
-        logger_factory=structlog.PrintLoggerFactory(file=LOG_STREAM),
+        logger_factory=JournalLoggerFactory(file=LOG_STREAM),  # native journal fields + PRIORITY under systemd
         cache_logger_on_first_use=True,
     )
     return structlog.get_logger("pressd")
@@ -189,6 +190,21 @@ def group_id(name: str, key: str) -> int | None:
         raise StartupError(f"service.{key}: {name!r}: no such group on this machine") from None
 
 
+def _status_extras(rep: dict, cfg, ring) -> None:
+    """What operators read besides the RT status record: the hydraulic force A1 p1 - A2 p2 [N], the
+    velocity estimate of the newest cycle [m/s] and the per-cycle ring (name, columns, rate) that
+    ``pressctl watch`` maps read-only."""
+    p1, p2 = rep.get("p1_pa"), rep.get("p2_pa")
+    rep["force_n"] = None if p1 is None or p2 is None else cfg.press.area_cap_m2 * p1 - cfg.press.area_rod_m2 * p2
+    rep["x2_mps"] = None
+    if ring is not None:
+        if "x2_est_mps" in ring.view.index:
+            v = ring.view.newest("x2_est_mps")
+            rep["x2_mps"] = v if v == v else None
+        rep["ring"] = {"name": ring.name, "path": ring.path, "columns": list(ring.columns), "rate_hz": ring.rate_hz,
+                       "areas_m2": [cfg.press.area_cap_m2, cfg.press.area_rod_m2]}
+
+
 class Client:
     def __init__(self, sock: socket.socket, now: float = 0.0):
         self.sock = sock
@@ -203,6 +219,7 @@ class Client:
         self.events = 0           # the selector mask registered
         self.closed = False
         self.pid, self.uid, self.gid, self.groups = peer_credentials(sock)
+        self.jog_renewals = 0     # accepted lease renewals, logged with the jog's end instead of one by one
 
     @property
     def peer(self) -> dict:
@@ -266,6 +283,7 @@ class Supervisor:
         self._done: queue.SimpleQueue = queue.SimpleQueue()
         self._worker = None
         self._wake_r = self._wake_w = None
+        self.metrics = None  # presscontrol.metrics.PressMetrics with --metrics
 
     # ------------------------------------------------------------------ set-up
     def prepare(self) -> None:
@@ -301,6 +319,7 @@ class Supervisor:
         self._worker = threading.Thread(target=self._capture_worker, name="capture", daemon=True)
         self._worker.start()
         self.sel.register(self.listener, selectors.EVENT_READ, ("listen", None))
+        self._start_metrics()
         self.events.write("start", pid=os.getpid(), rt_pid=self.child.pid, backend=self.args.backend,
                           config=str(self.args.config), socket=str(self.args.socket))
         self.log.info("started", rt_pid=self.child.pid, socket=str(self.args.socket), backend=self.args.backend,
@@ -332,6 +351,16 @@ class Supervisor:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         self.lock_fd = fd
+
+    def _start_metrics(self) -> None:
+        listen = getattr(self.args, "metrics", None)
+        if not listen:
+            return
+        from presscontrol.metrics import PressMetrics
+
+        self.metrics = PressMetrics(backend=self.args.backend, stall_timeout_s=self.sp.stall_timeout_s,
+                                    areas_m2=(self.cfg.press.area_cap_m2, self.cfg.press.area_rod_m2))
+        self.log.info("metrics", listen=self.metrics.start(listen))
 
     def _listen(self) -> None:
         path = str(self.args.socket)
@@ -513,6 +542,8 @@ class Supervisor:
             self.events.write("rt_resumed")
         if self.fault_captures:
             self._due_fault_captures(now)
+        if self.metrics is not None:
+            self.metrics.tick(self.ring)
         if self.wd_interval and alive and self.ready and not self.stopping and now - self.last_wd >= self.wd_interval:
             if self.last_wd > 0.0:
                 self.wd_max_gap_s = max(self.wd_max_gap_s, now - self.last_wd)
@@ -572,6 +603,8 @@ class Supervisor:
         self.status = st
         self.status_mono = time.monotonic()
         self.statuses += 1
+        if self.metrics is not None:
+            self.metrics.on_status(st)
         if not self.ready and st["cycle"] >= self.sp.ready_after_cycles:
             self.ready = True
             self.notifier.notify("READY=1", f"STATUS={st['state']}", f"MAINPID={os.getpid()}")
@@ -619,10 +652,18 @@ class Supervisor:
             if code == P.R_CAUSE_PRESENT:
                 rep["faults"] = fault_names(extra)
         peer = cl.peer if cl else {}
-        n = self.cmd_rate.take()
-        if n is not None:
-            self.log.info("command", cmd=cmd, ok=rep["ok"], error=rep.get("error"), suppressed=n or None, **peer)
-        self.events.write("command", cmd=cmd, ok=rep["ok"], error=rep.get("error"), request=req, **peer)
+        # a continuous jog renews its lease every lease/3: the start and the end are logged (with the number of
+        # renewals), the accepted renewals in between are counted, not logged one by one
+        if cl is not None and cmd == "jog" and rep["ok"] and fields.get("renew"):
+            cl.jog_renewals += 1
+        else:
+            extra = {"jog_renewals": cl.jog_renewals} if cl is not None and cl.jog_renewals else {}
+            if cl is not None and cmd != "jog":
+                cl.jog_renewals = 0
+            n = self.cmd_rate.take()
+            if n is not None:
+                self.log.info("command", cmd=cmd, ok=rep["ok"], error=rep.get("error"), suppressed=n or None, **extra, **peer)
+            self.events.write("command", cmd=cmd, ok=rep["ok"], error=rep.get("error"), request=req, **extra, **peer)
         if cl is not None:
             if cmd == "jog" and "distance_m" not in fields:
                 if rep["ok"] and not fields.get("renew"):
@@ -916,9 +957,12 @@ class Supervisor:
         if self.rt_report:
             rt = self.rt_report.get("rt", {})
             rep["rt_setup"] = {k: (v.get("ok") if isinstance(v, dict) else v) for k, v in rt.items() if k != "kernel"}
+        _status_extras(rep, self.cfg, self.ring)
         return rep
 
     def _reply(self, cl: Client | None, rep: dict, req) -> None:
+        if self.metrics is not None:
+            self.metrics.on_reply(req, rep)
         if cl is None or cl.closed:
             return
         if isinstance(req, dict) and "id" in req and isinstance(req["id"], (str, int)) and not isinstance(req["id"], bool):
@@ -983,6 +1027,8 @@ class Supervisor:
             except Exception as exc:  # noqa: BLE001
                 self.log.error("rt_link_unread", error=f"{type(exc).__name__}: {exc}"[:300])
         self._due_fault_captures(time.monotonic(), force=True)
+        if self.metrics is not None:
+            self.metrics.stop()
         self._jobs.put(None)
         if self._worker is not None:
             self._worker.join(timeout=60.0)
