@@ -18,11 +18,6 @@ from pathlib import Path
 _FLAGS = os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC
 
 
-#: the event log rotates by size: events.jsonl -> events.jsonl.1 -> ... -> events.jsonl.<KEEP> (dropped)
-MAX_BYTES = 16 * 1024 * 1024
-KEEP = 5
-
-
 class EventLog:
     def __init__(self, directory: str | os.PathLike | None, name: str = "events.jsonl",
                  max_bytes: int = 16 << 20, keep: int = 4):
@@ -70,19 +65,6 @@ class EventLog:
         os.replace(base, base + ".1")
         self.rotations += 1
         self._open()
-
-    def _rotate(self) -> None:
-        """Past max_bytes: events.jsonl.N-1 -> .N for N = keep..2 (the old .keep goes), events.jsonl -> .1,
-        and a new, empty events.jsonl."""
-        self._f.close()
-        name = self.path.name
-        for i in range(self.keep, 1, -1):
-            try:
-                os.replace(self.path.with_name(f"{name}.{i - 1}"), self.path.with_name(f"{name}.{i}"))
-            except FileNotFoundError:
-                pass
-        os.replace(self.path, self.path.with_name(f"{name}.1"))
-        self._f = open(self.path, "a", buffering=1, encoding="utf-8")
 
     def write(self, event: str, **fields) -> dict:
         rec = {"ts": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()) + f".{int(time.time() * 1000) % 1000:03d}Z",
