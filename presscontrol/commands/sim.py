@@ -57,6 +57,7 @@ def run(args) -> int:
         raise ConfigError([("--part-id", args.part_id, "a non-empty serial of at most 200 characters, with --results")])
     if args.results is not None and loaded.scenario.recipe is None:
         raise ConfigError([("--results", args.results, "a scenario with a recipe (this one has none)")])
+    pipeline = None  # the closed-loop pipeline (a press cycle's carries its sequencer: seq)
     if args.valve_file is not None:
         result = runner.open_loop(loaded, args.valve_file, duration_s=args.duration)
     elif loaded.scenario.identify is not None:
@@ -76,7 +77,7 @@ def run(args) -> int:
         result = runner.simulate(loaded, pipeline, duration_s=args.duration, controller=name)
     result.write_csv(out)
     summary = result.summary()
-    if args.valve_file is None and getattr(pipeline, "seq", None) is not None:
+    if getattr(pipeline, "seq", None) is not None:
         from presscontrol.cycle.result import sim_cycle_report
 
         summary["cycle"] = sim_cycle_report(result, pipeline.seq, loaded)

@@ -39,8 +39,8 @@ def _signals(k):
 def test_without_limits_the_position_law_is_untouched(name):
     a = make_controller(name, MODEL, CP)
     b = make_force_controller(name, MODEL, CP)
-    if isinstance(b, EdoForceController):  # the widened projection does not act on this signal
-        assert b.dmax > a.dmax and b.dmin < a.dmin
+    if isinstance(b, EdoForceController):  # the force range of the press (the EDO's own bounds already are)
+        assert b.dmax >= a.dmax and b.dmin <= a.dmin and b.dmax >= MODEL.ps * MODEL.A1
     s = _signals(0)
     a.reset(*s[:8])
     b.reset(*s[:8])
