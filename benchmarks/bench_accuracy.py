@@ -1,23 +1,35 @@
 #!/usr/bin/env python3
-"""Integration accuracy of the plant's fixed-step RK4 against scipy Radau (rtol 1e-10), and its cost.
+"""Integration accuracy of the plant's fixed-step RK4 against scipy Radau (rtol 1e-10) on every shipped
+scenario, and its cost.
 
-    .venv/bin/python benchmarks/bench_accuracy.py [--seconds S] [--synthetic-only]
+    .venv/bin/python benchmarks/bench_accuracy.py [--scenario NAME...] [--seconds S] [--steps US...]
+                                                  [--cache DIR] [--strict]
 
-Two command sequences, each replayed sample by sample with ZOH from rest at 0.1 m / 0.125 m:
-* synthetic: reversal_command() of presscontrol.sim.verify (1.5 s: 0.8 Hz + 7 Hz sines and a 0.5 V step);
-* closed loop: the command of an EDO (or P stand-in) run of paper-I, 0..S s (default 7 s, through the velocity
-  reversal at 6 s).
-For each sub-step h: max |x1 - x1_ref|, max |p - p_ref| and the cost of one 1 ms step. Radau takes ~7 s of wall
-time per simulated second here.
+Command sequences, each replayed sample by sample with ZOH on the scenario's simulated plant (its deviations,
+valve, overlap, friction extras, relief, loads; no computation delay: the commands are replayed as they reached
+the valve), from rest at the scenario's start:
+* synthetic: reversal_command() of presscontrol.sim.verify on the nominal plant (1.5 s: 0.8 Hz + 7 Hz sines and
+  a 0.5 V step), and step_command(): +-2 V steps (0.6 s);
+* closed loop, for every config/scenarios/*.yaml: the command of the EDO (``runner.default_controller()``)
+  on that scenario over its first S s (default 7 s: through the first velocity reversal at 6 s on trajectory
+  I, the contact, hold and return on workpiece, most of moves), extended to 1 s after the first load step.
+For each sub-step h: max |x1 - x1_ref|, max |p - p_ref|, the cost of one 1 ms step and how many samples had an
+event that the plant integrated again with finer sub-steps (plant.EVENT_REFINE); then PASS/FAIL of the
+floor 1e-8 m / 10 Pa at each scenario's own ``plant.substep_s``. Radau takes ~7 s of wall time per simulated
+second here; ``--cache DIR`` keeps the references (keyed by scenario, command and plant) between runs.
+Exit 1 with --strict if a floor fails.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -27,44 +39,105 @@ from presscontrol.params import SensorParams  # noqa: E402
 from presscontrol.sim import runner, verify  # noqa: E402
 from presscontrol.sim.plant import Plant  # noqa: E402
 
-H = (1e-4, 2e-4, 2.5e-4, 1e-3 / 3, 5e-4, 1e-3)
+H_US = (25.0, 50.0, 100.0, 200.0, 250.0, 1e3 / 3, 500.0)
+FLOOR_X_M = 1e-8
+FLOOR_P_PA = 10.0
 
 
-def table(title, ls, u, x0):
-    def mk(h):
-        pp = dataclasses.replace(ls.scenario.plant, substep_s=h)
-        p = Plant(ls.config.press, pp, SensorParams(), ls.scenario.loads, base_dir=ls.path.parent)
-        p.reset(x0)
-        return p
+def make_plant(ls, x0, h=None, nominal=False):
+    pp = ls.scenario.plant if not nominal else dataclasses.replace(
+        ls.scenario.plant, valve=type(ls.scenario.plant.valve)(), deviations=type(ls.scenario.plant.deviations)(),
+        friction=type(ls.scenario.plant.friction)())
+    if h is not None:
+        pp = dataclasses.replace(pp, substep_s=h)
+    loads = () if nominal else ls.scenario.loads
+    p = Plant(ls.config.press, pp, SensorParams(), loads, base_dir=ls.path.parent)
+    p.reset(x0)
+    return p
 
+
+def reference(ls, u, x0, nominal, cache: Path | None):
+    key = hashlib.sha1(np.asarray(u).tobytes() + repr((str(ls.path), x0, nominal, ls.scenario.plant.valve,
+                                                        ls.scenario.plant.deviations, ls.scenario.plant.friction,
+                                                        ls.scenario.loads)).encode()).hexdigest()[:16]
+    f = cache / f"radau-{ls.name}-{key}.npy" if cache else None
+    if f is not None and f.is_file():
+        return np.load(f), 0.0
     t0 = time.perf_counter()
-    ref = verify.radau_states(mk(2e-4), u)
-    print(f"\n{title}: {len(u)} samples, Radau reference in {time.perf_counter() - t0:.1f} s; "
-          f"velocity {ref[:, 2].min() * 1e3:.1f}..{ref[:, 2].max() * 1e3:.1f} mm/s")
-    print("| h | sub-steps per 1 ms | max abs dx1 | max abs dp | cost per 1 ms step |")
-    print("|---|---|---|---|---|")
-    for h in H:
-        p = mk(h)
+    ref = verify.radau_states(make_plant(ls, x0, nominal=nominal), u)
+    wall = time.perf_counter() - t0
+    if f is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        np.save(f, ref)
+    return ref, wall
+
+
+def table(title, ls, u, x0, steps, cache, nominal=False):
+    ref, wall = reference(ls, u, x0, nominal, cache)
+    print(f"\n{title}: {len(u)} samples, Radau reference in {wall:.1f} s{' (cached)' if not wall else ''}; "
+          f"velocity {ref[:, 2].min() * 1e3:.1f}..{ref[:, 2].max() * 1e3:.1f} mm/s, "
+          f"p {min(ref[:, 3].min(), ref[:, 4].min()) * 1e-6:.2f}..{max(ref[:, 3].max(), ref[:, 4].max()) * 1e-6:.2f} MPa")
+    print("| h | sub-steps per 1 ms | max abs dx1 | max abs dp | cost per 1 ms step | samples refined |")
+    print("|---|---|---|---|---|---|")
+    out = {}
+    for h in steps:
+        p = make_plant(ls, x0, h, nominal)
         t0 = time.perf_counter()
         rk = verify.rk4_states(p, u)
         cost = (time.perf_counter() - t0) / len(u)
         e = verify.compare(rk, ref)
-        print(f"| {h * 1e6:.0f} us | {p.n_sub} | {e['x1_m']:.2e} m | {e['p_pa']:.3g} Pa | {cost * 1e6:.1f} us |")
+        out[h] = e
+        print(f"| {h * 1e6:.0f} us | {p.n_sub} | {e['x1_m']:.2e} m | {e['p_pa']:.3g} Pa | {cost * 1e6:.1f} us "
+              f"| {p.refined_samples} |")
+    return out
+
+
+def _steps(us, h0):
+    """The sub-steps to try [s] (rounded to the ns, so that 200 us and 2e-4 s are one), h0 included."""
+    return sorted({round(h * 1e-6, 9) for h in (us or H_US)} | {round(h0, 9)})
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seconds", type=float, default=7.0, help="length of the closed-loop sequence")
-    ap.add_argument("--synthetic-only", action="store_true")
+    ap.add_argument("--scenario", nargs="*", default=None, help="scenario names (default: every config/scenarios/*.yaml)")
+    ap.add_argument("--seconds", type=float, default=7.0, help="length of each closed-loop sequence")
+    ap.add_argument("--steps", type=float, nargs="+", default=None, help="sub-steps to try, in us")
+    ap.add_argument("--cache", default=None, help="directory for the Radau references")
+    ap.add_argument("--no-synthetic", action="store_true")
+    ap.add_argument("--strict", action="store_true", help="exit 1 if a floor fails")
     args = ap.parse_args()
-    ls = load_scenario(ROOT / "config" / "scenarios" / "paper-I.yaml")
-    table("synthetic reversal command (nominal plant)", ls, verify.reversal_command(1500), 0.1)
-    if not args.synthetic_only:
-        name = runner.default_controller()
-        res = runner.simulate(ls, runner.make_controller(ls, name), duration_s=args.seconds)
-        table(f"closed-loop command of {name} on paper-I, 0-{args.seconds:g} s", ls, res.column("u_v").tolist(),
-              float(res.column("x1_m")[0]))
-    return 0
+    cache = Path(args.cache) if args.cache else None
+    files = sorted((ROOT / "config" / "scenarios").glob("*.yaml"))
+    if args.scenario:
+        files = [f for f in files if f.stem in args.scenario]
+    results = []
+    nominal = load_scenario(ROOT / "config" / "scenarios" / "paper-I.yaml")
+    default_h = nominal.scenario.plant.substep_s
+    if not args.no_synthetic:
+        steps = _steps(args.steps, default_h)
+        e = table("synthetic reversal command (nominal plant)", nominal, verify.reversal_command(1500), 0.1, steps, cache, True)
+        results.append(("synthetic reversal", default_h, e[default_h]))
+        e = table("+-2 V steps (nominal plant)", nominal, verify.step_command(600), 0.1, steps, cache, True)
+        results.append(("+-2 V steps", default_h, e[default_h]))
+    name = runner.default_controller()
+    for f in files:
+        ls = load_scenario(f)
+        h0 = ls.scenario.plant.substep_s
+        steps = _steps(args.steps, h0)
+        # the window also takes in the first load step (mismatch-I: on at 9 s) and 1 s after it
+        edges = [e for e in Plant.from_scenario(ls).step_edges if e > 0.0]
+        T = min(max(args.seconds, edges[0] + 1.0) if edges else args.seconds, ls.scenario.duration_s)
+        res = runner.simulate(ls, runner.make_controller(ls, name), duration_s=T)
+        e = table(f"{ls.name}: closed-loop command of {name}, 0-{T:g} s", ls, res.column("u_v").tolist(),
+                  float(res.column("x1_m")[0]), steps, cache)
+        results.append((ls.name, h0, e[h0]))
+    print("\nfloor 1e-8 m / 10 Pa at each sequence's own sub-step:")
+    ok = True
+    for what, h, e in results:
+        good = e["x1_m"] <= FLOOR_X_M and e["p_pa"] <= FLOOR_P_PA
+        ok &= good
+        print(f"{'PASS' if good else 'FAIL'}  {what:<22} h {h * 1e6:.0f} us  max|dx1| {e['x1_m']:.2e} m  max|dp| {e['p_pa']:.3g} Pa")
+    return 0 if ok or not args.strict else 1
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ Per-sample path: plain floats, ``__slots__``, no logging, no allocation beyond t
 
 from __future__ import annotations
 
+import bisect
 import math
 
 from presscontrol.errors import ConfigError
@@ -42,6 +43,11 @@ from presscontrol.sim.sensors import FAULTS, SensorModel
 
 _exp = math.exp
 _isfinite = math.isfinite
+#: a sample with an event inside (docs/model.md) is integrated again with this many times finer sub-steps
+EVENT_REFINE = 8
+#: time margin [s] of the one-sided load evaluations at sub-step boundaries (far below any step, far above rounding)
+_T_EPS = 1e-9
+_bisect_right = bisect.bisect_right
 
 
 def expm2(a11: float, a12: float, a21: float, a22: float, tau: float) -> tuple[float, float, float, float]:
@@ -89,7 +95,8 @@ class Plant:
         "sensors", "_phi_h", "_phi_f", "_ov", "_ga", "_gb", "_kl", "_pspt", "_pr", "_kr", "_rel1", "_rel2",
         "_cav", "_fc", "_strib", "_strib_d", "_inv_vst", "_seal", "_A1", "_A2", "_L", "_u_max", "_time_loads",
         "_state_loads", "_all_loads", "_delay", "_di", "_wn", "_zeta", "step_edges", "valve_enabled",
-        "fail_safe_pos", "fail_safe_vps", "_fs_vent", "_fsk", "_pt", "_dl", "_il",
+        "fail_safe_pos", "fail_safe_vps", "_fs_vent", "_fsk", "_pt", "_dl", "_il", "_refine", "_phi_hr",
+        "_phi_fr", "refined_samples", "_ev_v", "_ev_dv", "_tl_steps",
     )
 
     def __init__(self, press: PressParams, plant: PlantParams | None = None, sensors: SensorParams | None = None,
@@ -114,6 +121,13 @@ class Plant:
         # spool error e = xv - u obeys e'' = -wn^2 e - 2 z wn e'
         self._phi_h = expm2(0.0, 1.0, -wn * wn, -2.0 * z * wn, 0.5 * self.h)
         self._phi_f = expm2(0.0, 1.0, -wn * wn, -2.0 * z * wn, self.h)
+        self._refine = EVENT_REFINE
+        self._phi_hr = expm2(0.0, 1.0, -wn * wn, -2.0 * z * wn, 0.5 * self.h / EVENT_REFINE)
+        self._phi_fr = expm2(0.0, 1.0, -wn * wn, -2.0 * z * wn, self.h / EVENT_REFINE)
+        self.refined_samples = 0
+        fx = plant.friction
+        self._ev_v = (m.vs, fx.stribeck_velocity_mps) if fx.stribeck_ratio != 1.0 else (m.vs,)
+        self._ev_dv = 0.1 * m.vs
         self._ov = float(v.overlap_v)
         self._ga = float(v.gain_a_factor)
         self._gb = float(v.gain_b_factor)
@@ -146,6 +160,7 @@ class Plant:
         self._time_loads = tuple(ld for ld in built if ld.time_only)
         self._state_loads = tuple(ld for ld in built if not ld.time_only)
         self.step_edges = tuple(sorted(e for ld in built if hasattr(ld, "edges") for e in ld.edges()))
+        self._tl_steps = any(hasattr(ld, "edges") for ld in self._time_loads)
         self.sensors = SensorModel(sensors, seed)
         n = int(computation_delay_samples)
         self._delay = [0.0] * n
@@ -398,23 +413,84 @@ class Plant:
         es = self.fail_safe_pos - fs_t
         esv = self.fail_safe_vps
         fsa = fs_t != 0.0 or es != 0.0 or esv != 0.0
+        x1, x2, p1, p2 = self.x1_m, self.x2_mps, self.p1_pa, self.p2_pa
+        e0 = self.spool_v - u
+        ev0 = self.spool_vps
+        t0 = self.t_s
+        r = self._advance(self.n_sub, self.h, self._phi_h, self._phi_f, t0, u, gb, kl2, fs_t, fsa,
+                          x1, x2, p1, p2, e0, ev0, es, esv)
+        # an event inside the sample (the spool opening crossed a flow-law kink, the ram reversed, a relief
+        # valve opened or closed): integrate the sample again with EVENT_REFINE times finer sub-steps
+        if self._refine > 1:
+            pr = self._pr
+            if (r[8] or (self._rel1 and (p1 > pr) != (r[2] > pr)) or (self._rel2 and (p2 > pr) != (r[3] > pr))
+                    or self._friction_event(x2, r[1]) or (self._tl_steps and self._edge_inside(t0))):
+                self.refined_samples += 1
+                r = self._advance(self.n_sub * self._refine, self.h / self._refine, self._phi_hr, self._phi_fr, t0,
+                                  u, gb, kl2, fs_t, fsa, x1, x2, p1, p2, e0, ev0, es, esv)
+        x1, x2, p1, p2, e, ev, es, esv, _, df = r
+        self.x1_m, self.x2_mps, self.p1_pa, self.p2_pa = x1, x2, p1, p2
+        self.spool_v = e + u
+        self.spool_vps = ev
+        if fsa:
+            # back in the operating range for good once the travel has decayed below any effect (1e-12 of the
+            # fail-safe opening): the per-step cost returns to that of a valve that never left it
+            if fs_t == 0.0 and abs(es) < 1e-12 and abs(esv) < 1e-9:
+                es = esv = 0.0
+            self.fail_safe_pos = es + fs_t
+            self.fail_safe_vps = esv
+        self._k += 1
+        self.t_s = t = t0 + self.dt_s
+        if self._state_loads:
+            self.load_n = self._load_total(t, x1, x2)
+        elif self._time_loads:
+            self.load_n = self._time_load(t) if self._tl_steps else df
+        else:
+            self.load_n = 0.0
+
+    def _edge_inside(self, t0: float) -> bool:
+        """True if a load step's edge lies strictly inside the sample starting at ``t0``."""
+        edges = self.step_edges
+        i = _bisect_right(edges, t0 + _T_EPS)
+        return i < len(edges) and edges[i] < t0 + self.dt_s - _T_EPS
+
+    def _friction_event(self, va: float, vb: float) -> bool:
+        """True if the velocity went from ``va`` to ``vb`` [m/s] through the steep part of the friction law
+        (0, or |v| = v_s, or |v| = v_st with Stribeck friction) quickly enough to matter: by more than a tenth
+        of v_s in the sample (a slow reversal, a hold, is integrated accurately at the normal step)."""
+        dv = vb - va
+        if -self._ev_dv < dv < self._ev_dv:
+            return False
+        if va * vb <= 0.0:
+            return True
+        a, b = abs(va), abs(vb)
+        for vt in self._ev_v:
+            if (a - vt) * (b - vt) < 0.0:
+                return True
+        return False
+
+    def _advance(self, n, h, phi_h, phi_f, t0, u, gb, kl2, fs_t, fsa, x1, x2, p1, p2, e, ev, es, esv):
+        """``n`` RK4 sub-steps of ``h`` from the given state (spool error e = xv - u, its rate ev; fail-safe travel
+        error es, rate esv; the spool solved exactly with ``phi_h`` = exp(A h/2), ``phi_f`` = exp(A h)).
+        Returns (x1, x2, p1, p2, e, ev, es, esv, crossed, d_end): ``crossed`` is True if the spool opening
+        passed a kink of the flow law (0 V, or the overlap edges +-overlap_v) inside the sample."""
         fs0 = fsh = fsf = 0.0
         f = self._f
-        h = self.h
         h2 = 0.5 * h
         h6 = h / 6.0
-        a11, a12, a21, a22 = self._phi_h
-        b11, b12, b21, b22 = self._phi_f
+        a11, a12, a21, a22 = phi_h
+        b11, b12, b21, b22 = phi_f
         L = self._L
         cav = self._cav
         tl = self._time_loads
-        x1, x2, p1, p2 = self.x1_m, self.x2_mps, self.p1_pa, self.p2_pa
-        e = self.spool_v - u
-        ev = self.spool_vps
-        t0 = self.t_s
-        d0 = self._time_load(t0) if tl else 0.0
-        dh = df = 0.0
-        for i in range(self.n_sub):
+        # a load that steps (StepForce edges) is evaluated at one-sided limits inside each sub-step, so that an
+        # edge on a sub-step boundary acts from that boundary on, not over the sub-step before it
+        eps = _T_EPS if self._tl_steps else 0.0
+        ov = self._ov
+        d0 = self._time_load(t0 + eps) if tl else 0.0
+        dh = df = d0
+        lo = hi = e + u
+        for i in range(n):
             t = t0 + i * h
             xv0 = e + u
             xvh = a11 * e + a12 * ev + u
@@ -422,6 +498,14 @@ class Plant:
             ev = b21 * e + b22 * ev
             e = ef
             xvf = ef + u
+            if xvh < lo:
+                lo = xvh
+            elif xvh > hi:
+                hi = xvh
+            if xvf < lo:
+                lo = xvf
+            elif xvf > hi:
+                hi = xvf
             if fsa:
                 fs0 = es + fs_t
                 fsh = a11 * es + a12 * esv + fs_t
@@ -430,10 +514,10 @@ class Plant:
                 es = esf
                 fsf = esf + fs_t
             if tl:
+                if eps and i:
+                    d0 = self._time_load(t + eps)
                 dh = self._time_load(t + h2)
-                df = self._time_load(t + h)
-            else:
-                dh = df = d0
+                df = self._time_load(t + h - eps)
             k1x, k1v, k1p, k1q = f(x1, x2, p1, p2, xv0, d0, gb, kl2, fs0)
             k2x, k2v, k2p, k2q = f(x1 + h2 * k1x, x2 + h2 * k1v, p1 + h2 * k1p, p2 + h2 * k1q, xvh, dh, gb, kl2, fsh)
             k3x, k3v, k3p, k3q = f(x1 + h2 * k2x, x2 + h2 * k2v, p1 + h2 * k2p, p2 + h2 * k2q, xvh, dh, gb, kl2, fsh)
@@ -455,22 +539,11 @@ class Plant:
             if p2 < cav:
                 p2 = cav
             d0 = df
-        self.x1_m, self.x2_mps, self.p1_pa, self.p2_pa = x1, x2, p1, p2
-        self.spool_v = e + u
-        self.spool_vps = ev
-        if fsa:
-            # back in the operating range for good once the travel has decayed below any effect (1e-12 of the
-            # fail-safe opening): the per-step cost returns to that of a valve that never left it
-            if fs_t == 0.0 and abs(es) < 1e-12 and abs(esv) < 1e-9:
-                es = esv = 0.0
-            self.fail_safe_pos = es + fs_t
-            self.fail_safe_vps = esv
-        self._k += 1
-        self.t_s = t = t0 + self.dt_s
-        if self._state_loads:
-            self.load_n = self._load_total(t, x1, x2)
+        if ov:
+            crossed = (lo < ov < hi) or (lo < -ov < hi)
         else:
-            self.load_n = df if tl else 0.0
+            crossed = lo < 0.0 < hi
+        return x1, x2, p1, p2, e, ev, es, esv, crossed, df
 
     # ------------------------------------------------------------------------------------------ sensors
     def measure(self) -> tuple[float, float, float]:

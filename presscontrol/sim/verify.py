@@ -52,8 +52,11 @@ def radau_states(plant, u_seq, hold_open: bool = True, rtol: float = 1e-10) -> n
             u = plant._u_max
         elif u < -plant._u_max:
             u = -plant._u_max
-        sol = solve_ivp(lambda tt, yy: plant.rhs(tt, yy, u, hold_open), (t, t + dt), y, method="Radau",
-                        rtol=rtol, atol=atol)
+        # the sample is the open interval (t, t + dt): a load step at a sample instant acts from it on (the
+        # collocation point at the interval's end must not see the next sample's load)
+        lo, hi = t + 1e-9, t + dt - 1e-9
+        sol = solve_ivp(lambda tt, yy: plant.rhs(min(max(tt, lo), hi), yy, u, hold_open), (t, t + dt), y,
+                        method="Radau", rtol=rtol, atol=atol)
         if not sol.success:  # pragma: no cover
             raise RuntimeError(f"Radau failed at t = {t:g} s: {sol.message}")
         y = sol.y[:, -1]
@@ -67,3 +70,13 @@ def compare(rk4: np.ndarray, ref: np.ndarray) -> dict:
     d = np.abs(rk4 - ref)
     return {"x1_m": float(d[:, 1].max()), "x2_mps": float(d[:, 2].max()),
             "p_pa": float(max(d[:, 3].max(), d[:, 4].max())), "spool_v": float(d[:, 5].max())}
+
+
+def step_command(n: int, dt_s: float = 1e-3, amplitude_v: float = 2.0, half_period_s: float = 0.15) -> list[float]:
+    """+-``amplitude_v`` steps [V], switching every ``half_period_s`` (starting positive): the sharpest command
+    a controller gives (a load-step reaction, a jog), with flow and pressure transients at every switch."""
+    out = []
+    for k in range(n):
+        t = k * dt_s
+        out.append(amplitude_v if int(t / half_period_s) % 2 == 0 else -amplitude_v)
+    return out

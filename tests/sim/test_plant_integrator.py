@@ -51,3 +51,32 @@ def test_expm2_against_closed_form():
     got = expm2(0.0, 1.0, -w * w, -2 * z * w, t)
     for a, b in zip(got, exact):
         assert a == pytest.approx(b, rel=1e-12, abs=1e-15)
+
+
+def test_events_are_integrated_with_finer_sub_steps():
+    """+-2 V steps: every switch takes the spool through 0 V (a kink of the flow law) and reverses the ram
+    quickly through the steep friction region. Those samples are integrated again EVENT_REFINE times finer,
+    which keeps the error within the floor at the default 200 us; without it the same sequence misses it."""
+    u = verify.step_command(330)  # +2 V 0.15 s, -2 V 0.15 s, +2 V: two switches
+    pp = PlantParams()
+    ref = verify.radau_states(_plant(pp), u)
+    assert ref[:, 2].min() < -0.03 and ref[:, 2].max() > 0.05  # the ram really reverses, fast
+    p = _plant(pp)
+    err = verify.compare(verify.rk4_states(p, u), ref)
+    assert err["x1_m"] < 1e-8 and err["p_pa"] < 10.0, err
+    # only a few samples around each switch are refined (the cost stays that of the plain step elsewhere)
+    assert 2 <= p.refined_samples <= 20
+    coarse = _plant(pp)
+    coarse._refine = 1  # the same plant without the event refinement
+    err1 = verify.compare(verify.rk4_states(coarse, u), ref)
+    assert err1["p_pa"] > 3.0 * err["p_pa"], (err1, err)
+
+
+def test_no_refinement_on_a_slow_reversal_or_at_rest():
+    p = _plant(PlantParams())
+    for _ in range(300):  # at rest: the null-leakage command holds the ram
+        p.step(p.rest_command_v)
+    assert p.refined_samples == 0
+    # trajectory I's reversal: 0.016 m/s^2, i.e. 16 um/s per sample, integrates accurately without it
+    assert not p._friction_event(-1e-5, 6e-6)
+    assert p._friction_event(-18e-3, 1e-3) and p._friction_event(-18e-3, -4e-5)
