@@ -1,17 +1,18 @@
-"""The comparison of issue 3: every controller on the paper's experiments, and the EDO's floors.
+"""The comparison of issues 3 and 7: every controller on every shipped scenario, and the EDO's targets.
 
     .venv/bin/python benchmarks/compare_table.py [--controller NAME...] [--json FILE] [--quick]
 
-Runs paper-I, paper-II, mismatch-I, hardware-I, mismatch-II and hardware-II (config/scenarios, 1 kHz, the
-scenarios' realistic sensors; trajectory I 0.5-120 s, hardware-I 0.5-48 s, trajectory II 0.5-6 s) on both
-cores, prints the table (the same as ``pressctl compare``) and each floor with PASS/FAIL:
+Runs every config/scenarios/*.yaml (paper-I/II, mismatch-I/II, hardware-I/II, moves, workpiece; 1 kHz, the
+scenarios' realistic sensors, each over its whole duration) on both cores, prints the table (the same as
+``pressctl compare``, with rms du per cycle) and each target with PASS/FAIL (issue 7, "what it must show"):
 
-* EDO max|e| <= 5 um nominal (paper-I, paper-II);
-* <= 10 um with mismatch, outside the 0.3 s after each load step (mismatch-I, mismatch-II);
-* <= 60 um hardware-like (hardware-I, hardware-II).
+* EDO max|e| <= 2 um nominal (paper-I, paper-II);
+* <= 3 um with mismatch, outside the 0.3 s after each load step (mismatch-I, mismatch-II);
+* <= 20 um hardware-like trajectory I (hardware-I), <= 40 um on moves;
+* and on each of these the EDO at or below every other controller run (same metric).
 
 ``--quick`` runs trajectory I for 24 s only (it still contains the load step and two velocity reversals).
-Exit 1 if a floor fails.
+Exit 1 if a target fails.
 """
 
 from __future__ import annotations
@@ -27,15 +28,15 @@ sys.path.insert(0, str(ROOT))
 
 from presscontrol.commands.compare import DEFAULT_CONTROLLERS, format_table, run_all  # noqa: E402
 
-SCENARIOS = ("paper-I", "paper-II", "mismatch-I", "hardware-I", "mismatch-II", "hardware-II")
+SCENARIOS = tuple(p.stem for p in sorted((ROOT / "config" / "scenarios").glob("*.yaml")))
 # (scenario, metric key, bound [m], text)
 FLOORS = (
-    ("paper-I", "max_abs_error_m", 5e-6, "EDO max|e|, trajectory I nominal"),
-    ("paper-II", "max_abs_error_m", 5e-6, "EDO max|e|, trajectory II nominal"),
-    ("mismatch-I", "max_abs_error_outside_steps_m", 10e-6, "EDO max|e| outside steps, trajectory I mismatch"),
-    ("mismatch-II", "max_abs_error_outside_steps_m", 10e-6, "EDO max|e| outside steps, trajectory II mismatch"),
-    ("hardware-I", "max_abs_error_m", 60e-6, "EDO max|e|, trajectory I hardware-like"),
-    ("hardware-II", "max_abs_error_m", 60e-6, "EDO max|e|, trajectory II hardware-like"),
+    ("paper-I", "max_abs_error_m", 2e-6, "EDO max|e|, trajectory I nominal"),
+    ("paper-II", "max_abs_error_m", 2e-6, "EDO max|e|, trajectory II nominal"),
+    ("mismatch-I", "max_abs_error_outside_steps_m", 3e-6, "EDO max|e| outside steps, trajectory I mismatch"),
+    ("mismatch-II", "max_abs_error_outside_steps_m", 3e-6, "EDO max|e| outside steps, trajectory II mismatch"),
+    ("hardware-I", "max_abs_error_m", 20e-6, "EDO max|e|, trajectory I hardware-like"),
+    ("moves", "max_abs_error_m", 40e-6, "EDO max|e|, fast moves"),
 )
 
 
@@ -64,6 +65,13 @@ def main(argv=None) -> int:
         good = v is not None and v <= bound
         ok &= good
         print(f"{'PASS' if good else 'FAIL'}  {text:<50} {v * 1e6:7.1f} um <= {bound * 1e6:g} um  ({scn})")
+        others = [s for s in results if s["scenario"] == scn and s["controller"] != "edo" and s[key] is not None]
+        best = min(others, key=lambda s: s[key], default=None)
+        if best is not None:
+            good = v is not None and v <= best[key]
+            ok &= good
+            print(f"{'PASS' if good else 'FAIL'}  {'EDO at or below every other controller':<50} {v * 1e6:7.1f} um vs "
+                  f"{best['controller']} {best[key] * 1e6:.1f} um  ({scn})")
     if args.json:
         Path(args.json).write_text(json.dumps({"results": results}, indent=2, default=str) + "\n")
     return 0 if ok else 1

@@ -2,15 +2,19 @@
 
 Objective (lower is better), for gains g of controller C:
 
-    J(g) = mean over training scenarios s of [ E_s / e_ref + dU_s / du_ref ]                 tracking + valve
-         + mean over K perturbed plants k of [ max(0, E_k - e_margin) / e_ref ]                 margin
+    J(g) = mean over training scenarios s of [ ln(1 + E_s / e_ref) + ln(1 + dU_s / du_ref) ]   tracking + valve
+         + mean over K perturbed plants k of ln(1 + max(0, E_k - e_margin) / e_margin_ref)        margin
          + w_div x (number of diverged runs, training and perturbed) / (number of runs)         instability
 
 * E = max|e| (outside the load-step windows where a scenario has steps), clipped at 1 mm;
   dU = rms of the per-cycle command change [V] (valve activity: chattering wears the valve and excites the
   structure);
-* e_ref = 10 um, du_ref = 10 mV, e_margin = 50 um, w_div = 50 (a diverged run, max|e| > 1 mm or non-finite,
-  costs as much as 0.5 mm of error on every training scenario);
+* e_ref = 1 um (the position sensor's resolution: nothing below it means anything), du_ref = 10 mV,
+  e_margin = 50 um, e_margin_ref = 10 um, w_div = 10. The logarithms make the terms relative: halving the
+  error on any training scenario is worth the same (ln 2 / n), whether it goes from 400 to 200 um or from 4
+  to 2 um, so that the scenario with the largest error does not decide alone (the errors of the shipped
+  scenarios span 1 um to 1 mm). A diverged run (max|e| > 1 mm or non-finite) costs its clipped error plus
+  w_div / (number of runs);
 * the runs are short: each training scenario over its first ``window_s`` (default 12 s, one period of
   trajectory I), and K (default 4) plants drawn from :mod:`presscontrol.tuning.spread` with the tuner's
   seed, on the spread scenario (default paper-I) over the same window. Every evaluation uses the same plants
@@ -35,10 +39,11 @@ from dataclasses import dataclass, field
 from presscontrol.tuning import space, spread
 from presscontrol.tuning.evaluate import DIVERGED_M, Case, Runner
 
-E_REF_M = 10e-6
+E_REF_M = 1e-6
 DU_REF_V = 10e-3
 E_MARGIN_M = 50e-6
-W_DIV = 50.0
+E_MARGIN_REF_M = 10e-6
+W_DIV = 10.0
 SIMPLEX_STEP = 0.15
 
 
@@ -82,12 +87,16 @@ def _du(r) -> float:
     return v if v is not None and math.isfinite(v) else 10.0
 
 
+_log = math.log1p
+
+
 def objective(train_runs, plant_runs) -> tuple[float, dict]:
     """J and its parts from the figures of the training and perturbed-plant runs (module docstring)."""
     n = len(train_runs)
-    track = sum(_err(r) / E_REF_M for r in train_runs) / n if n else 0.0
-    valve = sum(_du(r) / DU_REF_V for r in train_runs) / n if n else 0.0
-    margin = (sum(max(0.0, _err(r) - E_MARGIN_M) / E_REF_M for r in plant_runs) / len(plant_runs)) if plant_runs else 0.0
+    track = sum(_log(_err(r) / E_REF_M) for r in train_runs) / n if n else 0.0
+    valve = sum(_log(_du(r) / DU_REF_V) for r in train_runs) / n if n else 0.0
+    margin = (sum(_log(max(0.0, _err(r) - E_MARGIN_M) / E_MARGIN_REF_M) for r in plant_runs) / len(plant_runs)
+              if plant_runs else 0.0)
     runs = list(train_runs) + list(plant_runs)
     ndiv = sum(1 for r in runs if r["diverged"])
     instab = W_DIV * ndiv / len(runs) if runs else 0.0
@@ -177,7 +186,8 @@ class Tuner:
 
 def describe_settings(s: Settings) -> dict:
     d = dataclasses.asdict(s)
-    d.update({"e_ref_m": E_REF_M, "du_ref_v": DU_REF_V, "e_margin_m": E_MARGIN_M, "w_div": W_DIV,
+    d.update({"e_ref_m": E_REF_M, "du_ref_v": DU_REF_V, "e_margin_m": E_MARGIN_M, "e_margin_ref_m": E_MARGIN_REF_M,
+              "w_div": W_DIV,
               "simplex_step": SIMPLEX_STEP, "optimiser": "scipy Nelder-Mead, bounded unit cube, log-scaled gains",
               "space": [dataclasses.asdict(k) for k in space.knobs(s.controller)]})
     return d

@@ -10,7 +10,7 @@ from presscontrol.config import load_scenario
 from presscontrol.control.gains import ControlParams
 from presscontrol.tuning import space, spread
 from presscontrol.tuning.evaluate import DIVERGED_M, with_gains
-from presscontrol.tuning.tuner import E_MARGIN_M, W_DIV, objective
+from presscontrol.tuning.tuner import DU_REF_V, E_MARGIN_M, E_MARGIN_REF_M, E_REF_M, W_DIV, objective
 
 SCN = Path(__file__).resolve().parents[2] / "config" / "scenarios"
 
@@ -101,16 +101,21 @@ def _run(e, du=1e-3, diverged=False):
 
 
 def test_objective_terms():
-    J, p = objective([_run(10e-6, 10e-3)], [_run(20e-6)])
-    assert p["tracking"] == pytest.approx(1.0) and p["valve"] == pytest.approx(1.0)
-    assert p["margin"] == 0.0 and p["instability"] == 0.0 and J == pytest.approx(2.0)
-    # beyond the margin on a perturbed plant: penalised per 10 um
-    J2, p2 = objective([_run(10e-6, 10e-3)], [_run(E_MARGIN_M + 20e-6)])
-    assert p2["margin"] == pytest.approx(2.0) and J2 == pytest.approx(4.0)
+    J, p = objective([_run(E_REF_M * 3.0, DU_REF_V)], [_run(20e-6)])
+    assert p["tracking"] == pytest.approx(math.log(4.0)) and p["valve"] == pytest.approx(math.log(2.0))
+    assert p["margin"] == 0.0 and p["instability"] == 0.0 and J == pytest.approx(math.log(8.0))
+    # relative: halving the error of either scenario is worth the same
+    a, _ = objective([_run(400e-6), _run(8e-6)], [])
+    b, _ = objective([_run(200e-6), _run(8e-6)], [])
+    c, _ = objective([_run(400e-6), _run(4e-6)], [])
+    assert a - b == pytest.approx(a - c, rel=0.2)
+    # beyond the margin on a perturbed plant: penalised
+    J2, p2 = objective([_run(E_REF_M * 3.0, DU_REF_V)], [_run(E_MARGIN_M + 2 * E_MARGIN_REF_M)])
+    assert p2["margin"] == pytest.approx(math.log(3.0)) and J2 > J
     # a divergence (non-finite) costs the clipped error plus the instability weight
-    J3, p3 = objective([_run(10e-6, 10e-3)], [_run(math.inf, math.nan, diverged=True)])
+    J3, p3 = objective([_run(E_REF_M * 3.0, DU_REF_V)], [_run(math.inf, math.nan, diverged=True)])
     assert p3["diverged"] == 1
-    assert p3["margin"] == pytest.approx((DIVERGED_M - E_MARGIN_M) / 10e-6)
+    assert p3["margin"] == pytest.approx(math.log1p((DIVERGED_M - E_MARGIN_M) / E_MARGIN_REF_M))
     assert p3["instability"] == pytest.approx(W_DIV / 2)
     assert J3 > J2
 
