@@ -47,7 +47,7 @@ class HydraulicModel:
     """
 
     __slots__ = ("m", "A1", "A2", "L", "V01", "V02", "ps", "pt", "beta", "kqv", "b", "Fc", "vs", "g", "G",
-                 "dp_lin", "inv_sqrt_lin", "u_max")
+                 "dp_lin", "inv_sqrt_lin", "u_max", "valve_wn", "valve_zeta", "valve_lag_s", "overlap_v", "null_leakage")
 
     def __init__(self, p: PressParams, *, mass_factor=1.0, damping_factor=1.0, bulk_modulus_factor=1.0,
                  coulomb_factor=1.0, flow_gain_factor=1.0, supply_pressure_factor=1.0):
@@ -69,6 +69,12 @@ class HydraulicModel:
         self.dp_lin = p.laminar_dp_pa
         self.inv_sqrt_lin = 1.0 / math.sqrt(p.laminar_dp_pa)
         self.u_max = p.valve_max_v
+        # the valve's data sheet (the controllers' knowledge; the simulated valve has its own, plant.valve)
+        self.valve_wn = 2.0 * math.pi * p.valve_bandwidth_hz
+        self.valve_zeta = p.valve_damping
+        self.valve_lag_s = 2.0 * p.valve_damping / self.valve_wn  # low-frequency lag of the 2nd-order spool
+        self.overlap_v = p.valve_overlap_v
+        self.null_leakage = p.valve_null_leakage
 
     @classmethod
     def with_factors(cls, p: PressParams, dev) -> "HydraulicModel":
@@ -153,6 +159,20 @@ class HydraulicModel:
         """f2 = A1 h1 g3 + A2 h2 g4 [N/(m^3/s)/sqrt(Pa)... i.e. dpL/dt per kqv u] (eq 29), branch by sign of u."""
         h1, h2 = self.h(x1)
         return self.A1 * h1 * self.g3(positive, p1, dp_floor) + self.A2 * h2 * self.g4(positive, p2, dp_floor)
+
+    # ---- bounds of what the press can do (projection bounds of the model-based controllers)
+    def force_range(self) -> tuple[float, float]:
+        """(lowest, highest) hydraulic force pL = A1 p1 - A2 p2 [N] the press can make: one chamber at supply,
+        the other at tank (a relief valve only narrows it)."""
+        return self.A1 * self.pt - self.A2 * self.ps, self.A1 * self.ps - self.A2 * self.pt
+
+    def disturbance_bounds(self) -> tuple[float, float]:
+        """(d_min, d_max) [N]: the lumped disturbance d of eq (1) (positive opposes +x) that the press can
+        balance at rest, pL + G - d = 0 over the force range, widened by the Coulomb friction Fc that can hold
+        a load as well. A load outside it cannot be held by the press at all, so a disturbance estimate
+        projected onto this range never clips a legitimate load (a pressing force, a workpiece)."""
+        lo, hi = self.force_range()
+        return lo + self.G - self.Fc, hi + self.G + self.Fc
 
     # ---- facts used by tests, docs and tuning
     def natural_frequency(self, x1: float) -> float:

@@ -56,7 +56,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from presscontrol.control.base import BASE_DIAG, Controller
+from presscontrol.control.base import BASE_DIAG, NO_TERMS, Controller, ModelTerms
 from presscontrol.params import param
 
 _tanh = math.tanh
@@ -69,7 +69,14 @@ class EdoGains:
 
     observer_bandwidth_radps: float | None = param(
         100.0, "rad/s", "observer bandwidth w_o; when set, w1 = 2 m w_o and k12 = m^2 w_o^2 (critically damped x2_hat/d_hat "
-        "estimator) override w1_nspm and k12; null uses them literally", 1.0, 2000.0)
+        "estimator; with disturbance_rate: w1 = 3 m w_o, k12 = 3 m^2 w_o^2, k13 = m^2 w_o^3, three poles at -w_o) override "
+        "w1_nspm and k12; null uses them literally", 1.0, 2000.0)
+    disturbance_rate: bool = param(
+        False, "-", "ramp-tracking disturbance observer (not in the paper): a third observer state r_hat, the rate of d, "
+        "dd_hat/dt = -(k12/m) x2~ + r_hat, dr_hat/dt = -(k13/m) x2~, so that a load that changes at a steady rate (friction "
+        "reversing through a velocity reversal, a pressing force building up) is followed without a lag error; only with "
+        "observer_bandwidth_radps set. Off by default: hardware-I 11.7 against 15.1 um, but its overshoot when a ramp "
+        "stops (a workpiece released on the return stroke) costs 370 against 135 um there")
     w1_nspm: float = param(3.5e4, "N s/m", "observer injection gain w1 of (8) (observer pole w1/m)", 0.0, 1e9)
     k12: float = param(3.0625e8, "kg N/m", "disturbance adaptation gain k12 of (11): dd_hat/dt = -(k12/m) x2~", 0.0, 1e14)
     k11: float = param(5e5, "kg N s/m^3", "damping adaptation gain k11 of (11)", 0.0, 1e14)
@@ -82,13 +89,23 @@ class EdoGains:
     phi_mps: float = param(0.026, "m/s", "boundary layer: tanh(s/phi) replaces sgn(s); 0 = the literal sgn", 0.0, 10.0)
     c3_ps: float = param(300.0, "1/s", "force-loop gain c3 of (33)", 0.0, 1e5)
     b0_nspm: float = param(1e5, "N s/m", "initial damping estimate b_hat(0)", 0.0, 1e8)
-    b_min_nspm: float = param(2e4, "N s/m", "projection: lower bound of b_hat", 0.0, 1e8)
-    b_max_nspm: float = param(3e5, "N s/m", "projection: upper bound of b_hat", 0.0, 1e8)
-    d_min_n: float = param(-2e4, "N", "projection (12): lower bound of d_hat", -1e7, 0.0)
-    d_max_n: float = param(2e4, "N", "projection (12): upper bound of d_hat", 0.0, 1e7)
+    b_min_nspm: float | None = param(5e4, "N s/m", "projection: lower bound of b_hat: the declared spread of the viscous damping, 0.5 x the press's b (1e5 N s/m); null: 0.5 x press.viscous_damping_nspm", 0.0, 1e8)
+    b_max_nspm: float | None = param(2e5, "N s/m", "projection: upper bound of b_hat: 2 x the press's b; null: 2 x press.viscous_damping_nspm", 0.0, 1e8)
+    d_min_n: float | None = param(None, "N", "projection (12): lower bound of d_hat (null: from the press, HydraulicModel.disturbance_bounds: "
+                                  "A1 pt - A2 ps + G - Fc, the largest upward load the press can hold)", -1e8, 1e8)
+    d_max_n: float | None = param(None, "N", "projection (12): upper bound of d_hat (null: A1 ps - A2 pt + G + Fc, the largest "
+                                  "downward load, e.g. a workpiece, the press can push against)", -1e8, 1e8)
     d_init_from_measurement: bool = param(
         True, "-", "on reset, d_hat starts where the model acceleration from the measured pressures equals the "
         "reference acceleration (bumpless enable); false: d_hat(0) = 0 as in Table 2")
+    flow_window_s: float | None = param(
+        0.5, "s", "valve flow-gain and leakage estimate (estimators.FlowEstimator, not in the paper): the window of its "
+        "excitation-weighted least squares on the two pressure equations; the law then uses the estimated flow gain "
+        "of each edge pair in f2 and the estimated null leakage in the force rate; null: off (flow gain = the model's, "
+        "no leakage)", 0.01, 100.0)
+    flow_gain_min: float = param(0.6, "-", "projection of the flow-gain estimate: lowest plant/model ratio (the declared spread of real valves)", 0.05, 1.0)
+    flow_gain_max: float = param(1.5, "-", "projection of the flow-gain estimate: highest plant/model ratio", 1.0, 20.0)
+    leakage_max_factor: float = param(3.0, "-", "projection of the leakage estimate: at most this times the data sheet's press.valve_null_leakage", 0.0, 100.0)
     velocity_observer_radps: float | None = param(
         None, "rad/s", "model-based velocity estimate: a position-corrected (position, velocity, acceleration-bias) observer "
         "that integrates the model acceleration of the measured pressures (no filter lag), its three error poles "
@@ -98,11 +115,26 @@ class EdoGains:
 
     def check(self):
         out = []
-        if self.b_max_nspm < self.b_min_nspm:
-            out.append(("b_max_nspm", self.b_max_nspm, f"at least b_min_nspm ({self.b_min_nspm:g})"))
-        if not (self.b_min_nspm <= self.b0_nspm <= self.b_max_nspm):
-            out.append(("b0_nspm", self.b0_nspm, f"within [b_min_nspm, b_max_nspm] = [{self.b_min_nspm:g}, {self.b_max_nspm:g}]"))
+        bmin, bmax = self.b_min_nspm, self.b_max_nspm
+        if bmin is not None and bmax is not None and bmax < bmin:
+            out.append(("b_max_nspm", bmax, f"at least b_min_nspm ({bmin:g})"))
+        elif (bmin is not None and self.b0_nspm < bmin) or (bmax is not None and self.b0_nspm > bmax):
+            out.append(("b0_nspm", self.b0_nspm, f"within [b_min_nspm, b_max_nspm] = [{bmin}, {bmax}]"))
+        if self.d_min_n is not None and self.d_max_n is not None and self.d_max_n <= self.d_min_n:
+            out.append(("d_max_n", self.d_max_n, f"greater than d_min_n ({self.d_min_n:g})"))
         return out
+
+
+#: the declared spread of the viscous damping (plant / nominal) that b_hat's default projection covers
+B_SPREAD = (0.5, 2.0)
+
+
+def projection_bounds(model, b_min, b_max, d_min, d_max) -> tuple[float, float, float, float]:
+    """(b_min, b_max, d_min, d_max) of the projections: the given values, or for None the press's own
+    (B_SPREAD times the nominal damping; HydraulicModel.disturbance_bounds). Shared by the EDO and the ARC."""
+    dlo, dhi = model.disturbance_bounds()
+    return (B_SPREAD[0] * model.b if b_min is None else float(b_min), B_SPREAD[1] * model.b if b_max is None else float(b_max),
+            dlo if d_min is None else float(d_min), dhi if d_max is None else float(d_max))
 
 
 # Table 2 of the paper, literally (simulation): the observer pole w1/m = 34 rad/s and k12 = 8 make d_hat inert
@@ -111,7 +143,7 @@ class EdoGains:
 # otherwise step the command by ~0.5 V); with k12 = 8 d_hat then simply stays near that value.
 EDO_PAPER = EdoGains(observer_bandwidth_radps=None, w1_nspm=6000.0, k12=8.0, k11=5e5, k2=100.0, k31=1.0,
                      lam_ps=60.0, lam_i_ps2=0.0, c1_ps=20.0, c2_mps2=10.0, phi_mps=0.0, c3_ps=150.0,
-                     b0_nspm=1e5, d_init_from_measurement=True)
+                     b0_nspm=1e5, d_init_from_measurement=True, flow_window_s=None, disturbance_rate=False)
 
 
 class EdoController(Controller):
@@ -120,23 +152,33 @@ class EdoController(Controller):
 
     NAME = "edo"
     diag_names = ("x2_hat_mps", "b_hat_nspm", "d_hat_n", "s_mps", "z2_n", "alpha2_n", "alpha2_dot_nps",
-                  "int_z1_ms") + BASE_DIAG
+                  "int_z1_ms", "kq_a_hat", "kq_b_hat") + BASE_DIAG
 
     __slots__ = ("gains", "dp_floor", "m", "A1", "A2", "L", "V01", "V02", "ps", "pt", "beta", "kqv", "Fc", "vs",
                  "G", "w1", "k12", "k11", "k2", "k31", "lam", "lam_i", "c1", "c2", "phi", "c3", "b0",
-                 "bmin", "bmax", "dmin", "dmax", "x2h", "bh", "dh", "iz", "d_from_meas", "wv", "xv1", "vv", "av")
+                 "bmin", "bmax", "dmin", "dmax", "x2h", "bh", "dh", "iz", "d_from_meas", "wv", "xv1", "vv", "av",
+                 "flow", "tau_v", "tau_ff", "ov", "ov_v", "k13", "rh")
 
-    def __init__(self, model, gains: EdoGains = EdoGains(), dp_floor_pa: float = 2e5, name: str | None = None):
+    def __init__(self, model, gains: EdoGains = EdoGains(), dp_floor_pa: float = 2e5, name: str | None = None,
+                 terms: ModelTerms = NO_TERMS, period_s: float = 1e-3):
+        """``terms``: the model terms beyond the paper (base.ModelTerms: velocity-lag correction, valve lead,
+        overlap compensation); ``period_s`` the nominal period (the flow estimate's reference)."""
         super().__init__(model, name)
         self.gains = gains
         self.dp_floor = float(dp_floor_pa)
         for k in ("m", "A1", "A2", "L", "V01", "V02", "ps", "pt", "beta", "kqv", "Fc", "vs", "G"):
             setattr(self, k, float(getattr(model, k)))
         g = gains
+        self.k13 = 0.0
         if g.observer_bandwidth_radps is not None:
             wo = g.observer_bandwidth_radps
-            self.w1 = 2.0 * self.m * wo
-            self.k12 = self.m * self.m * wo * wo
+            if g.disturbance_rate:  # (s + w_o)^3 = s^3 + (w1/m) s^2 + (k12/m^2) s + k13/m^2
+                self.w1 = 3.0 * self.m * wo
+                self.k12 = 3.0 * self.m * self.m * wo * wo
+                self.k13 = self.m * self.m * wo * wo * wo
+            else:
+                self.w1 = 2.0 * self.m * wo
+                self.k12 = self.m * self.m * wo * wo
         else:
             self.w1 = g.w1_nspm
             self.k12 = g.k12
@@ -150,25 +192,43 @@ class EdoController(Controller):
         self.phi = g.phi_mps
         self.c3 = g.c3_ps
         self.b0 = g.b0_nspm
-        self.bmin, self.bmax = g.b_min_nspm, g.b_max_nspm
-        self.dmin, self.dmax = g.d_min_n, g.d_max_n
+        self.bmin, self.bmax, self.dmin, self.dmax = projection_bounds(model, g.b_min_nspm, g.b_max_nspm, g.d_min_n, g.d_max_n)
+        if not self.bmin <= self.b0 <= self.bmax:
+            from presscontrol.errors import ConfigError
+
+            raise ConfigError([("b0_nspm", self.b0, f"within the projection [{self.bmin:g}, {self.bmax:g}] N s/m")])
         self.d_from_meas = bool(g.d_init_from_measurement)
         self.wv = 0.0 if g.velocity_observer_radps is None else float(g.velocity_observer_radps)
+        self.flow = None
+        if g.flow_window_s is not None:
+            from presscontrol.control.estimators import FlowEstimator
+
+            self.flow = FlowEstimator(model, g.flow_window_s, g.flow_gain_min, g.flow_gain_max,
+                                      g.leakage_max_factor * model.null_leakage, dp_floor_pa, period_s)
+        self.tau_v, self.tau_ff, self.ov, self.ov_v = terms
         self.xv1 = 0.0
         self.vv = 0.0
         self.av = 0.0
         self.x2h = 0.0
         self.bh = self.b0
         self.dh = 0.0
+        self.rh = 0.0
         self.iz = 0.0
 
+    def gap(self) -> None:
+        if self.flow is not None:
+            self.flow.skip = True
+
     def _reset(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d):
+        if self.flow is not None:
+            self.flow.reset(x1, p1, p2, self.last_u, self.model.null_leakage)
         self.x2h = x2
         self.xv1 = x1
         self.vv = x2
         self.av = 0.0
         self.bh = self.b0
         self.iz = 0.0
+        self.rh = 0.0
         if self.d_from_meas:
             # d_hat such that the model acceleration from the measured pressures is the reference acceleration
             pL = self.A1 * p1 - self.A2 * p2
@@ -180,9 +240,18 @@ class EdoController(Controller):
         diag[0] = self.x2h
         diag[1] = self.bh
         diag[2] = self.dh
+        diag[8] = diag[9] = 1.0
 
     def _law(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d, dt):
         m = self.m
+        fe = self.flow
+        if fe is not None:
+            fe.update(x1, p1, p2, self.last_u, dt)
+            ka, kb = fe.ka, fe.kb
+        else:
+            ka = kb = 1.0
+        # the velocity estimate's own lag (its design), corrected along the reference's acceleration
+        x2 += self.tau_v * a1d
         wv = self.wv
         if wv > 0.0:
             # model-based velocity, replacing x2 in the whole law: a (position, velocity, acceleration-bias) observer, alpha-beta-gamma gains placing all three error
@@ -212,7 +281,8 @@ class EdoController(Controller):
         bdot = -(self.k11 / m) * x2 * (xt + s / self.k2)
         if (bh >= self.bmax and bdot > 0.0) or (bh <= self.bmin and bdot < 0.0):
             bdot = 0.0
-        ddot = -(self.k12 / m) * xt
+        rh = self.rh
+        ddot = -(self.k12 / m) * xt + rh
         if (dh >= self.dmax and ddot > 0.0) or (dh <= self.dmin and ddot < 0.0):
             ddot = 0.0
         # model acceleration from the measured pressures and the estimates (observer RHS without injection)
@@ -244,7 +314,11 @@ class EdoController(Controller):
         h1 = beta / (self.V01 + A1 * x)
         h2 = beta / (self.V02 + A2 * (L - x))
         f1 = A1 * A1 * h1 + A2 * A2 * h2
-        num = f1 * x2 + alpha2_dot - self.c3 * z2 - self.k31 * s / (self.k2 * m)
+        num = f1 * x2 + alpha2_dot - self.c3 * z2 - self.k31 * s / (self.k2 * m) + self.tau_ff * (f1 * a1d + bh * j1d)
+        if fe is not None:
+            # the estimated null leakage's force rate: A1 h1 q_l1 - A2 h2 q_l2, q_li = c_i (ps + pt - 2 p_i)
+            pp = self.ps + self.pt
+            num -= A1 * h1 * fe.ca * (pp - 2.0 * p1) - A2 * h2 * fe.cb * (pp - 2.0 * p2)
         dpf = self.dp_floor
         if num >= 0.0:
             d3 = self.ps - p1
@@ -254,7 +328,10 @@ class EdoController(Controller):
             d4 = self.ps - p2
         g3 = _sqrt(d3 if d3 > dpf else dpf)
         g4 = _sqrt(d4 if d4 > dpf else dpf)
-        u = num / (self.kqv * (A1 * h1 * g3 + A2 * h2 * g4))
+        u = num / (self.kqv * (A1 * h1 * ka * g3 + A2 * h2 * kb * g4))
+        ov = self.ov
+        if ov != 0.0:
+            u += ov * _tanh(v1d / self.ov_v)
         # integrate the states (forward Euler), projection by clamping after the update
         if wv > 0.0:
             # predict the velocity observer: exponential integration of the linearised friction + damping
@@ -274,6 +351,14 @@ class EdoController(Controller):
         self.bh = self.bmin if bh < self.bmin else (self.bmax if bh > self.bmax else bh)
         dh += dt * ddot
         self.dh = self.dmin if dh < self.dmin else (self.dmax if dh > self.dmax else dh)
+        k13 = self.k13
+        if k13 != 0.0:
+            rdot = -(k13 / m) * xt
+            # the rate does not wind up against the projection: held while d_hat sits on a bound it pushes past
+            if not ((self.dh >= self.dmax and rh + dt * rdot > 0.0) or (self.dh <= self.dmin and rh + dt * rdot < 0.0)):
+                self.rh = rh + dt * rdot
+            else:
+                self.rh = 0.0
         # conditional integration: do not wind the integral further into a saturated command
         um = self.u_max
         if not ((u >= um and z1 < 0.0) or (u <= -um and z1 > 0.0)):
@@ -287,6 +372,8 @@ class EdoController(Controller):
         diag[5] = alpha2
         diag[6] = alpha2_dot
         diag[7] = self.iz
+        diag[8] = ka
+        diag[9] = kb
         return u
 
 
@@ -302,7 +389,7 @@ def alpha2_terms(ctrl: EdoController, x1, x2, p1, p2, x1d, v1d, a1d, j1d):
     bdot = -(ctrl.k11 / m) * x2 * (xt + s / ctrl.k2)
     if (ctrl.bh >= ctrl.bmax and bdot > 0.0) or (ctrl.bh <= ctrl.bmin and bdot < 0.0):
         bdot = 0.0
-    ddot = -(ctrl.k12 / m) * xt
+    ddot = -(ctrl.k12 / m) * xt + ctrl.rh
     if (ctrl.dh >= ctrl.dmax and ddot > 0.0) or (ctrl.dh <= ctrl.dmin and ddot < 0.0):
         ddot = 0.0
     a2h = (pL + ctrl.G - ctrl.Fc * _tanh(x2 / ctrl.vs) - ctrl.bh * x2 - ctrl.dh) / m
@@ -321,4 +408,4 @@ def alpha2_terms(ctrl: EdoController, x1, x2, p1, p2, x1d, v1d, a1d, j1d):
     return alpha2, alpha2_dot
 
 
-__all__ = ["EdoController", "EdoGains", "EDO_PAPER", "alpha2_terms"]
+__all__ = ["EdoController", "EdoGains", "EDO_PAPER", "alpha2_terms", "projection_bounds", "B_SPREAD"]
