@@ -3,7 +3,7 @@
 scenario, and its cost.
 
     .venv/bin/python benchmarks/bench_accuracy.py [--scenario NAME...] [--seconds S] [--steps US...]
-                                                  [--cache DIR] [--strict]
+                                                  [--cache DIR] [--no-synthetic] [--strict]
 
 Command sequences, each replayed sample by sample with ZOH on the scenario's simulated plant (its deviations,
 valve, overlap, friction extras, relief, loads; no computation delay: the commands are replayed as they reached
@@ -11,8 +11,10 @@ the valve), from rest at the scenario's start:
 * synthetic: reversal_command() of presscontrol.sim.verify on the nominal plant (1.5 s: 0.8 Hz + 7 Hz sines and
   a 0.5 V step), and step_command(): +-2 V steps (0.6 s);
 * closed loop, for every config/scenarios/*.yaml: the command of the EDO (``runner.default_controller()``)
-  on that scenario over its first S s (default 7 s: through the first velocity reversal at 6 s on trajectory
-  I, the contact, hold and return on workpiece, most of moves), extended to 1 s after the first load step.
+  on that scenario, replayed over the window of WINDOWS that holds its stiff events (the first velocity
+  reversal at 6 s on trajectory I/II, the load steps of the mismatch scenarios, the first fast move and stop,
+  the workpiece contact, hold and release), from the state the replay reaches at the window's start
+  (``--seconds S``: over 0..S s from rest instead).
 For each sub-step h: max |x1 - x1_ref|, max |p - p_ref|, the cost of one 1 ms step and how many samples had an
 event that the plant integrated again with finer sub-steps (plant.EVENT_REFINE); then PASS/FAIL of the
 floor 1e-8 m / 10 Pa at each scenario's own ``plant.substep_s``. Radau takes ~7 s of wall time per simulated
@@ -44,7 +46,14 @@ FLOOR_X_M = 1e-8
 FLOOR_P_PA = 10.0
 
 
-def make_plant(ls, x0, h=None, nominal=False):
+#: per scenario, the window [t_a, t_b] in s that holds its stiff events (Radau costs ~1 min per simulated second
+#: on a loaded VM, so not the whole scenario): trajectory I/II's first reversal at 6 s, mismatch's load steps,
+#: the first fast move and its stop, the workpiece contact, hold and release
+WINDOWS = {"paper-I": (5.0, 7.0), "mismatch-I": (8.5, 10.0), "hardware-I": (5.0, 7.0), "paper-II": (4.5, 6.0),
+           "mismatch-II": (1.5, 3.0), "hardware-II": (4.5, 6.0), "moves": (0.4, 2.6), "workpiece": (2.4, 5.2)}
+
+
+def make_plant(ls, x0, h=None, nominal=False, state=None):
     pp = ls.scenario.plant if not nominal else dataclasses.replace(
         ls.scenario.plant, valve=type(ls.scenario.plant.valve)(), deviations=type(ls.scenario.plant.deviations)(),
         friction=type(ls.scenario.plant.friction)())
@@ -53,18 +62,20 @@ def make_plant(ls, x0, h=None, nominal=False):
     loads = () if nominal else ls.scenario.loads
     p = Plant(ls.config.press, pp, SensorParams(), loads, base_dir=ls.path.parent)
     p.reset(x0)
+    if state is not None:  # (t, x1, x2, p1, p2, spool, spool rate): start inside a run
+        p.t_s, p.x1_m, p.x2_mps, p.p1_pa, p.p2_pa, p.spool_v, p.spool_vps = state
     return p
 
 
-def reference(ls, u, x0, nominal, cache: Path | None):
-    key = hashlib.sha1(np.asarray(u).tobytes() + repr((str(ls.path), x0, nominal, ls.scenario.plant.valve,
+def reference(ls, u, x0, nominal, cache: Path | None, state=None):
+    key = hashlib.sha1(np.asarray(u).tobytes() + repr((str(ls.path), x0, nominal, state, ls.scenario.plant.valve,
                                                         ls.scenario.plant.deviations, ls.scenario.plant.friction,
                                                         ls.scenario.loads)).encode()).hexdigest()[:16]
     f = cache / f"radau-{ls.name}-{key}.npy" if cache else None
     if f is not None and f.is_file():
         return np.load(f), 0.0
     t0 = time.perf_counter()
-    ref = verify.radau_states(make_plant(ls, x0, nominal=nominal), u)
+    ref = verify.radau_states(make_plant(ls, x0, nominal=nominal, state=state), u)
     wall = time.perf_counter() - t0
     if f is not None:
         cache.mkdir(parents=True, exist_ok=True)
@@ -72,8 +83,8 @@ def reference(ls, u, x0, nominal, cache: Path | None):
     return ref, wall
 
 
-def table(title, ls, u, x0, steps, cache, nominal=False):
-    ref, wall = reference(ls, u, x0, nominal, cache)
+def table(title, ls, u, x0, steps, cache, nominal=False, state=None):
+    ref, wall = reference(ls, u, x0, nominal, cache, state)
     print(f"\n{title}: {len(u)} samples, Radau reference in {wall:.1f} s{' (cached)' if not wall else ''}; "
           f"velocity {ref[:, 2].min() * 1e3:.1f}..{ref[:, 2].max() * 1e3:.1f} mm/s, "
           f"p {min(ref[:, 3].min(), ref[:, 4].min()) * 1e-6:.2f}..{max(ref[:, 3].max(), ref[:, 4].max()) * 1e-6:.2f} MPa")
@@ -81,7 +92,7 @@ def table(title, ls, u, x0, steps, cache, nominal=False):
     print("|---|---|---|---|---|---|")
     out = {}
     for h in steps:
-        p = make_plant(ls, x0, h, nominal)
+        p = make_plant(ls, x0, h, nominal, state)
         t0 = time.perf_counter()
         rk = verify.rk4_states(p, u)
         cost = (time.perf_counter() - t0) / len(u)
@@ -100,7 +111,8 @@ def _steps(us, h0):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", nargs="*", default=None, help="scenario names (default: every config/scenarios/*.yaml)")
-    ap.add_argument("--seconds", type=float, default=7.0, help="length of each closed-loop sequence")
+    ap.add_argument("--seconds", type=float, default=None,
+                    help="replay each closed-loop sequence over 0..S s instead of the scenario's window (WINDOWS)")
     ap.add_argument("--steps", type=float, nargs="+", default=None, help="sub-steps to try, in us")
     ap.add_argument("--cache", default=None, help="directory for the Radau references")
     ap.add_argument("--no-synthetic", action="store_true")
@@ -124,12 +136,19 @@ def main() -> int:
         ls = load_scenario(f)
         h0 = ls.scenario.plant.substep_s
         steps = _steps(args.steps, h0)
-        # the window also takes in the first load step (mismatch-I: on at 9 s) and 1 s after it
-        edges = [e for e in Plant.from_scenario(ls).step_edges if e > 0.0]
-        T = min(max(args.seconds, edges[0] + 1.0) if edges else args.seconds, ls.scenario.duration_s)
-        res = runner.simulate(ls, runner.make_controller(ls, name), duration_s=T)
-        e = table(f"{ls.name}: closed-loop command of {name}, 0-{T:g} s", ls, res.column("u_v").tolist(),
-                  float(res.column("x1_m")[0]), steps, cache)
+        ta, tb = WINDOWS.get(ls.name, (0.0, 7.0)) if args.seconds is None else (0.0, args.seconds)
+        tb = min(tb, ls.scenario.duration_s)
+        res = runner.simulate(ls, runner.make_controller(ls, name), duration_s=tb)
+        u = res.column("u_v").tolist()
+        x0 = float(res.column("x1_m")[0])
+        ka = int(round(ta / 1e-3))
+        # the state at t_a: the recorded commands replayed up to there (any accurate start will do)
+        p = make_plant(ls, x0)
+        for uk in u[:ka]:
+            p.step(uk)
+        state = (p.t_s, p.x1_m, p.x2_mps, p.p1_pa, p.p2_pa, p.spool_v, p.spool_vps)
+        e = table(f"{ls.name}: closed-loop command of {name}, {ta:g}-{tb:g} s", ls, u[ka:], x0, steps, cache,
+                  state=state)
         results.append((ls.name, h0, e[h0]))
     print("\nfloor 1e-8 m / 10 Pa at each sequence's own sub-step:")
     ok = True
