@@ -50,7 +50,8 @@ FLOOR_P_PA = 10.0
 #: on a loaded VM, so not the whole scenario): trajectory I/II's first reversal at 6 s, mismatch's load steps,
 #: the first fast move and its stop, the workpiece contact, hold and release
 WINDOWS = {"paper-I": (5.0, 7.0), "mismatch-I": (8.5, 10.0), "hardware-I": (5.0, 7.0), "paper-II": (4.5, 6.0),
-           "mismatch-II": (1.5, 3.0), "hardware-II": (4.5, 6.0), "moves": (0.4, 2.6), "workpiece": (2.4, 5.2)}
+           "mismatch-II": (1.5, 3.0), "hardware-II": (4.5, 6.0), "moves": (0.4, 2.6), "workpiece": (2.4, 5.2),
+           "valve-gain-high": (5.0, 7.0), "valve-gain-low": (5.0, 7.0)}
 
 
 def make_plant(ls, x0, h=None, nominal=False, state=None):

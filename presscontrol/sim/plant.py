@@ -45,6 +45,8 @@ _exp = math.exp
 _isfinite = math.isfinite
 #: a sample with an event inside (docs/model.md) is integrated again with this many times finer sub-steps
 EVENT_REFINE = 8
+#: ... and this many where the right-hand side jumps (a workpiece's contact onset with the ram moving into it)
+EVENT_REFINE_JUMP = 64
 #: time margin [s] of the one-sided load evaluations at sub-step boundaries (far below any step, far above rounding)
 _T_EPS = 1e-9
 _bisect_right = bisect.bisect_right
@@ -95,8 +97,8 @@ class Plant:
         "sensors", "_phi_h", "_phi_f", "_ov", "_ga", "_gb", "_kl", "_pspt", "_pr", "_kr", "_rel1", "_rel2",
         "_cav", "_fc", "_strib", "_strib_d", "_inv_vst", "_seal", "_A1", "_A2", "_L", "_u_max", "_time_loads",
         "_state_loads", "_all_loads", "_delay", "_di", "_wn", "_zeta", "step_edges", "valve_enabled",
-        "fail_safe_pos", "fail_safe_vps", "_fs_vent", "_fsk", "_pt", "_dl", "_il", "_refine", "_phi_hr",
-        "_phi_fr", "refined_samples", "_ev_v", "_ev_dv", "_tl_steps",
+        "fail_safe_pos", "fail_safe_vps", "_fs_vent", "_fsk", "_pt", "_dl", "_il", "_refine", "_phi_k",
+        "refined_samples", "_onsets", "_ev_v", "_ev_dv", "_tl_steps",
     )
 
     def __init__(self, press: PressParams, plant: PlantParams | None = None, sensors: SensorParams | None = None,
@@ -122,8 +124,7 @@ class Plant:
         self._phi_h = expm2(0.0, 1.0, -wn * wn, -2.0 * z * wn, 0.5 * self.h)
         self._phi_f = expm2(0.0, 1.0, -wn * wn, -2.0 * z * wn, self.h)
         self._refine = EVENT_REFINE
-        self._phi_hr = expm2(0.0, 1.0, -wn * wn, -2.0 * z * wn, 0.5 * self.h / EVENT_REFINE)
-        self._phi_fr = expm2(0.0, 1.0, -wn * wn, -2.0 * z * wn, self.h / EVENT_REFINE)
+        self._phi_k = {}
         self.refined_samples = 0
         fx = plant.friction
         self._ev_v = (m.vs, fx.stribeck_velocity_mps) if fx.stribeck_ratio != 1.0 else (m.vs,)
@@ -161,6 +162,7 @@ class Plant:
         self._state_loads = tuple(ld for ld in built if not ld.time_only)
         self.step_edges = tuple(sorted(e for ld in built if hasattr(ld, "edges") for e in ld.edges()))
         self._tl_steps = any(hasattr(ld, "edges") for ld in self._time_loads)
+        self._onsets = tuple(float(ld.onset) for ld in self._state_loads if hasattr(ld, "onset"))
         self.sensors = SensorModel(sensors, seed)
         n = int(computation_delay_samples)
         self._delay = [0.0] * n
@@ -423,11 +425,17 @@ class Plant:
         # valve opened or closed): integrate the sample again with EVENT_REFINE times finer sub-steps
         if self._refine > 1:
             pr = self._pr
-            if (r[8] or (self._rel1 and (p1 > pr) != (r[2] > pr)) or (self._rel2 and (p2 > pr) != (r[3] > pr))
+            k = 0
+            if self._onsets and self._onset_crossed(x1, r[0]):
+                k = EVENT_REFINE_JUMP
+            elif (r[8] or (self._rel1 and (p1 > pr) != (r[2] > pr)) or (self._rel2 and (p2 > pr) != (r[3] > pr))
                     or self._friction_event(x2, r[1]) or (self._tl_steps and self._edge_inside(t0))):
+                k = self._refine
+            if k:
                 self.refined_samples += 1
-                r = self._advance(self.n_sub * self._refine, self.h / self._refine, self._phi_hr, self._phi_fr, t0,
-                                  u, gb, kl2, fs_t, fsa, x1, x2, p1, p2, e0, ev0, es, esv)
+                ph, pf = self._phis(k)
+                r = self._advance(self.n_sub * k, self.h / k, ph, pf, t0, u, gb, kl2, fs_t, fsa, x1, x2, p1, p2,
+                                  e0, ev0, es, esv)
         x1, x2, p1, p2, e, ev, es, esv, _, df = r
         self.x1_m, self.x2_mps, self.p1_pa, self.p2_pa = x1, x2, p1, p2
         self.spool_v = e + u
@@ -447,6 +455,23 @@ class Plant:
             self.load_n = self._time_load(t) if self._tl_steps else df
         else:
             self.load_n = 0.0
+
+    def _phis(self, k: int):
+        """The spool's transition matrices for sub-steps h/k (cached)."""
+        got = self._phi_k.get(k)
+        if got is None:
+            wn, z = self._wn, self._zeta
+            got = (expm2(0.0, 1.0, -wn * wn, -2.0 * z * wn, 0.5 * self.h / k),
+                   expm2(0.0, 1.0, -wn * wn, -2.0 * z * wn, self.h / k))
+            self._phi_k[k] = got
+        return got
+
+    def _onset_crossed(self, xa: float, xb: float) -> bool:
+        """True if the ram passed a workpiece's onset (a contact load's force jumps there by its damping term)."""
+        for on in self._onsets:
+            if (xa - on) * (xb - on) < 0.0 or (xa != xb and (xa == on or xb == on)):
+                return True
+        return False
 
     def _edge_inside(self, t0: float) -> bool:
         """True if a load step's edge lies strictly inside the sample starting at ``t0``."""
