@@ -70,17 +70,17 @@ control:
   dp_floor_pa: 2.0e+5             # Pa, floor of the sqrt arguments in the EDO's f2
   hold_decel_mps2: 1.0            # m/s^2, smooth stop when told to hold in motion
   default_controller: edo
-  edo:                            # tuned (notes/control-law.md section 5)
-    observer_bandwidth_radps: 100.0   # rad/s, w1 = 2 m w_o, k12 = m^2 w_o^2 (overrides w1_nspm, k12)
+  edo:                            # pressctl tune (docs/tuning.md, 2026-12-15)
+    observer_bandwidth_radps: 179.3 # rad/s, w1 = 2 m w_o, k12 = m^2 w_o^2 (overrides w1_nspm, k12)
     k11: 5.0e+5                   # kg N s/m^3
     k2: 100.0                     # -
     k31: 1.0                      # -
-    lam_ps: 150.0                 # 1/s, lambda
-    lam_i_ps2: 3000.0             # 1/s^2, integral term (not in the paper)
+    lam_ps: 199.8                 # 1/s, lambda
+    lam_i_ps2: 3739.0             # 1/s^2, integral term (not in the paper)
     c1_ps: 20.0                   # 1/s
     c2_mps2: 10.0                 # m/s^2 (switching force m c2 = 1750 N)
-    phi_mps: 0.026                # m/s, tanh boundary layer (K = c1 + c2/phi = 405 1/s)
-    c3_ps: 300.0                  # 1/s, force loop
+    phi_mps: 0.02409              # m/s, tanh boundary layer (K = c1 + c2/phi = 435 1/s)
+    c3_ps: 342.2                  # 1/s, force loop
     b0_nspm: 1.0e+5               # N s/m, b_hat(0)
     b_min_nspm: 5.0e+4            # N s/m, projection: 0.5 b (the declared spread; null = 0.5 x press b)
     b_max_nspm: 2.0e+5            # N s/m, 2 b
@@ -88,7 +88,7 @@ control:
     d_max_n: null                 # N; null: A1 ps - A2 pt + G + Fc = 103.4 kN (a workpiece is a legitimate load)
     velocity_observer_radps: null  # rad/s, model-based velocity estimate (no filter lag; better on fast moves, worse with model errors: edo.py); null = the filtered x2
   edo_paper:                      # the paper's Table 2, literally; sgn(s)
-    observer_bandwidth_radps: null    # use w1_nspm and k12 as written
+    observer_bandwidth_radps: null # use w1_nspm and k12 as written
     w1_nspm: 6000.0               # N s/m (observer pole w1/m = 34 rad/s)
     k12: 8.0                      # kg N/m (d_hat inert: time constant ~1e5 s)
     k11: 5.0e+5                   # kg N s/m^3
@@ -101,13 +101,13 @@ control:
     phi_mps: 0.0                  # m/s, 0 = literal sgn(s)
     c3_ps: 150.0                  # 1/s
     b0_nspm: 1.0e+5               # N s/m
-  arc:                            # same loop gains as the tuned EDO
-    k1_per_s: 150.0               # 1/s
-    k2_per_s: 400.0               # 1/s (k2s = m k2)
-    k3_per_s: 300.0               # 1/s
-    w3_m_per_n: 1.0e-7            # m/N
+  arc:                            # pressctl tune (docs/tuning.md, 2026-12-15)
+    k1_per_s: 136.8               # 1/s
+    k2_per_s: 284.4               # 1/s (k2s = m k2)
+    k3_per_s: 466.4               # 1/s
+    w3_m_per_n: 5.139e-8          # m/N
     gamma_b: 1.0e+7               # N s^2/m^3
-    gamma_d: 7.0e+6               # N/m
+    gamma_d: 1.377e+7             # N/m
   arc_soft:                       # softer: robust to a 25 Hz valve
     k1_per_s: 100.0               # 1/s
     k2_per_s: 300.0               # 1/s
@@ -120,10 +120,10 @@ control:
     kp_v_per_m: 1800.0            # V/m
     ki_v_per_m_s: 300.0           # V/(m s)
     kd_v_s_per_m: 10.0            # V s/m
-  pid_ff:                         # (39) + velocity feed-forward v1d/Kv
-    kp_v_per_m: 2300.0            # V/m
-    ki_v_per_m_s: 100.0           # V/(m s)
-    kd_v_s_per_m: 10.0            # V s/m
+  pid_ff:                         # pressctl tune (docs/tuning.md, 2026-12-15)
+    kp_v_per_m: 4610.0            # V/m
+    ki_v_per_m_s: 8.227e+4        # V/(m s)
+    kd_v_s_per_m: 1.015           # V s/m
     feedforward: true
 
 # Safety monitors (presscontrol/safety/params.py: every key, its range and why the defaults never trip on the

@@ -31,9 +31,9 @@ def run(scenario, controller, duration_s=None, scenario_change=None):
 # (scenario, controller, max|e| bound [um], outside-steps bound [um] or None, RMS bound [um])
 # measured (max / outside / RMS): see the comments
 CASES = [
-    ("paper-II", "arc", 4.0, None, 2.5),          # 2.1 / - / 1.3
+    ("paper-II", "arc", 7.0, None, 5.0),          # 4.0 / - / 3.1 with the tuned gains (docs/tuning.md; 2.1 / 1.3 before)
     ("paper-II", "arc_soft", 30.0, None, 22.0),   # 17 / - / 13
-    ("paper-II", "pid_ff", 15.0, None, 8.0),      # 7.0 / - / 4.2
+    ("paper-II", "pid_ff", 2.0, None, 1.0),       # 0.6 / - / 0.2 with the tuned gains (7.0 / 4.2 before)
     ("mismatch-II", "arc", 350.0, 6.0, 20.0),     # 232 / 2.2 / 13 (the 5 kN step: the oil spring)
     ("mismatch-II", "arc_soft", 250.0, 30.0, 22.0),  # 141 / 18 / 14
     ("mismatch-II", "pid_ff", 250.0, 45.0, 30.0),    # 152 / 25 / 18
@@ -73,9 +73,11 @@ def test_pid40_lags_more_than_pid39():
 
 
 def test_ordering_on_the_nominal_press():
-    """ARC (model-based, adaptive) < PID + feed-forward < PID; the feed-forward alone removes >20x."""
+    """With the equal-effort tuned gains (docs/tuning.md) PID + feed-forward < ARC < PID on the nominal press:
+    the tuned ARC trades nominal accuracy for its margin on the perturbed plants (it diverged on one of the
+    tuner's plants with the hand-picked set); the feed-forward alone removes >20x."""
     e = {c: run("paper-II", c)[0]["max_abs_error_m"] for c in ("arc", "pid_ff", "pid")}
-    assert e["arc"] < e["pid_ff"] < e["pid"], e
+    assert e["pid_ff"] < e["arc"] < e["pid"], e
     assert e["pid"] > 20 * e["pid_ff"], e
 
 
