@@ -124,8 +124,9 @@ def test_with_gains_checks_the_record():
     from presscontrol.errors import ConfigError
 
     cfg = load_scenario(SCN / "paper-II.yaml").config
+    before = cfg.control.edo.lam_ps
     cfg2 = with_gains(cfg, "edo", {"lam_ps": 99.0})
-    assert cfg2.control.edo.lam_ps == 99.0 and cfg.control.edo.lam_ps == 150.0
+    assert cfg2.control.edo.lam_ps == 99.0 and cfg.control.edo.lam_ps == before != 99.0
     assert cfg2.control.arc is cfg.control.arc
     with pytest.raises(ConfigError, match="control.edo.b0_nspm"):
         with_gains(cfg, "edo", {"b0_nspm": 1e7})
