@@ -70,17 +70,17 @@ control:
   dp_floor_pa: 2.0e+5             # Pa, floor of the sqrt arguments in the EDO's f2
   hold_decel_mps2: 1.0            # m/s^2, smooth stop when told to hold in motion
   default_controller: edo
-  edo:                            # pressctl tune (docs/tuning.md, 2026-12-15)
-    observer_bandwidth_radps: 179.3 # rad/s, w1 = 2 m w_o, k12 = m^2 w_o^2 (overrides w1_nspm, k12)
+  edo:                            # hand-set (docs/control.md); the tuner's gains replace these
+    observer_bandwidth_radps: 200.0 # rad/s, w1 = 2 m w_o, k12 = m^2 w_o^2 (overrides w1_nspm, k12)
     k11: 5.0e+5                   # kg N s/m^3
     k2: 100.0                     # -
     k31: 1.0                      # -
-    lam_ps: 199.8                 # 1/s, lambda
-    lam_i_ps2: 3739.0             # 1/s^2, integral term (not in the paper)
+    lam_ps: 150.0                 # 1/s, lambda
+    lam_i_ps2: 3000.0             # 1/s^2, integral term (not in the paper)
     c1_ps: 20.0                   # 1/s
     c2_mps2: 10.0                 # m/s^2 (switching force m c2 = 1750 N)
-    phi_mps: 0.02409              # m/s, tanh boundary layer (K = c1 + c2/phi = 435 1/s)
-    c3_ps: 342.2                  # 1/s, force loop
+    phi_mps: 0.026                # m/s, tanh boundary layer (K = c1 + c2/phi = 405 1/s)
+    c3_ps: 300.0                  # 1/s, force loop
     b0_nspm: 1.0e+5               # N s/m, b_hat(0)
     b_min_nspm: 5.0e+4            # N s/m, projection: 0.5 b (the declared spread; null = 0.5 x press b)
     b_max_nspm: 2.0e+5            # N s/m, 2 b
@@ -101,6 +101,8 @@ control:
     phi_mps: 0.0                  # m/s, 0 = literal sgn(s)
     c3_ps: 150.0                  # 1/s
     b0_nspm: 1.0e+5               # N s/m
+    flow_window_s: null           # no flow-gain/leakage estimate (not in the paper)
+    disturbance_rate: false       # -, no ramp-tracking observer
   arc:                            # pressctl tune (docs/tuning.md, 2026-12-15)
     k1_per_s: 136.8               # 1/s
     k2_per_s: 284.4               # 1/s (k2s = m k2)

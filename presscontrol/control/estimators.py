@@ -136,7 +136,7 @@ class FlowEstimator:
 
     __slots__ = ("A1", "A2", "L", "V01", "V02", "ps", "pt", "ibeta", "kqv", "floor", "tau", "ov", "window",
                  "lo", "hi", "cmax", "r_ref2", "l_ref2", "prior", "spool", "x1", "p1", "p2",
-                 "ka", "kb", "ca", "cb", "Sa", "Sb", "skip")
+                 "ka", "kb", "ca", "cb", "Sa", "Sb", "skip", "_dt_a", "_a", "_avg")
 
     def __init__(self, model, window_s: float, theta_min: float, theta_max: float, leak_max: float,
                  dp_floor_pa: float = 2e5, dt_s: float = 1e-3):
@@ -156,6 +156,8 @@ class FlowEstimator:
         l_ref = (model.ps - model.pt) * dt_s
         self.l_ref2 = l_ref * l_ref
         self.prior = 0.1 / dt_s  # samples' worth of prior information
+        self._dt_a = -1.0  # the period the lag's coefficients below are for
+        self._a = self._avg = 0.0
         self.Sa = [0.0] * 5  # rr, rl, ll, ry, ly
         self.Sb = [0.0] * 5
         self.reset(0.0, 0.0, 0.0, 0.0, model.null_leakage)
@@ -206,9 +208,13 @@ class FlowEstimator:
         s0 = self.spool
         tau = self.tau
         if tau > 0.0:
-            a = math.exp(-dt / tau)
-            self.spool = u + (s0 - u) * a
-            avg = u + (s0 - u) * (tau / dt) * (1.0 - a)
+            if dt != self._dt_a:
+                self._dt_a = dt
+                self._a = math.exp(-dt / tau)
+                self._avg = (tau / dt) * (1.0 - self._a)
+            d0 = s0 - u
+            self.spool = u + d0 * self._a
+            avg = u + d0 * self._avg
         else:
             self.spool = avg = u
         ov = self.ov
@@ -241,7 +247,7 @@ class FlowEstimator:
 
 
 def _accumulate(S, r, l, y, g, r_ref2):
-    """One sample into the weighted sums [rr, rl, ll, ry, ly], forgetting g * min(1, r^2/r_ref^2) of them."""
+    """One sample into the weighted sums S = [rr, rl, ll, ry, ly], forgetting g min(1, r^2/r_ref^2) of them."""
     w = r * r / r_ref2
     f = 1.0 - g * (w if w < 1.0 else 1.0)
     S[0] = f * S[0] + r * r

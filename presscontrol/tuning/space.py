@@ -41,6 +41,7 @@ SPACES: dict[str, tuple[Knob, ...]] = {
         Knob("c3_ps", 60.0, 800.0),
         Knob("phi_mps", 0.004, 0.15),
         Knob("observer_bandwidth_radps", 25.0, 500.0),
+        Knob("flow_window_s", 0.1, 3.0),
     ),
     "arc": (
         Knob("k1_per_s", 30.0, 500.0),
