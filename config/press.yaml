@@ -70,8 +70,8 @@ control:
   dp_floor_pa: 2.0e+5             # Pa, floor of the sqrt arguments in the EDO's f2
   hold_decel_mps2: 1.0            # m/s^2, smooth stop when told to hold in motion
   default_controller: edo
-  edo:                            # hand-set (docs/control.md); the tuner's gains replace these
-    observer_bandwidth_radps: 200.0 # rad/s, w1 = 2 m w_o, k12 = m^2 w_o^2 (overrides w1_nspm, k12)
+  edo:                            # hand-set (docs/control.md); the tuner's set fails bumpless enable (docs/tuning.md)
+    observer_bandwidth_radps: 200.0   # rad/s, w1 = 2 m w_o, k12 = m^2 w_o^2 (overrides w1_nspm, k12)
     k11: 5.0e+5                   # kg N s/m^3
     k2: 100.0                     # -
     k31: 1.0                      # -
@@ -86,6 +86,7 @@ control:
     b_max_nspm: 2.0e+5            # N s/m, 2 b
     d_min_n: null                 # N, projection (12); null: from the press, A1 pt - A2 ps + G - Fc = -59.9 kN
     d_max_n: null                 # N; null: A1 ps - A2 pt + G + Fc = 103.4 kN (a workpiece is a legitimate load)
+    flow_window_s: 0.5            # s, window of the valve flow-gain/leakage estimate (edo.py; null: off)
     velocity_observer_radps: null  # rad/s, model-based velocity estimate (no filter lag; better on fast moves, worse with model errors: edo.py); null = the filtered x2
   edo_paper:                      # the paper's Table 2, literally; sgn(s)
     observer_bandwidth_radps: null # use w1_nspm and k12 as written
