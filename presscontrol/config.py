@@ -57,19 +57,52 @@ PressConfig = dataclasses.make_dataclass(
 )
 
 
+#: a press configuration PATCH names the configuration it changes: ``patch_of: ../press.yaml`` (relative to the
+#: patch); its other keys replace the base's, section by section (what ``pressctl tune`` and ``pressctl identify``
+#: write). The result is validated as a whole configuration; file names in it stay relative to the base.
+PATCH_KEY = "patch_of"
+
+
+def _merged(base: dict, patch: dict) -> dict:
+    out = dict(base)
+    for k, v in patch.items():
+        out[k] = _merged(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+    return out
+
+
+def press_data(path) -> tuple[dict, Path]:
+    """The mapping of a press configuration and the file its relative names are relative to: the file itself,
+    or for a patch (``patch_of:``) its base with the patch merged over it (a patch of a patch is refused)."""
+    path = Path(path)
+    data = read_yaml(path)
+    if PATCH_KEY not in data:
+        return data, path
+    rel = data[PATCH_KEY]
+    if not isinstance(rel, str) or not rel.strip():
+        raise ConfigError([(PATCH_KEY, rel, "the press configuration this patch changes (a file name relative to the patch)")], source=str(path))
+    base_path, why = _named_file(path.parent, rel)
+    if why:
+        raise ConfigError([(PATCH_KEY, rel, f"an existing press configuration file ({why})")], source=str(path))
+    base = read_yaml(base_path)
+    if PATCH_KEY in base:
+        raise ConfigError([(PATCH_KEY, rel, f"a complete press configuration ({base_path} is itself a patch)")], source=str(path))
+    return _merged(base, {k: v for k, v in data.items() if k != PATCH_KEY}), base_path
+
+
 def load_press_config(path, *, environment: bool = False):
     """Load ``config/press.yaml`` (or another press configuration): every key validated, then the sections
-    checked against each other (:func:`press_config_problems`). ``environment``: also what the file names
+    checked against each other (:func:`press_config_problems`); a patch (``patch_of:``) merged over its base first.
+    ``environment``: also what the file names
     outside itself (:func:`environment_problems`: the frame map, the socket group), as ``pressctl config
     check`` and pressd's start-up do."""
-    data = read_yaml(path)
+    data, base_path = press_data(path)
     try:
         cfg = from_mapping(PressConfig, data)
     except ConfigError as exc:
         raise ConfigError(exc.problems, source=str(path)) from None
     problems = press_config_problems(cfg)
     if environment and not problems:
-        problems = environment_problems(cfg, path)
+        problems = environment_problems(cfg, base_path)
     if problems:
         raise ConfigError(problems, source=str(path))
     return cfg

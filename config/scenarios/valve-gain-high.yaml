@@ -17,7 +17,7 @@ trajectory:
   offset_m: 0.005                 # m, keeps the ram 5 mm off the top end stop the paper's formula touches
 
 plant:
-  substep_s: 2.0e-4               # s, RK4 step inside each 1 ms sample (accuracy table in docs/model.md)
+  substep_s: 1.0e-4               # s, RK4 step: the 1.35x valve's laminar pressure mode needs it (|lambda| h = 2.57 at 200 us; pressctl config check)
   cavitation_pa: 0.0              # Pa (gauge), chamber pressure floor
   valve:
     bandwidth_hz: 80.0            # Hz, spool natural frequency (paper: above 80 Hz)

@@ -8,8 +8,8 @@ windows started from the recorded state and fits flow gain per edge, overlap, nu
 viscous, Coulomb and Stribeck friction and the moving mass to the measured position and pressures
 (``presscontrol/ident/fit.py``). Prints each value with its 95 % interval and the replay error before (the
 configuration's model) and after. ``--json`` prints the values under their configuration key paths, SI units;
-``--out`` writes the press configuration with the identified ``press:`` values (complete: ``pressctl config
-check`` accepts it; the changed keys listed at its top), with the plant-side values (edges, overlap, leakage, Stribeck: scenario keys today) beside it as a commented block.
+``--out`` writes a patch of the press configuration (``patch_of:``) with the identified ``press:`` values
+(``pressctl config check`` accepts it; the changed keys listed at its top), with the plant-side values (edges, overlap, leakage, Stribeck: scenario keys today) beside it as a commented block.
 ``--scenario-out`` writes a scenario whose plant is the identified press against the configuration's model
 (deviations, edges, overlap, leakage, Stribeck; the reference and sensors of ``--scenario`` if given): for
 ``pressctl sim`` and ``pressctl tune`` on the identified press. ``--scenario`` supplies the valve's data-sheet
@@ -54,7 +54,7 @@ def add_parser(sub) -> None:
     p.add_argument("--max-steps", metavar="N", type=_positive_int, default=30,
                    help="most optimiser steps (each costs about 11 replays of the stroke; default 30, 8-10 are typical)")
     p.add_argument("--json", action="store_true", help="print the result as JSON (values under their key paths, SI)")
-    p.add_argument("--out", metavar="PATCH.yaml", default=None, help="write the press configuration with the identified values (the changed keys listed at its top)")
+    p.add_argument("--out", metavar="PATCH.yaml", default=None, help="write a press-configuration patch (patch_of: the --config) with the identified values")
     p.add_argument("--scenario-out", metavar="SCN.yaml", default=None,
                    help="write a scenario of the identified press (for pressctl sim / tune)")
     p.set_defaults(func=run)
@@ -195,38 +195,40 @@ def format_result(res, csv_path: str, out: str | None) -> str:
 
 
 def patch_text(res, csv_path: str, config_path: str, out_path=None) -> str:
-    """The press configuration ``config_path`` with the identified ``press:`` values: a complete file that
-    ``pressctl config check`` accepts (its frame map re-pointed relative to ``out_path``), headed by the changed
-    keys as comments, and the plant-side values as a commented ``plant:`` block for a scenario of this press."""
+    """A patch of the press configuration ``config_path`` (``patch_of:``, which ``pressctl config check`` and
+    pressd accept) with the identified ``press:`` values, the changed keys listed as comments, and the plant-side
+    values as a commented ``plant:`` block for a scenario of this press."""
     import os
 
     import yaml
 
+    from presscontrol.config import PATCH_KEY, press_data, read_yaml
     from presscontrol.params import PressParams
-    from presscontrol.yamlio import read_yaml
 
     v = res.values
-    data = read_yaml(config_path)
+    merged, base = press_data(config_path)  # a patch given as --config: the new patch keeps its other keys
+    old = dict(merged.get("press") or {})
+    own = read_yaml(config_path)
+    data = {k: val for k, val in own.items() if k != PATCH_KEY} if PATCH_KEY in own else {}
     press = dict(data.get("press") or {})
     units = {"press.mass_kg": "kg", "press.bulk_modulus_pa": "Pa", "press.flow_gain": "m^3/(s V Pa^0.5), mean of the two edges",
              "press.viscous_damping_nspm": "N s/m", "press.coulomb_friction_n": "N"}
-    lines = [f"# Identified by pressctl identify from {csv_path}, starting from {config_path}.",
+    lines = [f"# Identified by pressctl identify from {csv_path}, a patch of {config_path}.",
              f"# Replay error: x1 RMS {res.before['rms_x1_m'] * 1e6:.1f} um with the model, "
              f"{res.after['rms_x1_m'] * 1e6:.2f} um identified. Changed keys:"]
     for key in PRESS_KEYS:
         name = key.split(".", 1)[1]
-        lines.append(f"#   {key}: {press.get(name, '(default)')} -> {v[key]:.6g}    # {units[key]}")
+        lines.append(f"#   {key}: {old.get(name, '(default)')} -> {v[key]:.6g}    # {units[key]}")
         press[name] = float(f"{v[key]:.6g}")
     # the valve's data sheet as the controllers know it (press.valve_*): the fitted overlap and null leakage
     for key, name, unit in (("plant.valve.overlap_v", "valve_overlap_v", "V"),
                             ("plant.valve.null_leakage", "valve_null_leakage", "m^3/(s Pa) per edge")):
         value = _declared_floor_or_zero(PressParams, name, v[key])
-        lines.append(f"#   press.{name}: {press.get(name, '(default)')} -> {value:.6g}    # {unit}")
+        lines.append(f"#   press.{name}: {old.get(name, '(default)')} -> {value:.6g}    # {unit}")
         press[name] = float(f"{value:.6g}")
-    data["press"] = press
-    if out_path is not None and "frame_map" in data and not os.path.isabs(str(data["frame_map"])):
-        fm = (Path(config_path).parent / str(data["frame_map"])).resolve()
-        data["frame_map"] = os.path.relpath(fm, Path(out_path).resolve().parent)
+    base = Path(base).resolve()
+    data = {PATCH_KEY: os.path.relpath(base, Path(out_path).resolve().parent) if out_path is not None else str(base),
+            **data, "press": press}
     lines += ["# The valve edges and Stribeck friction have no press configuration key; for a",
               "# scenario of this press (pressctl tune, pressctl sim), its plant: section:",
               "# plant:",

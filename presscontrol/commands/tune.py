@@ -59,9 +59,9 @@ def _collect(problems, opt, files):
 def run(args) -> int:
     import yaml
 
-    from presscontrol.config import PressConfig, load_scenario
+    from presscontrol.config import load_scenario
     from presscontrol.errors import ConfigError
-    from presscontrol.params import from_mapping, to_mapping
+    from presscontrol.params import to_mapping
     from presscontrol.tuning import space
     from presscontrol.tuning.tuner import Settings, Tuner, describe_settings
 
@@ -122,17 +122,27 @@ def run(args) -> int:
 
     rec = dataclasses.replace(base, **best.gains)
     section = to_mapping(rec)
-    patch = {"control": {name: section}}
-    from_mapping(PressConfig, patch)  # what `pressctl config check` does; raises if the patch were invalid
+    import os
+
+    base_cfg = Path(loaded[0].press_path)
+    patch = {"patch_of": os.path.relpath(base_cfg, Path(args.out).resolve().parent), "control": {name: section}}
     header = [f"# pressctl tune --controller {name}: {stamp}",
               f"# settings: budget {s.budget}, seed {s.seed}, window {s.window_s:g} s, {s.plants} perturbed plants "
               f"around {Path(spread_scn).stem} (docs/tuning.md)",
               f"# training: {', '.join(Path(p).stem for p in train)}; held out: {', '.join(Path(p).stem for p in held) or '-'}",
               f"# objective J: start {start.J:.3f} -> tuned {best.J:.3f} (evaluation {best.index} of {len(tuner.evals)})",
               "# tuned keys: " + ", ".join(f"{k} {best.gains[k]:.4g} (was {getattr(base, k):.4g})" for k in best.gains),
-              "# Merge: replace the control." + name + " section of config/press.yaml with the one below."]
+              f"# A patch of {base_cfg.name} (pressctl config check accepts it; pressd --config may use it), or replace",
+              f"# the control.{name} section of {base_cfg.name} with the one below."]
     header += ["# " + line for line in report.splitlines()]
     Path(args.out).write_text("\n".join(header) + "\n" + yaml.safe_dump(patch, sort_keys=False))
+    from presscontrol.config import load_press_config
+
+    try:
+        load_press_config(args.out)  # what `pressctl config check` does: a patch that were invalid is not left
+    except ConfigError:
+        Path(args.out).unlink(missing_ok=True)
+        raise
     print(f"gains patch: {args.out}")
     if args.json:
         out = {"settings": describe_settings(s), "date": stamp,

@@ -88,7 +88,7 @@ def test_tune_writes_a_patch_config_check_accepts(tmp_path, capsys):
     assert text.count("eval ") == 4 and "held-out" in text
     cfg = load_press_config(out)  # what `pressctl config check` loads
     patch = yaml.safe_load(out.read_text())
-    assert list(patch) == ["control"] and list(patch["control"]) == ["pid_ff"]
+    assert list(patch) == ["patch_of", "control"] and list(patch["control"]) == ["pid_ff"]
     assert patch["control"]["pid_ff"]["feedforward"] is True  # the complete record, not just the tuned keys
     d = json.loads(log.read_text())
     assert len(d["evaluations"]) == 4
