@@ -203,7 +203,10 @@ def test_a_command_that_timed_out_never_runs_after_the_stall(daemon):
     assert st["state"] in ("HOLDING", "FAULT"), st
     if st["state"] == "FAULT":
         assert st["faults"] == ["LOOP_OVERRUN"], st
-    assert (st["state"] == "FAULT" or abs(st["x1d_m"] - x0) < 1e-9) and abs(st["x1_m"] - x0) < 3e-4, st
+    if st["state"] == "HOLDING":
+        assert abs(st["x1d_m"] - x0) < 1e-9 and abs(st["x1_m"] - x0) < 3e-4, st
+    else:  # the ram drifted under the held command through the stall (as on a press until the valve's timeout)
+        assert abs(st["x1_m"] - x0) < 5e-3, st  # the refused start would have moved it 65 mm
     # the RT child refused them as expired (the late answers are logged, not sent to anyone)
     wait_for(lambda: sum(1 for e in daemon.events() if e["event"] == "late_ack") >= 1, 5, "late_ack events")
     assert not [e for e in daemon.events() if e["event"] == "late_ack_ok"]
