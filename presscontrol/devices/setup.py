@@ -77,7 +77,7 @@ def open_network(cfg: CanopenConfig, bus=None, **overrides):
     for n in cfg.nodes:
         node = canopen.RemoteNode(n.node_id, cfg.ods[n.node_id])
         node.sdo.RESPONSE_TIMEOUT = cfg.params.sdo_timeout_s
-        node.sdo.MAX_RETRIES = 0
+        node.sdo.MAX_RETRIES = 1     # one attempt (canopen counts attempts; 0 would retry for ever)
         net.add_node(node)
     return net
 
