@@ -6,4 +6,4 @@ the parsed ``argparse.Namespace`` and returning the exit status). Modules import
 """
 
 # order shown in `pressctl --help`; "operator" adds the daemon commands (status, enable, disable, start, stop, jog, reset)
-COMMANDS = ("config", "sim", "compare", "run", "latency", "plant", "dbc", "operator", "results")
+COMMANDS = ("config", "sim", "compare", "run", "latency", "plant", "dbc", "operator", "results", "can")

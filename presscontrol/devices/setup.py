@@ -74,6 +74,13 @@ def open_network(cfg: CanopenConfig, bus=None, **overrides):
     kw = bus_kwargs(cfg.params)
     kw.update({k: v for k, v in overrides.items() if v is not None})
     net.connect(**kw)
+    return add_nodes(net, cfg)
+
+
+def add_nodes(net, cfg: CanopenConfig):
+    """Add a RemoteNode per configured node (object dictionary from its EDS/DCF) to a connected Network."""
+    import canopen
+
     for n in cfg.nodes:
         node = canopen.RemoteNode(n.node_id, cfg.ods[n.node_id])
         node.sdo.RESPONSE_TIMEOUT = cfg.params.sdo_timeout_s

@@ -5,7 +5,7 @@ map derived from / checked against the same PDO mapping."""
 
 from __future__ import annotations
 
-import copy
+import json
 import itertools
 import time
 from pathlib import Path
@@ -328,3 +328,73 @@ def test_a_changed_mapping_is_caught_by_the_check():
     data["nodes"][1]["tpdos"][0]["entries"][1]["scale"] = 400.0      # the map says 800 Pa per LSB
     problems = check_frame_map(fm, parse(data))
     assert len(problems) == 1 and "transducers_tpdo1" in problems[0][0] and "nodes[1].tpdos[0]" in problems[0][2]
+
+
+# --- pressctl can scan / setup ------------------------------------------------------------------------------
+
+
+def _pressctl(capsys, *argv):
+    from presscontrol.cli import main
+
+    rc = main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_pressctl_can_scan_lists_nodes_with_identity_and_nmt_state(capsys):
+    b = Bench()
+    try:
+        b.up()
+        rc, out, err = _pressctl(capsys, "can", "scan", "--interface", "virtual", "--channel", b.channel,
+                                 "--timeout", "0.3", "--json")
+        assert rc == 0, err
+        nodes = {e["node_id"]: e for e in json.loads(out)["nodes"]}
+        # the bench's controller heartbeat (0x7F) is on the bus too: listed, without an SDO server's identity
+        assert set(nodes) == {0x20, 0x30, 0x40, 0x7F} and nodes[0x7F]["vendor_id"] is None
+        assert nodes[0x7F]["nmt_state"] == "OPERATIONAL"
+        assert nodes[0x20]["product_code"] == 0x0408 and nodes[0x20]["nmt_state"] == "OPERATIONAL"
+        assert nodes[0x40]["name"] == "presscontrol sim CiA 401 I/O"
+        rc, out, err = _pressctl(capsys, "can", "scan", "--interface", "virtual", "--channel", b.channel,
+                                 "--timeout", "0.3", "--config", str(CFG_PATH))
+        assert rc == 0, err
+        assert " 0x30  OPERATIONAL" in out and "4 node(s)" in out
+    finally:
+        b.close()
+
+
+def test_pressctl_can_scan_with_a_configuration_exits_2_naming_the_missing_node(capsys):
+    b = Bench(devices=("valve", "transducers"))
+    try:
+        rc, out, err = _pressctl(capsys, "can", "scan", "--interface", "virtual", "--channel", b.channel,
+                                 "--timeout", "0.3", "--config", str(CFG_PATH))
+        assert rc == 2
+        assert "node io (node-id 0x40, io_cia401)" in err and "no answer" in err
+    finally:
+        b.close()
+
+
+def test_pressctl_can_setup_configures_and_exits_2_on_a_wrong_identity(capsys, tmp_path):
+    b = Bench()
+    try:
+        rc, out, err = _pressctl(capsys, "can", "setup", "--interface", "virtual", "--channel", b.channel,
+                                 "--config", str(CFG_PATH))
+        assert rc == 0, err
+        assert "0x1600:0   <- 0x3" in out and "3 node(s) configured (pre-operational)" in out
+        data = cfg_data()
+        data["nodes"][2]["vendor_id"] = 0x1234
+        for n in data["nodes"]:
+            n["eds"] = str((CFG_PATH.parent / n["eds"]).resolve())
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(yaml.safe_dump(data))
+        rc, out, err = _pressctl(capsys, "can", "setup", "--interface", "virtual", "--channel", b.channel,
+                                 "--config", str(bad))
+        assert rc == 2 and "node io (node-id 0x40, io_cia401): vendor-ID 0x1018:1" in err and "0x00001234" in err
+    finally:
+        b.close()
+
+
+def test_pressctl_can_refuses_a_bus_it_cannot_open(capsys):
+    rc, out, err = _pressctl(capsys, "can", "scan", "--interface", "no_such_interface", "--channel", "x")
+    assert rc == 2 and "--interface/--channel" in err and "no_such_interface" in err
+    rc, out, err = _pressctl(capsys, "can", "scan", "--interface", "virtual", "--channel", "x", "--timeout", "-1")
+    assert rc == 2 and "--timeout" in err

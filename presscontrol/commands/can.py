@@ -1,0 +1,202 @@
+"""``pressctl can``: the CANopen nodes on the bus.
+
+    pressctl can scan  [--interface I] [--channel C] [--config FILE] [--timeout S] [--json]
+    pressctl can setup --config FILE [--interface I] [--channel C] [--start] [--json]
+
+``scan`` lists every node that answers (an SDO read of 0x1000 to each node-id, and any heartbeat heard) with
+its device type, identity 0x1018 (vendor-ID, product code, revision, serial number), device name 0x1008 and
+NMT state (from its heartbeat). With ``--config`` each configured node is compared with what answered:
+a missing node or a wrong identity is an error naming the node (exit 2).
+
+``setup`` configures the nodes of ``--config`` as the controller does at start-up
+(:mod:`presscontrol.devices.setup`: identity check, heartbeat times, PDO mapping written and read back,
+further SDO writes), prints what it wrote and leaves the nodes pre-operational (``--start``: operational,
+then stopped again at exit). A missing or wrong node: exit 2 naming it.
+
+Interface and channel: the options, else the configuration's ``interface``/``channel``, else python-can's
+own configuration (``~/can.conf``, ``CAN_INTERFACE``, ``CAN_CHANNEL``), so any interface python-can supports
+works. The bitrate is the interface's business (socketcan: ``ip link set can0 type can bitrate 1000000``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("can", help="CANopen nodes on the bus: scan, set up",
+                       description="List the CANopen nodes on the bus or configure them from a configuration.")
+    csub = p.add_subparsers(dest="can_command", metavar="SUBCOMMAND")
+    csub.required = True
+    for name, helptext in (("scan", "list the nodes on the bus with identity and NMT state"),
+                           ("setup", "configure the nodes of a configuration by SDO, as at start-up")):
+        q = csub.add_parser(name, help=helptext, description=helptext)
+        q.add_argument("--interface", default=None, help="python-can interface (default: the configuration's, else python-can's)")
+        q.add_argument("--channel", default=None, help="python-can channel (default: the configuration's, else python-can's)")
+        q.add_argument("--config", metavar="FILE", default=None, required=(name == "setup"),
+                       help="CANopen configuration (config/canopen/*.yaml)")
+        q.add_argument("--json", action="store_true", help="print JSON instead of a table")
+        if name == "scan":
+            q.add_argument("--timeout", default="0.5", metavar="S", help="seconds to wait for answers (default 0.5)")
+        else:
+            q.add_argument("--start", action="store_true", help="NMT start the nodes after set-up (stopped again at exit)")
+        q.set_defaults(func=scan if name == "scan" else setup_cmd)
+
+
+def _bus(args, cfg):
+    """The canopen Network on the bus the options / configuration / python-can configuration name."""
+    import can
+    import canopen
+
+    from presscontrol.errors import ConfigError
+
+    from presscontrol.devices.setup import bus_kwargs
+
+    kw = bus_kwargs(cfg.params) if cfg else {}
+    kw.update({k: v for k, v in (("interface", args.interface), ("channel", args.channel)) if v})
+    interface, channel = kw.get("interface"), kw.get("channel")
+    net = canopen.Network()
+    try:
+        net.connect(**kw)
+    except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
+        shown = f"interface {interface or '(python-can configuration)'}, channel {channel or '(python-can configuration)'}"
+        raise ConfigError([("--interface/--channel", shown, f"a CAN bus python-can can open ({type(exc).__name__}: {exc})")]) from None
+    return net
+
+
+def _load_cfg(args):
+    if not args.config:
+        return None
+    from presscontrol.devices.params import load_canopen_config
+
+    return load_canopen_config(args.config)
+
+
+def scan_bus(net, timeout_s: float) -> list[dict]:
+    """Every node that answered an SDO read of 0x1000 or sent a heartbeat within ``timeout_s``."""
+    import canopen
+    from canopen.sdo.exceptions import SdoError
+
+    from presscontrol.devices.profiles import NMT_STATE_NAMES
+
+    states: dict[int, int] = {}
+
+    def on_heartbeat(can_id, data, timestamp):
+        if len(data) == 1:
+            states[can_id - 0x700] = data[0] & 0x7F
+
+    for nid in range(1, 128):
+        net.subscribe(0x700 + nid, on_heartbeat)
+    net.scanner.search()
+    time.sleep(timeout_s)
+    found = sorted(set(net.scanner.nodes) | set(states))
+    out = []
+    for nid in found:
+        node = canopen.RemoteNode(nid, canopen.ObjectDictionary())
+        net.add_node(node)
+        node.sdo.RESPONSE_TIMEOUT = 0.2
+        entry = {"node_id": nid, "nmt_state": NMT_STATE_NAMES.get(states.get(nid), "unknown (no heartbeat)")}
+        for key, index, sub in (("device_type", 0x1000, 0), ("vendor_id", 0x1018, 1), ("product_code", 0x1018, 2),
+                                ("revision", 0x1018, 3), ("serial", 0x1018, 4)):
+            if entry.get("device_type", 0) is None:     # no SDO server (a heartbeat-only node, a master)
+                entry[key] = None
+                continue
+            try:
+                entry[key] = int.from_bytes(node.sdo.upload(index, sub)[:4], "little")
+            except SdoError as exc:
+                entry[key] = None
+                entry.setdefault("errors", []).append(f"0x{index:04X}:{sub}: {exc}")
+        entry["name"] = ""
+        if entry["device_type"] is not None:
+            try:
+                entry["name"] = node.sdo.upload(0x1008, 0).decode("latin-1").rstrip("\0")
+            except SdoError:
+                pass
+        out.append(entry)
+    return out
+
+
+def compare(found: list[dict], cfg) -> list[tuple]:
+    """Problems (path, value, expected) between the configured nodes and what answered."""
+    from presscontrol.devices.setup import where
+
+    by_id = {e["node_id"]: e for e in found}
+    problems = []
+    for n in cfg.nodes:
+        e = by_id.get(n.node_id)
+        if e is None:
+            problems.append((where(n), "no answer", f"a node at node-id 0x{n.node_id:02X} (found: {', '.join(f'0x{i:02X}' for i in by_id) or 'none'})"))
+            continue
+        want = [("vendor_id", n.vendor_id, "0x1018:1 vendor-ID"), ("product_code", n.product_code, "0x1018:2 product code")]
+        if n.revision is not None:
+            want.append(("revision", n.revision, "0x1018:3 revision"))
+        for key, value, what in want:
+            if e.get(key) != value:
+                got = "no answer" if e.get(key) is None else f"0x{e[key]:08X}"
+                problems.append((f"{where(n)}: {what}", got, f"0x{value:08X} as configured"))
+    return problems
+
+
+def _hex(v, width=8):
+    return "-" if v is None else f"0x{v:0{width}X}"
+
+
+def scan(args) -> int:
+    from presscontrol.errors import ConfigError
+
+    try:
+        timeout = float(args.timeout)
+    except ValueError:
+        timeout = math.nan
+    if not (math.isfinite(timeout) and 0.01 <= timeout <= 60.0):
+        raise ConfigError([("--timeout", args.timeout, "a number of seconds in [0.01, 60]")])
+    cfg = _load_cfg(args)
+    net = _bus(args, cfg)
+    try:
+        found = scan_bus(net, timeout)
+    finally:
+        net.disconnect()
+    if args.json:
+        print(json.dumps({"nodes": found}, indent=1))
+    else:
+        print(f"{'node':>5}  {'NMT state':<16} {'device type':>11} {'vendor':>10} {'product':>10} {'revision':>10} {'serial':>10}  name")
+        for e in found:
+            print(f" 0x{e['node_id']:02X}  {e['nmt_state']:<16} {_hex(e['device_type']):>11} {_hex(e['vendor_id']):>10} "
+                  f"{_hex(e['product_code']):>10} {_hex(e['revision']):>10} {_hex(e['serial']):>10}  {e['name']}")
+        print(f"{len(found)} node(s)")
+    if cfg is not None:
+        problems = compare(found, cfg)
+        if problems:
+            raise ConfigError(problems, source=cfg.source)
+        print(f"all {len(cfg.nodes)} configured node(s) present with the expected identity", file=sys.stderr)
+    return 0
+
+
+def setup_cmd(args) -> int:
+    from presscontrol.devices import setup
+
+    cfg = _load_cfg(args)
+    net = _bus(args, cfg)
+    hb = None
+    try:
+        setup.add_nodes(net, cfg)
+        reports = setup.set_up(net, cfg)
+        if args.start:
+            hb = setup.start(net, cfg)
+        if args.json:
+            print(json.dumps({"nodes": [{"name": r.name, "node_id": r.node_id, "identity": list(r.identity),
+                                         "written": [list(w) for w in r.written]} for r in reports]}, indent=1))
+        else:
+            for r in reports:
+                print(f"{r.name} (0x{r.node_id:02X}): vendor 0x{r.identity[0]:08X} product 0x{r.identity[1]:08X} revision 0x{r.identity[2]:08X}")
+                for index, sub, value, what in r.written:
+                    print(f"  0x{index:04X}:{sub:<3} <- {value:#x}  {what}")
+            print(f"{len(reports)} node(s) configured" + (" and started" if args.start else " (pre-operational)"))
+    finally:
+        if hb is not None:
+            setup.stop(net, cfg, hb)
+        net.disconnect()
+    return 0
