@@ -2,11 +2,18 @@
 
     pressctl can scan  [--interface I] [--channel C] [--config FILE] [--timeout S] [--json]
     pressctl can setup --config FILE [--interface I] [--channel C] [--start] [--json]
+    pressctl can simulate --config FILE [--interface I] [--channel C] [--duration S]
 
 ``scan`` lists every node that answers (an SDO read of 0x1000 to each node-id, and any heartbeat heard) with
 its device type, identity 0x1018 (vendor-ID, product code, revision, serial number), device name 0x1008 and
 NMT state (from its heartbeat). With ``--config`` each configured node is compared with what answered:
 a missing node or a wrong identity is an error naming the node (exit 2).
+
+``simulate`` runs each configured node as a simulated device (:mod:`presscontrol.devices.sim`, from the
+node's EDS file: valve, transducers and I/O node behave as their profiles say), prints ``READY`` once they
+have booted and a JSON summary at exit. SIGUSR1 opens the I/O node's enable permissive, SIGUSR2 closes it
+(e-stop chain and permissive start closed); SIGTERM/SIGINT stop it (exit 0). The transducers report constant
+values (x1 0.1 m, p1 5 MPa, p2 1 MPa): the simulated press is not coupled to them yet.
 
 ``setup`` configures the nodes of ``--config`` as the controller does at start-up
 (:mod:`presscontrol.devices.setup`: identity check, heartbeat times, PDO mapping written and read back,
@@ -32,33 +39,35 @@ def add_parser(sub) -> None:
     csub = p.add_subparsers(dest="can_command", metavar="SUBCOMMAND")
     csub.required = True
     for name, helptext in (("scan", "list the nodes on the bus with identity and NMT state"),
-                           ("setup", "configure the nodes of a configuration by SDO, as at start-up")):
+                           ("setup", "configure the nodes of a configuration by SDO, as at start-up"),
+                           ("simulate", "run the configuration's nodes as simulated devices (HIL, commissioning drills)")):
         q = csub.add_parser(name, help=helptext, description=helptext)
         q.add_argument("--interface", default=None, help="python-can interface (default: the configuration's, else python-can's)")
         q.add_argument("--channel", default=None, help="python-can channel (default: the configuration's, else python-can's)")
-        q.add_argument("--config", metavar="FILE", default=None, required=(name == "setup"),
+        q.add_argument("--config", metavar="FILE", default=None, required=(name != "scan"),
                        help="CANopen configuration (config/canopen/*.yaml)")
         q.add_argument("--json", action="store_true", help="print JSON instead of a table")
         if name == "scan":
             q.add_argument("--timeout", default="0.5", metavar="S", help="seconds to wait for answers (default 0.5)")
-        else:
+        elif name == "setup":
             q.add_argument("--start", action="store_true", help="NMT start the nodes after set-up (stopped again at exit)")
-        q.set_defaults(func=scan if name == "scan" else setup_cmd)
+        else:
+            q.add_argument("--duration", default=None, metavar="S", help="stop after S seconds (default: until SIGTERM)")
+        q.set_defaults(func={"scan": scan, "setup": setup_cmd, "simulate": simulate}[name])
 
 
 def _bus(args, cfg):
     """The canopen Network on the bus the options / configuration / python-can configuration name."""
     import can
-    import canopen
 
-    from presscontrol.errors import ConfigError
-
+    from presscontrol.devices.network import Network
     from presscontrol.devices.setup import bus_kwargs
+    from presscontrol.errors import ConfigError
 
     kw = bus_kwargs(cfg.params) if cfg else {}
     kw.update({k: v for k, v in (("interface", args.interface), ("channel", args.channel)) if v})
     interface, channel = kw.get("interface"), kw.get("channel")
-    net = canopen.Network()
+    net = Network()
     try:
         net.connect(**kw)
     except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
@@ -199,4 +208,67 @@ def setup_cmd(args) -> int:
         if hb is not None:
             setup.stop(net, cfg, hb)
         net.disconnect()
+    return 0
+
+
+def simulate(args) -> int:
+    import logging
+    import signal as sig
+
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr)   # canopen's SDO server logs what it aborts
+
+    from presscontrol.devices import sim
+    from presscontrol.errors import ConfigError
+
+    duration = None
+    if args.duration is not None:
+        try:
+            duration = float(args.duration)
+        except ValueError:
+            duration = math.nan
+        if not (math.isfinite(duration) and 0.01 <= duration <= 1e7):
+            raise ConfigError([("--duration", args.duration, "a number of seconds in [0.01, 1e7]")])
+    cfg = _load_cfg(args)
+    net = _bus(args, cfg)
+    kinds = {"valve_cia408": sim.SimValve, "transducer_cia404": sim.SimTransducers, "io_cia401": sim.SimIo}
+    devices = {}
+    stop = []
+    try:
+        for n in cfg.nodes:
+            devices[n.name] = kinds[n.profile](net, n.node_id, cfg.eds_paths[n.node_id])
+        for d in devices.values():
+            if isinstance(d, sim.SimIo):
+                d.set_inputs(0x03)
+            if isinstance(d, sim.SimTransducers):
+                d.set_values(0.1, 5.0e6, 1.0e6)
+            d.boot()
+
+        def permissive(bits):
+            for d in devices.values():
+                if isinstance(d, sim.SimIo):
+                    d.set_inputs(bits)
+
+        sig.signal(sig.SIGUSR1, lambda *_: permissive(0x01))
+        sig.signal(sig.SIGUSR2, lambda *_: permissive(0x03))
+        sig.signal(sig.SIGTERM, lambda *_: stop.append(1))
+        sig.signal(sig.SIGINT, lambda *_: stop.append(1))
+        print("READY", flush=True)
+        t0 = time.monotonic()
+        while not stop and (duration is None or time.monotonic() - t0 < duration):
+            for d in devices.values():
+                d.poll()
+            time.sleep(0.001)
+    finally:
+        for d in devices.values():
+            d.stop()
+        net.disconnect()
+    summary = {}
+    for name, d in devices.items():
+        entry = {"node_id": d.node_id, "nmt_state": d.nmt_state, "tpdos_sent": d.tpdos_sent, "emcy": d.emcy_sent}
+        if isinstance(d, sim.SimValve):
+            entry.update(state=d.state, spool_raw=d.spool_raw, fault=d.fault_reason)
+        if isinstance(d, sim.SimIo):
+            entry.update(outputs=d.outputs)
+        summary[name] = entry
+    print(json.dumps(summary), flush=True)
     return 0

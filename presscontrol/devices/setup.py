@@ -68,9 +68,9 @@ def bus_kwargs(params) -> dict:
 def open_network(cfg: CanopenConfig, bus=None, **overrides):
     """A connected :class:`canopen.Network` with a RemoteNode per configured node (object dictionary from its
     EDS/DCF). ``bus``: an already open python-can bus (tests); ``overrides``: interface/channel from the CLI."""
-    import canopen
+    from .network import Network
 
-    net = canopen.Network(bus)
+    net = Network(bus)
     kw = bus_kwargs(cfg.params)
     kw.update({k: v for k, v in overrides.items() if v is not None})
     net.connect(**kw)

@@ -6,10 +6,10 @@ import itertools
 import time
 from pathlib import Path
 
-import canopen
 import yaml
 
 from presscontrol.devices import setup, sim
+from presscontrol.devices.network import Network
 from presscontrol.devices.params import parse_canopen_config
 
 CFG_PATH = Path(__file__).resolve().parents[2] / "config" / "canopen" / "press-3nodes.yaml"
@@ -43,7 +43,7 @@ class Bench:
     def __init__(self, data=None, devices=("valve", "transducers", "io")):
         self.cfg = parse(data or cfg_data())
         self.channel = f"canopen-test-{next(_channels)}"
-        self.simnet = canopen.Network()
+        self.simnet = Network()
         self.simnet.connect(interface="virtual", channel=self.channel)
         self.devices = {}
         kinds = {"valve": sim.SimValve, "transducers": sim.SimTransducers, "io": sim.SimIo}

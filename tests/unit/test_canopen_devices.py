@@ -342,3 +342,32 @@ def test_pressctl_can_refuses_a_bus_it_cannot_open(capsys):
     assert rc == 2 and "--interface/--channel" in err and "no_such_interface" in err
     rc, out, err = _pressctl(capsys, "can", "scan", "--interface", "virtual", "--channel", "x", "--timeout", "-1")
     assert rc == 2 and "--timeout" in err
+
+
+def test_periodic_heartbeats_fall_back_to_a_thread_without_the_kernel_broadcast_manager(monkeypatch):
+    """A kernel without can-bcm refuses python-can's socketcan send_periodic (OSError 93): canopen's heartbeat
+    (and every SDO write of 0x1017 on a LocalNode) would fail; the project's Network falls back to a thread."""
+    import can
+
+    from presscontrol.devices.network import Network
+
+    tx = can.Bus(interface="virtual", channel="canopen-bcm-test")
+    rx = can.Bus(interface="virtual", channel="canopen-bcm-test")
+
+    def no_bcm(*a, **k):
+        raise OSError(93, "Protocol not supported")
+
+    monkeypatch.setattr(tx, "send_periodic", no_bcm)
+    net = Network(tx)
+    with pytest.raises(OSError):
+        canopen.Network(tx).send_periodic(0x77F, b"\x05", 0.01)
+    task = net.send_periodic(0x77F, b"\x05", 0.01)
+    try:
+        got = [rx.recv(timeout=2.0) for _ in range(3)]
+        assert all(m is not None and m.arbitration_id == 0x77F and bytes(m.data) == b"\x05" for m in got)
+        task.update(b"\x04")
+        assert wait_until(lambda: (m := rx.recv(timeout=0.5)) is not None and bytes(m.data) == b"\x04")
+    finally:
+        task.stop()
+        tx.shutdown()
+        rx.shutdown()
