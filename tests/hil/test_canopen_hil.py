@@ -115,6 +115,10 @@ def test_three_nodes_set_up_by_sdo_then_the_cycle_over_vcan(vcan_channel, start_
         assert " lost: " in io.fault and "consumer time 1 s" in io.fault
         assert "refused" in io.enable()
         signal_process(devices, signal.SIGCONT)
+        # while stopped, its socket queue overflowed (the kernel drops what does not fit): once it runs again
+        # the latched fault keeps every write safe, and that is what the devices must end up applying
+        run(500, 2.0, True)
+        assert io.fault
     finally:
         io.close()
     assert stop_gently(devices) == 0, devices.describe()
