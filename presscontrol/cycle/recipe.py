@@ -14,12 +14,33 @@ rate), ``return`` (position move). docs/cycle.md explains each and the sequencer
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from presscontrol.errors import ConfigError
 from presscontrol.params import from_mapping, param, section
 
 PROFILES = ("sin2", "linear")
+#: a position move (approach, return) after a press step starts only once the force is below this: the
+#: decompress step before it must end there (to_force_n + tolerance_n at most this). The sequencer's own
+#: abort decompresses to 0 N +- 500 N.
+RETURN_FORCE_MAX_N = 2000.0
+
+
+def _text_problems(key: str, value) -> list:
+    """A name or description that would garble a terminal, a table or a CSV row: control characters (ESC
+    sequences, newlines, tabs) are refused."""
+    if isinstance(value, str):
+        bad = next((c for c in value if ord(c) < 32 or 127 <= ord(c) < 160), None)
+        if bad is not None:
+            return [(key, value, f"printable text (no control character such as U+{ord(bad):04X})")]
+    return []
+
+
+def _ramp_s(df: float, rate: float, profile: str) -> float:
+    """Duration of a force ramp over |df| at peak rate ``rate`` (the sequencer's ForceRamp)."""
+    d = abs(df)
+    return 0.5 * math.pi * d / rate if profile == "sin2" else d / rate
 
 
 @dataclass(frozen=True)
@@ -38,6 +59,13 @@ class ApproachStep:
     contact_speed_ratio: float = param(0.5, "-", "contact: measured speed below this fraction of the reference speed", 0.0, 1.0)
     position_tolerance_m: float = param(2e-4, "m", "the move has arrived when the reference has and |x1 - to_m| is below this", 1e-7, 0.1)
     timeout_s: float = param(10.0, "s", "longest step time; then the cycle is NOK and ends safe (decompress, return)", 0.01, 1e5)
+
+    def check(self):
+        out = _text_problems("name", self.name)
+        if self.contact_force_n is not None and self.contact_force_n >= self.force_limit_n:
+            out.append(("contact_force_n", self.contact_force_n, f"below force_limit_n ({self.force_limit_n:g} N): "
+                        "the force limit would hold the ram before contact is detected"))
+        return out
 
 
 @dataclass(frozen=True)
@@ -63,6 +91,23 @@ class PressStep:
     pull_limit_n: float = param(-3e4, "N", "pulling-force limit (negative) in position mode", -1e8, 0.0)
     timeout_s: float = param(10.0, "s", "longest step time (NOK, then decompress and return)", 0.01, 1e5)
 
+    def check(self):
+        out = _text_problems("name", self.name)
+        if self.mode == "force":
+            if self.force_n <= self.contact_force_n:
+                out.append(("force_n", self.force_n, f"above contact_force_n ({self.contact_force_n:g} N): the force "
+                            "ramp starts at the contact level"))
+            elif self.force_tolerance_n >= self.force_n - self.contact_force_n:
+                out.append(("force_tolerance_n", self.force_tolerance_n, "below force_n - contact_force_n "
+                            f"({self.force_n - self.contact_force_n:g} N): 'force reached' must mean pressing"))
+            ramp = _ramp_s(self.force_n - self.contact_force_n, self.ramp_nps, self.profile)
+            if ramp >= self.timeout_s:
+                out.append(("ramp_nps", self.ramp_nps, f"a force ramp that ends within timeout_s ({self.timeout_s:g} s): "
+                            f"at this rate it takes {ramp:.3g} s, the step could never finish"))
+        elif self.force_n <= 0.0:
+            out.append(("force_n", self.force_n, "a force limit above 0 N (position mode: the ram could not press)"))
+        return out
+
 
 @dataclass(frozen=True)
 class HoldStep:
@@ -74,6 +119,9 @@ class HoldStep:
     force_n: float | None = param(None, "N", "force mode: the force held (null: the press step's force)", 0.0, 1e8)
     dwell_s: float = param(1.0, "s", "dwell", 0.0, 1e5)
     force_limit_n: float | None = param(None, "N", "position mode: force limit (null: the press step's force)", 0.0, 1e8)
+
+    def check(self):
+        return _text_problems("name", self.name)
 
 
 @dataclass(frozen=True)
@@ -88,6 +136,9 @@ class DecompressStep:
     tolerance_n: float = param(500.0, "N", "the step ends once the ramp is done and F is below to_force_n + this", 1.0, 1e6)
     settle_speed_mps: float = param(5e-4, "m/s", "... and the ram (springing back with the part) has come to rest within this speed, so that the hand-back to position control is bumpless", 1e-6, 1.0)
     timeout_s: float = param(5.0, "s", "longest step time (NOK; the cycle then goes on to return)", 0.01, 1e5)
+
+    def check(self):
+        return _text_problems("name", self.name)
 
 
 @dataclass(frozen=True)
@@ -104,6 +155,9 @@ class ReturnStep:
     pull_limit_n: float = param(-3e4, "N", "pulling-force limit (negative) during the move", -1e8, 0.0)
     position_tolerance_m: float = param(5e-4, "m", "arrival tolerance", 1e-7, 0.1)
     timeout_s: float = param(10.0, "s", "longest step time", 0.01, 1e5)
+
+    def check(self):
+        return _text_problems("name", self.name)
 
 
 Step = ApproachStep | PressStep | HoldStep | DecompressStep | ReturnStep
@@ -128,7 +182,7 @@ class Window:
     exit: str = param("any", "-", "pass: side the curve must leave through (none: it must end inside)", choices=SIDES + ("none",))
 
     def check(self):
-        out = []
+        out = _text_problems("name", self.name)
         if self.x_max_m <= self.x_min_m:
             out.append(("x_max_m", self.x_max_m, f"greater than x_min_m ({self.x_min_m:g} m)"))
         if self.kind != "threshold" and self.f_max_n <= self.f_min_n:
@@ -147,6 +201,11 @@ class ValueLimit:
     value: str = param("peak_force_n", "-", "which key value", choices=VALUE_KEYS)
     min: float | None = param(None, "-", "lowest allowed (the key value's unit)", -1e9, 1e9)
     max: float | None = param(None, "-", "highest allowed (the key value's unit)", -1e9, 1e9)
+
+    def check(self):
+        if self.min is not None and self.max is not None and self.max <= self.min:
+            return [("max", self.max, f"greater than min ({self.min:g}): no part could pass")]
+        return []
 
 
 @dataclass(frozen=True)
@@ -197,28 +256,89 @@ class Recipe:
     steps: tuple[Step, ...] = param([], "-", "the steps, in order; each item has a 'type'")
     evaluation: Evaluation = section(Evaluation, "how a part is judged ok / nok")
     curve_every_cycles: int = param(1, "cycles", "the force-displacement curve keeps one point every this many cycles", 1, 10000)
-    curve_max_points: int = param(20000, "points", "capacity of the curve (preallocated; later points are dropped and the part says so)", 10, 10_000_000)
+    curve_max_points: int = param(20000, "points", "capacity of the curve (preallocated, 25 bytes a point; later points are dropped and the part says so)", 10, 1_000_000)
 
     def check(self):
-        out = []
+        out = _text_problems("name", self.name) + _text_problems("description", self.description)
         if not self.steps:
             out.append(("steps", [], "at least one step"))
         names = [s.name for s in self.steps]
         for i, n in enumerate(names):
             if n in names[:i]:
                 out.append((f"steps[{i}].name", n, "a name not used by an earlier step"))
-        pressed = False
-        decompressed = True
-        for i, s in enumerate(self.steps):
-            if isinstance(s, PressStep):
-                pressed, decompressed = True, False
-            elif isinstance(s, HoldStep) and s.mode == "force" and not pressed:
-                out.append((f"steps[{i}].mode", s.mode, "a force hold after a press step"))
-            elif isinstance(s, DecompressStep):
-                decompressed = True
-            elif isinstance(s, ReturnStep) and pressed and not decompressed:
-                out.append((f"steps[{i}]", "return", "a decompress step between the press and the return"))
+        out += _order_problems(self.steps)
         return out
+
+
+def _order_problems(steps) -> list:
+    """Steps in a dangerous order: a position move (approach, return) while the part may still be loaded (after a
+    press step, before a decompress step that ends below RETURN_FORCE_MAX_N), a recipe ending loaded, a force hold
+    without a press before it, a decompress step that would raise the force."""
+    out = []
+    press = None        # the last press step (index, step)
+    loaded = None       # (index, why) while the part may be under load
+    for i, s in enumerate(steps):
+        k = f"steps[{i}]"
+        if isinstance(s, PressStep):
+            press = (i, s)
+            loaded = (i, "press")
+        elif isinstance(s, HoldStep):
+            if s.mode == "force" and press is None:
+                out.append((f"{k}.mode", s.mode, "a force hold after a press step"))
+        elif isinstance(s, DecompressStep):
+            if press is not None and s.to_force_n >= press[1].force_n:
+                out.append((f"{k}.to_force_n", s.to_force_n, f"below the press force of steps[{press[0]}] "
+                            f"({press[1].force_n:g} N): a decompress step lowers the force"))
+            residual = s.to_force_n + s.tolerance_n
+            loaded = (i, "decompress") if (loaded is not None and residual > RETURN_FORCE_MAX_N) else None
+        elif isinstance(s, (ApproachStep, ReturnStep)):
+            if loaded is not None:
+                j, why = loaded
+                if why == "press":
+                    out.append((k, s.TYPE, f"a decompress step between the press and the {s.TYPE}"))
+                else:
+                    d = steps[j]
+                    out.append((f"steps[{j}].to_force_n", d.to_force_n, f"a decompress step ending at most "
+                                f"{RETURN_FORCE_MAX_N:g} N (to_force_n + tolerance_n, now {d.to_force_n + d.tolerance_n:g} N) "
+                                f"before the {s.TYPE} at {k}"))
+                loaded = None
+    if loaded is not None:
+        j, why = loaded
+        if why == "press":
+            out.append(("steps", f"{len(steps)} steps", f"a decompress step after the press at steps[{j}] "
+                        "(the cycle would end with the part under load)"))
+        else:
+            d = steps[j]
+            out.append((f"steps[{j}].to_force_n", d.to_force_n, f"a last decompress step ending at most "
+                        f"{RETURN_FORCE_MAX_N:g} N (to_force_n + tolerance_n, now {d.to_force_n + d.tolerance_n:g} N)"))
+    return out
+
+
+def _position_order_problems(steps, refused=frozenset()) -> list:
+    """Positions in a dangerous order (x grows downwards): a press step's position limit at or above the approach's
+    target (the press would pull the ram back up), a return that ends deeper than the approach's target (or, without
+    an approach, at or below the press step's position). A position already in ``refused`` (outside the soft
+    limits) is not compared: the problem is that position, not the order."""
+    out = []
+    approach_to = None
+    press_to = None
+    for i, s in enumerate(steps):
+        k = f"steps[{i}].to_m"
+        if k in refused:
+            continue
+        if isinstance(s, ApproachStep):
+            approach_to = s.to_m
+        elif isinstance(s, PressStep):
+            if approach_to is not None and s.to_m <= approach_to:
+                out.append((k, s.to_m, f"below the approach's target ({approach_to:g} m; positions grow downwards): "
+                            "the press would pull the ram back up"))
+            press_to = s.to_m
+        elif isinstance(s, ReturnStep) and press_to is not None:
+            if approach_to is not None and s.to_m > approach_to:
+                out.append((k, s.to_m, f"above the part: at most the approach's target ({approach_to:g} m)"))
+            elif approach_to is None and s.to_m >= press_to:
+                out.append((k, s.to_m, f"above the part: less than the press step's position ({press_to:g} m)"))
+    return out
 
 
 def force_capacity_n(press, relief_pa: float | None) -> float:
@@ -259,6 +379,10 @@ def check_recipe_against_press(recipe: Recipe, config, relief_pa: float | None =
             out.append((f"{k}.to_m", x, f"within the soft limits [{lo:g}, {hi:g}] m"))
         if isinstance(s, DecompressStep) and s.to_force_n > cap:
             out.append((f"{k}.to_force_n", s.to_force_n, why))
+        elif isinstance(s, DecompressStep) and s.to_force_n < pull:
+            out.append((f"{k}.to_force_n", s.to_force_n, f"at least {pull:.0f} N, the largest pull (-A2 x supply)"))
+    soft = {p[0] for p in out}  # a position already outside the soft limits is not also reported out of order
+    out += _position_order_problems(recipe.steps, soft)
     return out
 
 
@@ -284,5 +408,5 @@ def load_recipe(path, config, relief_pa: float | None = None) -> Recipe:
 
 
 __all__ = ["Recipe", "ApproachStep", "PressStep", "HoldStep", "DecompressStep", "ReturnStep", "Window",
-           "ValueLimit", "Envelope", "Evaluation", "load_recipe", "read_recipe", "check_recipe_against_press", "force_capacity_n",
+           "ValueLimit", "Envelope", "Evaluation", "RETURN_FORCE_MAX_N", "load_recipe", "read_recipe", "check_recipe_against_press", "force_capacity_n",
            "VALUE_KEYS"]
