@@ -6,12 +6,16 @@ Shows the newest N parts (default 20): cycle number, time, recipe, ok/nok (and t
 the key values, and below them the mean and standard deviation of each key value over the parts shown (and
 Cpk where the recipe declares limits for it), so a drifting process shows before it makes scrap. ``--csv`` writes those rows, ``--plot`` the force-displacement
 curves with the recipe's evaluation windows. Bad input exits 2; a database that cannot be read exits 1.
+The database is opened read-only: nothing in it is changed. Names and reasons are shown with control
+characters escaped; ``--json`` is strict JSON (a non-finite number is null). ``--csv`` and ``--plot`` replace
+their file whole (never through a symbolic link, never the database itself).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -28,7 +32,7 @@ def add_parser(sub) -> None:
     g.add_argument("--db", metavar="FILE", default=None, help="the results database (default: results.sqlite in --record-dir)")
     g.add_argument("--record-dir", metavar="DIR", default=DEFAULT_RECORD_DIR,
                    help=f"pressd's record directory (default {DEFAULT_RECORD_DIR})")
-    p.add_argument("--last", metavar="N", type=_positive_int, default=20, help="the newest N parts (default 20)")
+    p.add_argument("--last", metavar="N", type=_positive_int, default=20, help="the newest N parts (default 20, at most 100000)")
     p.add_argument("--json", action="store_true", help="print the parts as JSON")
     p.add_argument("--csv", metavar="FILE", default=None, help="write the parts' key values as CSV")
     p.add_argument("--plot", metavar="FILE.png", default=None, help="plot the force-displacement curves with the evaluation windows")
@@ -38,52 +42,79 @@ def add_parser(sub) -> None:
 def _positive_int(text):
     import argparse
 
+    from presscontrol.cycle.store import MAX_READ
+
     try:
         n = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"got {text!r}, expected a whole number >= 1") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"got {n}, expected a whole number >= 1")
+    if not 1 <= n <= MAX_READ:
+        shown = str(n) if len(str(n)) <= 20 else f"{str(n)[:12]}...({len(str(n))} digits)"
+        raise argparse.ArgumentTypeError(f"got {shown}, expected a whole number in [1, {MAX_READ}]")
     return n
-
-
-def _out_path(flag, value, suffix=None):
-    from presscontrol.errors import ConfigError
-
-    p = Path(value)
-    if p.is_dir() or not p.parent.exists():
-        raise ConfigError([(flag, value, "a file in an existing directory")])
-    if suffix and p.suffix.lower() != suffix:
-        raise ConfigError([(flag, value, f"a {suffix} file name")])
-    return p
 
 
 def run(args) -> int:
     from presscontrol.cycle.store import DB_NAME, ResultStore, StoreError
     from presscontrol.errors import ConfigError
 
+    from presscontrol.commands._args import output_file, write_replacing
+
     path = Path(args.db) if args.db else Path(args.record_dir) / DB_NAME
     if not path.is_file():
         flag = "--db" if args.db else "--record-dir"
-        raise ConfigError([(flag, args.db or args.record_dir, f"an existing results database ({path} does not exist)")])
-    csv_path = _out_path("--csv", args.csv) if args.csv else None
-    plot_path = _out_path("--plot", args.plot, ".png") if args.plot else None
+        why = f"{path} does not exist" if not os.path.lexists(path) else f"{path} is not a regular file"
+        raise ConfigError([(flag, args.db or args.record_dir, f"an existing results database ({why})")])
+    csv_path = output_file("--csv", args.csv, not_same_as=(path,)) if args.csv else None
+    plot_path = output_file("--plot", args.plot, ".png", not_same_as=(path,)) if args.plot else None
     try:
-        with ResultStore(path) as st:
+        with ResultStore(path, readonly=True) as st:
             parts = st.parts(args.last)
             curves = {p["cycle"]: st.curve(p["cycle"]) for p in parts} if plot_path else {}
     except StoreError as exc:
         print(f"pressctl results: {exc}", file=sys.stderr)
         return 1
-    if args.json:
-        print(json.dumps({"db": str(path), "parts": parts, "stats": stats(parts)}, indent=2))
-    else:
-        print(format_table(parts, path))
-    if csv_path:
-        write_csv(csv_path, parts)
-    if plot_path:
-        plot(plot_path, parts, curves)
+    try:
+        if args.json:
+            print(json.dumps(_finite({"db": str(path), "parts": parts, "stats": stats(parts)}), indent=2, allow_nan=False))
+        else:
+            print(format_table(parts, path))
+        sys.stdout.flush()
+    except BrokenPipeError:  # pressctl results | head: the reader has what it wanted
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    try:
+        if csv_path:
+            write_replacing(csv_path, lambda tmp: write_csv(tmp, parts))
+        if plot_path:
+            write_replacing(plot_path, lambda tmp: plot(tmp, parts, curves))
+    except OSError as exc:
+        print(f"pressctl results: cannot write {exc.filename or csv_path or plot_path}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
     return 0
+
+
+def _finite(v):
+    """``v`` with every non-finite float as None (strict JSON)."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_finite(x) for x in v]
+    return v
+
+
+def _text(v) -> str:
+    """A stored text for the terminal: control characters escaped (a name or reason cannot move the cursor,
+    clear the screen or break the table's rows)."""
+    if v is None:
+        return ""
+    s = str(v)
+    if any(ord(c) < 32 or 127 <= ord(c) < 160 for c in s):
+        s = s.encode("unicode_escape").decode("ascii")
+    return s
 
 
 def _limits(parts, key):
@@ -91,7 +122,9 @@ def _limits(parts, key):
     for p in reversed(parts):
         for d in p["evaluation"]:
             if d.get("element") == f"value {key}":
-                return d.get("min"), d.get("max")
+                num = [v if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
+                       for v in (d.get("min"), d.get("max"))]
+                return tuple(num)
     return None
 
 
@@ -102,13 +135,13 @@ def stats(parts) -> dict:
 
     out = {}
     for k in VALUE_COLUMNS:
-        vals = [p[k] for p in parts if p.get(k) is not None]
+        vals = [p[k] for p in parts if p.get(k) is not None and math.isfinite(p[k])]
         if vals:
             m = sum(vals) / len(vals)
-            sd = math.sqrt(sum((v - m) ** 2 for v in vals) / (len(vals) - 1)) if len(vals) > 1 else 0.0
+            sd = math.sqrt(sum((v - m) * (v - m) for v in vals) / (len(vals) - 1)) if len(vals) > 1 else 0.0
             out[k] = {"n": len(vals), "mean": m, "std": sd}
             lim = _limits(parts, k)
-            if lim is not None and sd > 0.0 and len(vals) > 1:
+            if lim is not None and 0.0 < sd < math.inf and len(vals) > 1:
                 lo, hi = lim
                 sides = [x for x in ((hi - m) if hi is not None else None, (m - lo) if lo is not None else None) if x is not None]
                 if sides:
@@ -119,19 +152,21 @@ def stats(parts) -> dict:
 
 
 def _f(v, scale):
-    return "-" if v is None else f"{v * scale:.3f}"
+    if v is None or not math.isfinite(v * scale):
+        return "-" if v is None else str(v * scale)
+    return f"{v * scale:.3f}" if abs(v * scale) < 1e9 else f"{v * scale:.4g}"
 
 
 def format_table(parts, path) -> str:
     if not parts:
         return f"{path}: no parts yet"
     head = ["cycle", "time (UTC)", "recipe", "result"] + [h for _, _, h in _SHOW]
-    rows = [[str(p["cycle"]), p["wall_time"], f"{p['recipe']} v{p['recipe_version']}", p["result"]]
+    rows = [[str(p["cycle"]), _text(p["wall_time"]), f"{_text(p['recipe'])} v{p['recipe_version']}", _text(p["result"])]
             + [_f(p.get(k), s) for k, s, _ in _SHOW] for p in parts]
     w = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]
     lines = ["  ".join(c.rjust(w[i]) for i, c in enumerate(head))]
     for p, r in zip(parts, rows):
-        lines.append("  ".join(c.rjust(w[i]) for i, c in enumerate(r)) + (f"  {p['nok_reason']}" if p["nok_reason"] else ""))
+        lines.append("  ".join(c.rjust(w[i]) for i, c in enumerate(r)) + (f"  {_text(p['nok_reason'])}" if p["nok_reason"] else ""))
     st = stats(parts)
     lines.append(f"{len(parts)} parts: {st['ok']} ok, {st['nok']} nok")
     for k, s, h in _SHOW:

@@ -23,11 +23,13 @@ in the 1 kHz path).
 from __future__ import annotations
 
 import json
+import math
 import sqlite3
 import sys
 import time
 from array import array
 from pathlib import Path
+from urllib.parse import quote
 
 from presscontrol.errors import PressControlError
 
@@ -47,6 +49,10 @@ CREATE TABLE IF NOT EXISTS curves (
     cycle INTEGER PRIMARY KEY REFERENCES parts(cycle), n INTEGER NOT NULL, t_s BLOB NOT NULL, x_m BLOB NOT NULL,
     force_n BLOB NOT NULL, step BLOB NOT NULL, truncated INTEGER NOT NULL);
 """
+_TABLES = ("meta", "counter", "parts", "curves")
+#: the most parts one read returns (``pressctl results --last``)
+MAX_READ = 100_000
+_TEXT_COLUMNS = ("wall_time", "part_id", "source", "recipe", "nok_reason", "result")
 
 
 class StoreError(PressControlError):
@@ -73,23 +79,44 @@ class ResultStore:
     ``parts(last)``, ``curve(cycle)``, ``next_cycle()``. ``timeout_s``: how long to wait for a lock held by
     another process; ``max_mb``: a size quota (None: none), reported like a full disk."""
 
-    def __init__(self, path, timeout_s: float = 2.0, max_mb: float | None = None):
+    def __init__(self, path, timeout_s: float = 2.0, max_mb: float | None = None, readonly: bool = False):
+        """``readonly``: open an existing database for reading only (``pressctl results``): nothing is created or
+        changed, not even in a file that turns out to be another application's database."""
         self.path = Path(path)
         self.timeout_s = float(timeout_s)
+        self.readonly = bool(readonly)
+        self.db = None
         try:
-            self.db = sqlite3.connect(str(self.path), timeout=self.timeout_s, isolation_level=None)
-            if max_mb is not None:
-                page = self.db.execute("PRAGMA page_size").fetchone()[0]
-                self.db.execute(f"PRAGMA max_page_count = {max(1, int(max_mb * 1e6 / page))}")
-            self.db.executescript(_SCHEMA)
-            self._tx(lambda: (
-                self.db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)),
-                self.db.execute("INSERT OR IGNORE INTO counter VALUES (1, 1)")))
+            if readonly:
+                uri = f"file:{quote(str(self.path.resolve()))}?mode=ro"
+                self.db = sqlite3.connect(uri, uri=True, timeout=self.timeout_s, isolation_level=None)
+            else:
+                self.db = sqlite3.connect(str(self.path), timeout=self.timeout_s, isolation_level=None)
+            tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if (tables or readonly) and not set(_TABLES) <= tables:
+                what = "an empty database" if not tables else "another application's database (tables " + \
+                    ", ".join(sorted(tables)[:8]) + ")"
+                self.close()
+                raise StoreError(f"results database {self.path}: not a presscontrol results database: {what}; "
+                                 f"expected the tables {', '.join(_TABLES)}")
+            if not readonly:
+                if max_mb is not None:
+                    page = self.db.execute("PRAGMA page_size").fetchone()[0]
+                    self.db.execute(f"PRAGMA max_page_count = {max(1, int(max_mb * 1e6 / page))}")
+                self.db.executescript(_SCHEMA)
+                self._tx(lambda: (
+                    self.db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)),
+                    self.db.execute("INSERT OR IGNORE INTO counter VALUES (1, 1)")))
             v = self.db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         except sqlite3.Error as exc:
+            self.close()
             raise StoreError(f"results database {self.path}: cannot open: {self._why(exc)}") from None
-        if v is None or int(v[0]) != SCHEMA_VERSION:
-            raise StoreError(f"results database {self.path}: schema version {v[0] if v else None}, expected {SCHEMA_VERSION}")
+        version = v[0] if v else None
+        if str(version) != str(SCHEMA_VERSION):
+            self.close()
+            shown = repr(version)[:40]
+            raise StoreError(f"results database {self.path}: schema version {shown}, expected {SCHEMA_VERSION} "
+                             "(written by another version of presscontrol, or not by presscontrol)")
 
     def _tx(self, fn):
         db = self.db
@@ -103,7 +130,9 @@ class ResultStore:
         return out
 
     def close(self):
-        self.db.close()
+        if self.db is not None:
+            self.db.close()
+            self.db = None
 
     def __enter__(self):
         return self
@@ -148,29 +177,52 @@ class ResultStore:
         return msg
 
     def parts(self, last: int | None = None) -> list[dict]:
-        """The newest ``last`` parts (all: None), oldest first, without curves."""
-        q = "SELECT * FROM parts ORDER BY cycle DESC"
-        args = ()
-        if last is not None:
-            q += " LIMIT ?"
-            args = (int(last),)
+        """The newest ``last`` parts (all: None; at most MAX_READ), oldest first, without curves. A value that
+        is not a finite number reads as None, a text that is not text as its repr: a damaged or hand-edited row
+        is shown, not a crash."""
+        n = MAX_READ if last is None else max(0, min(int(last), MAX_READ))
         try:
-            cur = self.db.execute(q, args)
+            cur = self.db.execute("SELECT * FROM parts ORDER BY cycle DESC LIMIT ?", (n,))
             names = [d[0] for d in cur.description]
             rows = [dict(zip(names, r)) for r in cur.fetchall()]
         except sqlite3.Error as exc:
             raise StoreError(f"results database {self.path}: cannot read ({exc})") from None
+        missing = [c for c in ("cycle", "recipe_version", *_TEXT_COLUMNS, *VALUE_COLUMNS, "evaluation", "steps")
+                   if c not in names]
+        if missing:
+            raise StoreError(f"results database {self.path}: the parts table has no column {', '.join(missing)}")
         for r in rows:
-            r["evaluation"] = json.loads(r["evaluation"])
-            r["steps"] = json.loads(r["steps"])
+            for k in VALUE_COLUMNS:
+                v = r[k]
+                r[k] = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
+            for k in _TEXT_COLUMNS:
+                if r[k] is not None and not isinstance(r[k], str):
+                    r[k] = repr(r[k])[:200]
+            for k in ("cycle", "recipe_version"):
+                if not isinstance(r[k], int):
+                    r[k] = None
+            for k in ("evaluation", "steps"):
+                try:
+                    val = json.loads(r[k]) if isinstance(r[k], (str, bytes)) else None
+                except ValueError:
+                    val = None
+                r[k] = [d for d in val if isinstance(d, dict)] if isinstance(val, list) else []
         return list(reversed(rows))
 
     def curve(self, cycle: int) -> dict | None:
-        r = self.db.execute("SELECT n, t_s, x_m, force_n, step, truncated FROM curves WHERE cycle = ?", (int(cycle),)).fetchone()
+        """The curve of part ``cycle`` (None: no curve, or one whose arrays are damaged)."""
+        try:
+            r = self.db.execute("SELECT n, t_s, x_m, force_n, step, truncated FROM curves WHERE cycle = ?", (int(cycle),)).fetchone()
+        except sqlite3.Error as exc:
+            raise StoreError(f"results database {self.path}: cannot read ({exc})") from None
         if r is None:
             return None
-        return {"t_s": _unblob(r[1]), "x_m": _unblob(r[2]), "force_n": _unblob(r[3]), "step": _unblob(r[4], "b"),
-                "truncated": bool(r[5])}
+        try:
+            c = {"t_s": _unblob(r[1]), "x_m": _unblob(r[2]), "force_n": _unblob(r[3]), "step": _unblob(r[4], "b"),
+                 "truncated": bool(r[5])}
+        except (TypeError, ValueError):  # not bytes, or not a whole number of values
+            return None
+        return c
 
 
-__all__ = ["ResultStore", "StoreError", "DB_NAME", "SCHEMA_VERSION", "VALUE_COLUMNS"]
+__all__ = ["ResultStore", "StoreError", "DB_NAME", "MAX_READ", "SCHEMA_VERSION", "VALUE_COLUMNS"]
