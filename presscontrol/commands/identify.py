@@ -65,8 +65,9 @@ def run(args) -> int:
     from presscontrol.errors import ConfigError
     from presscontrol.ident.fit import BaseModel, identify, read_recording
 
-    out = _out_path("--out", args.out)
-    scn_out = _out_path("--scenario-out", args.scenario_out)
+    inputs = (args.csv, args.config, args.scenario)
+    out = _out_path("--out", args.out, inputs)
+    scn_out = _out_path("--scenario-out", args.scenario_out, inputs + (args.out,))
     if not Path(args.config).is_file():
         raise ConfigError([("--config", args.config, "an existing press configuration file")])
     cfg = load_press_config(args.config)
@@ -89,10 +90,13 @@ def run(args) -> int:
     if not finite:
         print(f"pressctl identify: the fit did not converge ({res.status}); nothing written", file=sys.stderr)
         return 1
+    from presscontrol.commands._args import write_replacing
+
     if out is not None:
-        out.write_text(patch_text(res, args.csv, args.config, out))
+        text = patch_text(res, args.csv, args.config, out)
+        write_replacing(out, lambda tmp: tmp.write_text(text))
     if scn_out is not None:
-        write_scenario(scn_out, res, scn, args.config, args.csv)
+        write_replacing(scn_out, lambda tmp: write_scenario(tmp, res, scn, args.config, args.csv, final=scn_out))
     if args.json:
         doc = res.to_json()
         doc["csv"] = args.csv
@@ -107,22 +111,18 @@ def run(args) -> int:
     return 0
 
 
-def _out_path(flag: str, value):
-    from presscontrol.errors import ConfigError
+def _out_path(flag: str, value, inputs=()):
+    """An output file of this command (None: not asked for): never a directory, a symbolic link, a device, or
+    one of the files it reads (the recording, the configuration, the scenario)."""
+    from presscontrol.commands._args import output_file
 
-    if value is None:
-        return None
-    out = Path(value)
-    if out.is_dir():
-        raise ConfigError([(flag, str(out), "a file name (this is a directory)")])
-    if not out.parent.exists():
-        raise ConfigError([(flag, str(out), f"a file in an existing directory ({out.parent} does not exist)")])
-    return out
+    return None if value is None else output_file(flag, value, not_same_as=inputs)
 
 
-def write_scenario(path: Path, res, scenario, config_path: str, csv_path: str) -> None:
+def write_scenario(path: Path, res, scenario, config_path: str, csv_path: str, final=None) -> None:
     """A scenario of the identified press: ``scenario`` (reference, sensors, loads, valve dynamics) with its
-    plant replaced by the identified one, as factors of the configuration's model."""
+    plant replaced by the identified one, as factors of the configuration's model. ``final``: where the file will
+    end up, if ``path`` is a temporary beside it (its relative press_config is computed from there)."""
     import dataclasses
     import os
 
@@ -137,7 +137,7 @@ def write_scenario(path: Path, res, scenario, config_path: str, csv_path: str) -
     plant_p = dataclasses.replace(plant_p, valve=_below_floor_to_zero(plant_p.valve))
     data = to_mapping(dataclasses.replace(scenario, plant=plant_p, identify=None))
     data["description"] = f"identified from {Path(csv_path).name}: {scenario.description}"[:200]
-    data["press_config"] = os.path.relpath(Path(config_path).resolve(), path.resolve().parent)
+    data["press_config"] = os.path.relpath(Path(config_path).resolve(), Path(final or path).resolve().parent)
     data.pop("identify", None)
     offset = res.si["force_offset"]
     head = (f"# The press identified by pressctl identify from {csv_path} (replay error x1 RMS "

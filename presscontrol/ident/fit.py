@@ -175,20 +175,77 @@ class Recording:
         return cls(t=t, u=u, x1=x1, p1=p1, p2=p2, dt_s=float(np.median(np.diff(t))), source=source, columns=columns)
 
 
+#: the longest stroke read: 10 minutes at 1 kHz (the shipped stroke is 17 s; each optimiser step replays it ~11 times)
+MAX_ROWS = 600_000
+#: the largest recording file read (600000 rows of a pressctl sim file with every column are about 200 MB)
+MAX_CSV_BYTES = 256 << 20
+_NL = b"\n"
+
+
+def _read_table(path, src: str):
+    """(header, data rows as an (n, columns) array) of a CSV of numbers, read defensively: a regular file of at
+    most MAX_CSV_BYTES of UTF-8 text without NUL bytes, at most MAX_ROWS rows, every row with the header's
+    number of fields. Problems are ConfigErrors naming the file and the line."""
+    import csv
+    import io
+    import os
+    import stat
+
+    try:
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise ConfigError([("--csv", src, "a regular file of a recorded stroke (this is a directory, device or pipe)")])
+        if st.st_size > MAX_CSV_BYTES:
+            raise ConfigError([("--csv", f"{st.st_size} bytes", f"a recording of at most {MAX_CSV_BYTES} bytes "
+                                f"({MAX_ROWS} rows: 10 min at 1 kHz)")], source=src)
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_CSV_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError([("--csv", src, f"a readable file ({exc.strerror or exc})")]) from None
+    if len(raw) > MAX_CSV_BYTES:
+        raise ConfigError([("--csv", f"more than {MAX_CSV_BYTES} bytes", "a smaller recording")], source=src)
+    nul = raw.find(b"\0")
+    if nul >= 0:
+        raise ConfigError([(f"line {raw.count(_NL, 0, nul) + 1}", f"a NUL byte at offset {nul}",
+                            "a CSV text file (this looks binary)")], source=src)
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ConfigError([(f"line {raw.count(_NL, 0, exc.start) + 1}", f"byte 0x{raw[exc.start]:02X} at offset {exc.start}",
+                            "UTF-8 text")], source=src) from None
+    del raw
+    rows = text.count("\n") - (1 if text.endswith("\n") else 0)
+    if rows > MAX_ROWS:
+        raise ConfigError([("rows", rows, f"a recording of at most {MAX_ROWS} rows (10 min at 1 kHz)")], source=src)
+    try:
+        header = tuple(h.strip() for h in next(csv.reader(io.StringIO(text))))
+    except (StopIteration, csv.Error) as exc:
+        raise ConfigError([("line 1", "", f"a header row of column names ({exc or 'the file is empty'})")], source=src) from None
+    if rows < 1:
+        raise ConfigError([("rows", 0, "at least 2000 samples (2 s at 1 kHz) of a stroke below the header")], source=src)
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:
+        raise ConfigError([("", src, f"a CSV file of numbers ({str(exc)[:200]})")], source=src) from None
+    if data.shape[0] == 0 or data.shape[1] != len(header):
+        raise ConfigError([("line 2", f"{data.shape[1] if data.size else 0} fields",
+                            f"{len(header)} numbers in every row, one per header column")], source=src)
+    return header, data
+
+
 def read_recording(path) -> Recording:
     """Read a per-cycle CSV of a stroke: ``t_s``, ``u_v`` and the measured ``x1``, ``p1``, ``p2`` --
     ``x1_meas_m``, ``p1_meas_pa``, ``p2_meas_pa`` if present (a ``pressctl sim`` file, whose ``x1_m`` is the
     simulator's truth), else ``x1_m``, ``p1_pa``, ``p2_pa`` (a pressd / ``pressctl run`` recording, which
-    holds only measurements). Problems name the file, the column and the row."""
-    from presscontrol.record import read_csv
-
+    holds only measurements). Problems name the file, the column and the row (limits: MAX_ROWS, MAX_CSV_BYTES)."""
     src = str(path)
     if not Path(path).is_file():
         raise ConfigError([("--csv", src, "an existing CSV file of a recorded stroke")])
-    try:
-        header, data = read_csv(path)
-    except (ValueError, StopIteration) as exc:
-        raise ConfigError([("", src, f"a CSV file of numbers with a header row ({exc})")], source=src) from None
+    header, data = _read_table(path, src)
     sim_file = "x1_meas_m" in header
     names = ("t_s", "u_v") + (("x1_meas_m", "p1_meas_pa", "p2_meas_pa") if sim_file else ("x1_m", "p1_pa", "p2_pa"))
     missing = [c for c in names if c not in header]
