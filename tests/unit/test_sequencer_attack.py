@@ -1,0 +1,174 @@
+"""The press-cycle sequencer under injected faults (the attack on this wave's sequencer): NaN and wrong force
+feedback, the operator's stop and a safety hold in every step. An idealised press (position control tracks
+the reference exactly, force control its force reference, a part of 20 kN/mm at 120 mm) is enough to drive
+every transition; the invariant is the recipe rule's own: no return (or approach) after pressing starts
+unless the MEASURED force is below RETURN_FORCE_MAX_N, and the cycle ends in position control.
+
+The sequencer is presscontrol/cycle/sequencer.py, another helper's file this wave: the defects found are
+the xfail(strict) tests below, described in the attack report."""
+
+import math
+
+import pytest
+
+from presscontrol.config import load_press_config
+from presscontrol.control.force import MODE_FORCE, SEL_FORCE, SEL_LIMIT, SEL_POSITION
+from presscontrol.cycle.pipeline import make_cycle_pipeline
+from presscontrol.cycle.recipe import RETURN_FORCE_MAX_N, ApproachStep, PressStep, ReturnStep, load_recipe
+
+CFG = load_press_config("config/press.yaml")
+RECIPE = load_recipe("config/recipes/press-50kN.yaml", CFG)
+K_NPM = 2e7
+SURFACE_M = 0.12
+STEPS = range(len(RECIPE.steps))
+
+
+def _run(fault=None, t_end_s=40.0, dt=1e-3):
+    """(sequencer, pipeline, starts) of one cycle on the idealised press; ``fault(t, seq, pipe, F)`` returns
+    the measured force (and may act on the pipeline). ``starts``: (step, measured force, true force) at each
+    step's first cycle."""
+    pipe = make_cycle_pipeline(CFG, None, RECIPE, 0.02)
+    seq, c, a1 = pipe.seq, pipe.controller, pipe.model.A1
+    x = 0.02
+    pipe.x1, pipe.x2, pipe.p1, pipe.p2 = x, 0.0, 0.0, 0.0
+    pipe.reset(0.0, x, 0.0, 0.0)
+    starts, k_prev, t = [], seq.k, 0.0
+    while t < t_end_s and not seq.done:
+        t += dt
+        if c.fmode == MODE_FORCE:
+            xr = pipe.x1d
+            xf = SURFACE_M + seq.fd / K_NPM if seq.fd > 0.0 else min(xr, SURFACE_M)
+            xn, c.sel = (xr, SEL_LIMIT) if xf > xr else (xf, SEL_FORCE)
+        else:
+            xn, c.sel = pipe.x1d, SEL_POSITION
+        v, x = (xn - x) / dt, xn
+        f_true = K_NPM * max(0.0, x - SURFACE_M)
+        f_meas = fault(t, seq, pipe, f_true) if fault else f_true
+        pipe.x1, pipe.x2, pipe.p1, pipe.p2 = x, v, f_meas / a1, 0.0
+        pipe.reference(t)
+        if seq.k != k_prev:
+            starts.append((seq.steps[seq.k] if 0 <= seq.k < len(seq.steps) else seq.k, f_meas, f_true))
+            k_prev = seq.k
+    return seq, pipe, starts
+
+
+def _moves_after_pressing(starts):
+    pressed, out = False, []
+    for step, fm, ft in starts:
+        pressed = pressed or isinstance(step, PressStep)
+        if pressed and isinstance(step, (ReturnStep, ApproachStep)):
+            out.append((step.name, fm, ft))
+    return out
+
+
+def _from_step(k, value):
+    """The measured force replaced by value(F) from 50 ms into step k on."""
+    state = {"on": False}
+
+    def fault(t, seq, pipe, f):
+        if seq.k == k and t - seq.t0_step >= 0.05:
+            state["on"] = True
+        return value(f) if state["on"] else f
+    return fault
+
+
+def _ends_safe(seq, pipe, starts):
+    assert seq.done
+    assert pipe.controller.fmode != MODE_FORCE
+    for name, fm, ft in _moves_after_pressing(starts):
+        assert fm < RETURN_FORCE_MAX_N and ft < RETURN_FORCE_MAX_N, (name, fm, ft)
+
+
+def test_the_idealised_press_runs_the_shipped_recipe_ok():
+    seq, pipe, starts = _run()
+    assert seq.ok and [getattr(s, "name", s) for s, _, _ in starts][-2:] == ["return", len(RECIPE.steps)]
+    _ends_safe(seq, pipe, starts)
+
+
+@pytest.mark.parametrize("k", STEPS)
+def test_a_stop_in_every_step_decompresses_and_never_returns(k):
+    state = {"done": False, "returned": False}
+
+    def fault(t, seq, pipe, f):
+        if state["done"] and isinstance(seq.step, ReturnStep) and seq.k != k:
+            state["returned"] = True
+        if seq.k == k and t - seq.t0_step >= 0.05 and not state["done"]:
+            state["done"] = True
+            pipe.stop_cycle()
+        return f
+    seq, pipe, starts = _run(fault)
+    assert state["done"] and not seq.ok and "stopped" in seq.nok_reason
+    _ends_safe(seq, pipe, starts)
+    assert not state["returned"]
+
+
+@pytest.mark.parametrize("k", STEPS)
+def test_a_safety_hold_in_every_step_ends_the_cycle_in_position_control(k):
+    state = {"done": False}
+
+    def fault(t, seq, pipe, f):
+        if seq.k == k and t - seq.t0_step >= 0.05 and not state["done"]:
+            state["done"] = True
+            pipe.hold()
+        return f
+    seq, pipe, starts = _run(fault)
+    assert not seq.ok and "held" in seq.nok_reason
+    _ends_safe(seq, pipe, starts)
+
+
+@pytest.mark.parametrize("k", [0, 1, 4])
+def test_a_stuck_force_sensor_outside_the_decompress_ends_safe(k):
+    state = {"v": None}
+
+    def fault(t, seq, pipe, f):
+        if seq.k == k and t - seq.t0_step >= 0.05 and state["v"] is None:
+            state["v"] = f
+        return f if state["v"] is None else state["v"]
+    _ends_safe(*_run(fault))
+
+
+XFAIL_RETURN = pytest.mark.xfail(strict=True, reason=(
+    "sequencer.py: a decompress step (the recipe's or the implicit abort one) that times out goes on to the "
+    "return whatever the measured force (NaN, stuck at the press force, an offset): the return starts with "
+    "the part possibly still loaded. It should end the cycle holding (force mode at 0 N or a position hold "
+    "after a valve null), NOK, with no return, when F is not known to be below RETURN_FORCE_MAX_N"))
+
+
+@XFAIL_RETURN
+@pytest.mark.parametrize("k", STEPS[:4])
+def test_no_return_while_the_measured_force_is_nan(k):
+    _ends_safe(*_run(_from_step(k, lambda f: math.nan)))
+
+
+@XFAIL_RETURN
+@pytest.mark.parametrize("k", [2, 3])
+def test_no_return_while_the_force_sensor_is_stuck_at_the_press_force(k):
+    state = {"v": None}
+
+    def fault(t, seq, pipe, f):
+        if seq.k == k and t - seq.t0_step >= 0.05 and state["v"] is None:
+            state["v"] = f
+        return f if state["v"] is None else state["v"]
+    _ends_safe(*_run(fault))
+
+
+@XFAIL_RETURN
+@pytest.mark.parametrize("k", STEPS[:4])
+def test_no_return_while_the_measured_force_reads_30_kN_high(k):
+    _ends_safe(*_run(_from_step(k, lambda f: f + 30000.0)))
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "sequencer.py: a non-finite force measurement is not a fault of the cycle: NaN for 5 cycles while pressing, "
+    "or NaN from the return on, still gives an OK part (every comparison with NaN is False, so nothing trips)"))
+@pytest.mark.parametrize("k,n", [(1, 5), (2, 5), (4, 10**9)])
+def test_a_nan_force_measurement_makes_the_part_nok(k, n):
+    state = {"n": 0}
+
+    def fault(t, seq, pipe, f):
+        if seq.k == k and t - seq.t0_step >= 0.05 and state["n"] < n:
+            state["n"] += 1
+            return math.nan
+        return f
+    seq, _, _ = _run(fault)
+    assert seq.done and not seq.ok
