@@ -289,6 +289,11 @@ def _order_problems(steps) -> list:
             if press is not None and s.to_force_n >= press[1].force_n:
                 out.append((f"{k}.to_force_n", s.to_force_n, f"below the press force of steps[{press[0]}] "
                             f"({press[1].force_n:g} N): a decompress step lowers the force"))
+            elif press is not None:
+                ramp = _ramp_s(press[1].force_n - s.to_force_n, s.rate_nps, s.profile)
+                if ramp >= s.timeout_s:
+                    out.append((f"{k}.rate_nps", s.rate_nps, f"a ramp down from {press[1].force_n:g} N that ends within "
+                                f"timeout_s ({s.timeout_s:g} s): at this rate it takes {ramp:.3g} s, the step could never finish"))
             residual = s.to_force_n + s.tolerance_n
             loaded = (i, "decompress") if (loaded is not None and residual > RETURN_FORCE_MAX_N) else None
         elif isinstance(s, (ApproachStep, ReturnStep)):

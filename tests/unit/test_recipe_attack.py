@@ -46,9 +46,10 @@ def _step(i, **kw):
     (_step(0, force_limit_n=1500.0), "steps[0].contact_force_n", 2000.0),
     # decompress that raises the force, pulls beyond the press, or leaves the part loaded before the return
     (_step(3, to_force_n=60000.0), "steps[3].to_force_n", 60000.0),
-    (_step(3, to_force_n=-1e6), "steps[3].to_force_n", -1e6),
+    (_step(3, to_force_n=-7e4), "steps[3].to_force_n", -7e4),                    # a pull beyond -A2 ps
     (_step(3, to_force_n=20000.0), "steps[3].to_force_n", 20000.0),
     (_step(3, to_force_n=1000.0, tolerance_n=1500.0), "steps[3].to_force_n", 1000.0),
+    (_step(3, rate_nps=1000.0, timeout_s=3.0), "steps[3].rate_nps", 1000.0),       # 78 s of ramp in a 3 s step
     # positions in a dangerous order (x grows downwards)
     (_step(1, to_m=0.05), "steps[1].to_m", 0.05),                                # press limit above the approach
     (_step(4, to_m=0.2), "steps[4].to_m", 0.2),                                  # "return" into the part
