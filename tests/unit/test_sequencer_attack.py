@@ -172,3 +172,16 @@ def test_a_nan_force_measurement_makes_the_part_nok(k, n):
         return f
     seq, _, _ = _run(fault)
     assert seq.done and not seq.ok
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "cycle/result.py part_result: a cycle that did not end (a run or a daemon stop cut it off, e.g. in a dwell of "
+    "1e5 s) is NOK, but its reason is the first failing evaluation element (a window the curve has not left yet), "
+    "not 'the cycle did not end', which is what the operator needs to read first"))
+def test_a_cycle_cut_off_mid_dwell_says_it_did_not_end():
+    from presscontrol.cycle.result import part_result
+
+    seq, _, _ = _run(t_end_s=3.8)  # inside the 1 s dwell
+    assert not seq.done
+    part = part_result(seq)
+    assert part["result"] == "nok" and part["nok_reason"].startswith("the cycle did not end"), part["nok_reason"]
