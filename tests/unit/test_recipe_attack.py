@@ -128,3 +128,23 @@ def test_a_recipe_path_that_is_not_a_recipe_file_exits_2(tmp_path, capsys, kind)
         p.write_text(yaml.safe_dump(d))
     rc, err = _check(capsys, p)
     assert rc == 2 and err.strip()
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "config.py _named_file: Path.resolve() raises RuntimeError on a symbolic-link loop (Python 3.11), which its "
+    "except (OSError, ValueError) does not catch: a recipe's press_config (or a scenario's recipe:) that is a "
+    "link loop is a traceback, not exit 2. Fix: catch RuntimeError there too"))
+@pytest.mark.parametrize("key", ["recipe press_config", "scenario recipe"])
+def test_a_named_file_that_is_a_symlink_loop_exits_2(tmp_path, capsys, key):
+    os.symlink(tmp_path / "b.yaml", tmp_path / "a.yaml")
+    os.symlink(tmp_path / "a.yaml", tmp_path / "b.yaml")
+    if key == "recipe press_config":
+        p = _recipe(tmp_path, lambda d: d.update(press_config=str(tmp_path / "a.yaml")))
+    else:
+        s = yaml.safe_load(open("config/scenarios/press-cycle.yaml"))
+        s["press_config"] = os.path.abspath("config/press.yaml")
+        s["recipe"] = str(tmp_path / "a.yaml")
+        p = tmp_path / "s.yaml"
+        p.write_text(yaml.safe_dump(s))
+    rc, err = _check(capsys, p)
+    assert rc == 2
