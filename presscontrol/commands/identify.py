@@ -29,13 +29,18 @@ PRESS_KEYS = ("press.mass_kg", "press.bulk_modulus_pa", "press.flow_gain", "pres
               "press.coulomb_friction_n")
 
 
+#: the most optimiser steps --max-steps may ask for (8-10 are typical; each costs ~11 replays of the stroke)
+MAX_STEPS = 200
+
+
 def _positive_int(text: str) -> int:
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"got {text!r}, expected a positive integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"got {text!r}, expected a positive integer")
+    if not 1 <= v <= MAX_STEPS:
+        shown = text if len(text) <= 20 else text[:12] + f"...({len(text)} characters)"
+        raise argparse.ArgumentTypeError(f"got {shown!r}, expected a whole number in [1, {MAX_STEPS}]")
     return v
 
 
@@ -52,7 +57,7 @@ def add_parser(sub) -> None:
                    help="scenario giving the valve's bandwidth/damping, Stribeck velocity and computation delay")
     p.add_argument("--window", metavar="S", type=positive_seconds, default=1.0, help="replay window in s (default 1)")
     p.add_argument("--max-steps", metavar="N", type=_positive_int, default=30,
-                   help="most optimiser steps (each costs about 11 replays of the stroke; default 30, 8-10 are typical)")
+                   help="most optimiser steps (each costs about 11 replays of the stroke; default 30, 8-10 are typical, at most 200)")
     p.add_argument("--json", action="store_true", help="print the result as JSON (values under their key paths, SI)")
     p.add_argument("--out", metavar="PATCH.yaml", default=None, help="write the press configuration with the identified values (the changed keys listed at its top)")
     p.add_argument("--scenario-out", metavar="SCN.yaml", default=None,

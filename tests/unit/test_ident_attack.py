@@ -84,3 +84,10 @@ def test_out_never_writes_through_a_symlink_or_over_an_input(tmp_path, capsys):
     assert rc == 2 and "which this command reads" in err
     rc, err = _identify(capsys, rec, "--out", str(tmp_path))
     assert rc == 2 and "directory" in err
+
+
+@pytest.mark.parametrize("n", ["0", "-3", "201", "1000000000", "9" * 50, "1e3"])
+def test_max_steps_is_bounded(tmp_path, n):
+    with pytest.raises(SystemExit) as e:
+        main(["identify", "--csv", str(tmp_path / "r.csv"), "--max-steps", n])
+    assert e.value.code == 2
