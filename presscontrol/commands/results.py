@@ -20,6 +20,8 @@ import sys
 from pathlib import Path
 
 DEFAULT_RECORD_DIR = "/var/lib/presscontrol"
+#: --plot draws the curves of at most this many (the newest) of the parts shown: each curve is up to 10^6 points
+PLOT_MAX_CURVES = 200
 _SHOW = (("peak_force_n", 1e-3, "peak kN"), ("peak_position_m", 1e3, "at mm"), ("contact_position_m", 1e3, "contact mm"),
          ("hold_force_mean_n", 1e-3, "hold kN"), ("hold_force_min_n", 1e-3, "min kN"), ("hold_force_max_n", 1e-3, "max kN"),
          ("dwell_s", 1.0, "dwell s"), ("cycle_time_s", 1.0, "cycle s"))
@@ -35,7 +37,7 @@ def add_parser(sub) -> None:
     p.add_argument("--last", metavar="N", type=_positive_int, default=20, help="the newest N parts (default 20, at most 100000)")
     p.add_argument("--json", action="store_true", help="print the parts as JSON")
     p.add_argument("--csv", metavar="FILE", default=None, help="write the parts' key values as CSV")
-    p.add_argument("--plot", metavar="FILE.png", default=None, help="plot the force-displacement curves with the evaluation windows")
+    p.add_argument("--plot", metavar="FILE.png", default=None, help=f"plot the force-displacement curves (of the newest {PLOT_MAX_CURVES} parts shown at most) with the evaluation windows")
     p.set_defaults(func=run)
 
 
@@ -70,7 +72,7 @@ def run(args) -> int:
     try:
         with ResultStore(path, readonly=True) as st:
             parts = st.parts(args.last)
-            curves = {p["cycle"]: st.curve(p["cycle"]) for p in parts} if plot_path else {}
+            curves = {p["cycle"]: st.curve(p["cycle"]) for p in parts[-PLOT_MAX_CURVES:]} if plot_path else {}
     except StoreError as exc:
         print(f"pressctl results: {exc}", file=sys.stderr)
         return 1
@@ -216,7 +218,8 @@ def plot(path, parts, curves) -> None:
                                    ec="tab:green" if kind == "pass" else "tab:red", lw=1.2, label=name))
     ax.set_xlabel("position x1 [mm]")
     ax.set_ylabel("force A1 p1 - A2 p2 [kN]")
-    ax.set_title(f"{len(parts)} parts (blue ok, red nok)")
+    drawn = sum(1 for p in parts if curves.get(p["cycle"]))
+    ax.set_title(f"{drawn} of {len(parts)} parts (blue ok, red nok)" + (f", the newest {PLOT_MAX_CURVES}" if len(parts) > PLOT_MAX_CURVES else ""))
     if boxes:
         ax.legend(loc="upper left", fontsize=8)
     ax.grid(True, alpha=0.3)

@@ -131,3 +131,15 @@ def test_a_closed_pipe_is_not_a_traceback(tmp_path):
         proc = subprocess.run(f"{sys.executable} -m presscontrol.cli results --db {db} --last 400 {' '.join(extra)} | head -1",
                               shell=True, capture_output=True, text=True, timeout=120)
         assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+
+
+def test_plot_reads_only_the_newest_curves(tmp_path, monkeypatch):
+    from presscontrol.commands import results
+
+    monkeypatch.setattr(results, "PLOT_MAX_CURVES", 3)
+    db = _db(tmp_path, [_part(n=10)] * 8)
+    read = []
+    real = ResultStore.curve
+    monkeypatch.setattr(ResultStore, "curve", lambda self, c: read.append(c) or real(self, c))
+    assert main(["results", "--db", str(db), "--plot", str(tmp_path / "fx.png")]) == 0
+    assert read == [6, 7, 8] and (tmp_path / "fx.png").stat().st_size > 1000
