@@ -285,6 +285,8 @@ def _order_problems(steps) -> list:
         elif isinstance(s, HoldStep):
             if s.mode == "force" and press is None:
                 out.append((f"{k}.mode", s.mode, "a force hold after a press step"))
+            elif s.mode == "force" and loaded is None:
+                loaded = (i, "press")  # a force hold after a decompress presses the part again
         elif isinstance(s, DecompressStep):
             if press is not None and s.to_force_n >= press[1].force_n:
                 out.append((f"{k}.to_force_n", s.to_force_n, f"below the press force of steps[{press[0]}] "
@@ -300,7 +302,7 @@ def _order_problems(steps) -> list:
             if loaded is not None:
                 j, why = loaded
                 if why == "press":
-                    out.append((k, s.TYPE, f"a decompress step between the press and the {s.TYPE}"))
+                    out.append((k, s.TYPE, f"a decompress step between the {steps[j].TYPE} and the {s.TYPE}"))
                 else:
                     d = steps[j]
                     out.append((f"steps[{j}].to_force_n", d.to_force_n, f"a decompress step ending at most "
@@ -310,7 +312,7 @@ def _order_problems(steps) -> list:
     if loaded is not None:
         j, why = loaded
         if why == "press":
-            out.append(("steps", f"{len(steps)} steps", f"a decompress step after the press at steps[{j}] "
+            out.append(("steps", f"{len(steps)} steps", f"a decompress step after the {steps[j].TYPE} at steps[{j}] "
                         "(the cycle would end with the part under load)"))
         else:
             d = steps[j]

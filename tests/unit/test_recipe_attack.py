@@ -74,6 +74,7 @@ def test_a_hostile_value_is_refused_naming_key_and_value(tmp_path, edit, key, va
     ((0, 1, 0), "steps[2]"),             # an approach right after pressing
     ((0, 1, 2), "steps"),                # ends pressed: no decompress at all
     ((0, 1), "steps"),                   # press as the last step
+    ((0, 1, 2, 3, 2, 4), "steps[5]"),    # a force hold after the decompress presses again, then the return
 ])
 def test_a_position_move_or_the_end_while_the_part_is_loaded_is_refused(tmp_path, order, key):
     def edit(d):
