@@ -132,7 +132,7 @@ class DecompressStep:
     name: str = param("decompress", "-", "step name")
     rate_nps: float = param(2e5, "N/s", "peak rate of the force ramp down", 1.0, 1e9)
     profile: str = param("sin2", "-", "ramp shape", choices=PROFILES)
-    to_force_n: float = param(0.0, "N", "force at the end of the step", -1e6, 1e8)
+    to_force_n: float = param(0.0, "N", "force at the end of the step (not below 0: a pull in force mode lifts the ram off the part with no speed limit upwards)", 0.0, 1e8)
     tolerance_n: float = param(500.0, "N", "the step ends once the ramp is done and F is below to_force_n + this", 1.0, 1e6)
     settle_speed_mps: float = param(5e-4, "m/s", "... and the ram (springing back with the part) has come to rest within this speed, so that the hand-back to position control is bumpless", 1e-6, 1.0)
     timeout_s: float = param(5.0, "s", "longest step time (NOK; the cycle then goes on to return)", 0.01, 1e5)
@@ -386,8 +386,6 @@ def check_recipe_against_press(recipe: Recipe, config, relief_pa: float | None =
             out.append((f"{k}.to_m", x, f"within the soft limits [{lo:g}, {hi:g}] m"))
         if isinstance(s, DecompressStep) and s.to_force_n > cap:
             out.append((f"{k}.to_force_n", s.to_force_n, why))
-        elif isinstance(s, DecompressStep) and s.to_force_n < pull:
-            out.append((f"{k}.to_force_n", s.to_force_n, f"at least {pull:.0f} N, the largest pull (-A2 x supply)"))
     soft = {p[0] for p in out}  # a position already outside the soft limits is not also reported out of order
     out += _position_order_problems(recipe.steps, soft)
     return out

@@ -71,6 +71,7 @@ def test_a_dwell_longer_than_the_run_is_stored_nok(tmp_path, capsys):
     (lambda r: r["steps"][1].update(ramp_nps=10.0), "steps[1].ramp_nps"),              # a ramp of 2 hours
     (lambda r: r["steps"].pop(3), "steps[3]"),                                          # return right after the hold
     (lambda r: r["steps"][3].update(to_force_n=30000.0), "steps[3].to_force_n"),       # returns at 30 kN
+    (lambda r: r["steps"][3].update(to_force_n=-20000.0), "steps[3].to_force_n"),      # ran the ram up into x = 0
 ])
 def test_a_recipe_that_could_never_finish_or_end_safe_is_refused_before_the_run(tmp_path, capsys, edit, key):
     rc, _, err, db = _sim(tmp_path, capsys, _scenario(tmp_path, edit))

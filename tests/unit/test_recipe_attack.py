@@ -47,6 +47,7 @@ def _step(i, **kw):
     # decompress that raises the force, pulls beyond the press, or leaves the part loaded before the return
     (_step(3, to_force_n=60000.0), "steps[3].to_force_n", 60000.0),
     (_step(3, to_force_n=-7e4), "steps[3].to_force_n", -7e4),                    # a pull beyond -A2 ps
+    (_step(3, to_force_n=-20000.0), "steps[3].to_force_n", -20000.0),  # shot the ram up at 173 mm/s into x = 0
     (_step(3, to_force_n=20000.0), "steps[3].to_force_n", 20000.0),
     (_step(3, to_force_n=1000.0, tolerance_n=1500.0), "steps[3].to_force_n", 1000.0),
     (_step(3, rate_nps=1000.0, timeout_s=3.0), "steps[3].rate_nps", 1000.0),       # 78 s of ramp in a 3 s step
