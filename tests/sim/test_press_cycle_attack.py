@@ -91,3 +91,17 @@ def test_sim_out_never_writes_through_a_symlink(tmp_path, capsys):
                "--out", str(tmp_path / "o.csv")])
     capsys.readouterr()
     assert rc == 2 and victim.read_text() == "precious\n"
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "sequencer.py approach contact test (F - free > contact_force_n and x2 < ratio x v1d): at the start of the move "
+    "v1d is a few um/s, so a cap transducer offset of +1 MPa (+5 kN, inside the scenario's declared range) is "
+    "'contact' 2 ms into the approach at 20 mm, in the air; the press step then searches from there for 5 s and "
+    "times out. Contact should need the reference to have reached a speed (e.g. a fraction of speed_mps)"))
+def test_a_force_offset_is_not_contact_at_standstill(tmp_path, capsys):
+    scn = _scenario(tmp_path, scenario_edit=lambda s: s.setdefault("sensors", {}).setdefault("pressure", {})
+                    .update(offset_p1_pa=1e6))
+    rc, doc, err, _ = _sim(tmp_path, capsys, scn)
+    assert rc == 0, err
+    approach = doc["cycle"]["steps"][0]
+    assert approach["t_end_s"] - approach["t_start_s"] > 0.5  # it moved to the part (about 2 s)
