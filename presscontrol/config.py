@@ -246,7 +246,7 @@ def _named_file(base: Path, relative: str):
         if p.is_file():
             return p, None
         return None, f"looked for {show_value(str(p))}"
-    except (OSError, ValueError) as exc:  # a name too long, a NUL byte, a symlink loop
+    except (OSError, ValueError, RuntimeError) as exc:  # a name too long, a NUL byte, a symlink loop (RuntimeError)
         return None, f"a usable file name: {type(exc).__name__}"
 
 

@@ -41,11 +41,11 @@ def run(args) -> int:
     from presscontrol.errors import ConfigError
     from presscontrol.sim import runner
 
-    out = Path(args.out)
-    if out.is_dir():
-        raise ConfigError([("--out", str(out), "a file name (this is a directory)")])
-    if not out.parent.exists():
-        raise ConfigError([("--out", str(out), f"a file in an existing directory ({out.parent} does not exist)")])
+    from presscontrol.commands._args import output_file, write_replacing
+
+    out = output_file("--out", args.out, not_same_as=(args.scenario, args.valve_file))
+    if args.results is not None and Path(args.results).is_symlink():
+        raise ConfigError([("--results", args.results, "a database file that is not a symbolic link")])
     if not Path(args.scenario).is_file():
         raise ConfigError([("--scenario", args.scenario, "an existing scenario YAML file")])
     if args.valve_file is not None and args.controller is not None:
@@ -75,7 +75,7 @@ def run(args) -> int:
             raise ConfigError([("--controller", name, "one of " + ", ".join(names))])
         pipeline = runner.make_controller(loaded, name)
         result = runner.simulate(loaded, pipeline, duration_s=args.duration, controller=name)
-    result.write_csv(out)
+    write_replacing(out, result.write_csv)
     summary = result.summary()
     if getattr(pipeline, "seq", None) is not None:
         from presscontrol.cycle.result import sim_cycle_report

@@ -78,11 +78,6 @@ def test_a_recipe_that_could_never_finish_or_end_safe_is_refused_before_the_run(
     assert rc == 2 and key in err and not db.exists() and not (tmp_path / "o.csv").exists()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "commands/sim.py: --out (and record.write_csv) writes through a symbolic link onto whatever it points to "
-    "(during the attack the same class in pressctl results --csv overwrote /etc/passwd); --results through a "
-    "link opens the link's target. Fix: presscontrol.commands._args.output_file / write_replacing, as "
-    "pressctl results and identify now do"))
 def test_sim_out_never_writes_through_a_symlink(tmp_path, capsys):
     victim = tmp_path / "victim.txt"
     victim.write_text("precious\n")

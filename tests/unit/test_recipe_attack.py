@@ -132,10 +132,6 @@ def test_a_recipe_path_that_is_not_a_recipe_file_exits_2(tmp_path, capsys, kind)
     assert rc == 2 and err.strip()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "config.py _named_file: Path.resolve() raises RuntimeError on a symbolic-link loop (Python 3.11), which its "
-    "except (OSError, ValueError) does not catch: a recipe's press_config (or a scenario's recipe:) that is a "
-    "link loop is a traceback, not exit 2. Fix: catch RuntimeError there too"))
 @pytest.mark.parametrize("key", ["recipe press_config", "scenario recipe"])
 def test_a_named_file_that_is_a_symlink_loop_exits_2(tmp_path, capsys, key):
     os.symlink(tmp_path / "b.yaml", tmp_path / "a.yaml")
