@@ -241,7 +241,7 @@ def _check_map(m: FrameMapParams) -> list:
             out.append((f"frames[{fi}].period_s", None, f"a period for the sensor frame {f.name!r} (it carries {sig!r})"))
     cmd_frames = {frame_of(s) for s in CONTROLLER_TX_SIGNALS if frame_of(s) is not None}
     if len(cmd_frames) > 1:
-        out.append(("frames", sorted(m.frames[i].name for i in cmd_frames), f"u_v, hold_open and alive in one frame (one send per cycle)"))
+        out.append(("frames", sorted(m.frames[i].name for i in cmd_frames), "u_v, hold_open and alive in one frame (one send per cycle)"))
     for s in ("alive", DEVICE_ALIVE_SIGNAL):
         fi = frame_of(s)
         if fi is not None:

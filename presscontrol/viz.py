@@ -8,7 +8,6 @@ us. Shared by ``pressctl plot``, ``pressctl watch`` and ``pressctl status``.
 
 from __future__ import annotations
 
-import math
 
 #: column-name suffix -> (factor from SI, display unit, quantity); longest suffix first
 UNITS = (

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import signal
-import sys
 
 
 def add_parser(sub) -> None:

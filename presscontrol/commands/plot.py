@@ -112,7 +112,6 @@ def make_figure(cols, data, signals=None, areas=None, title=""):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     from presscontrol.rt.loop import fault_names
     from presscontrol.viz import display_unit, fault_spans

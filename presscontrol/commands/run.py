@@ -36,7 +36,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import sys
 from pathlib import Path
 
 from presscontrol.errors import ConfigError
@@ -113,7 +112,6 @@ def _make_can_backend(cfg, cfg_path: Path, args, pacing: str):
 
 def run(args) -> int:
     _check_args(args)
-    import numpy as np
 
     from presscontrol.config import load_press_config, load_scenario
     from presscontrol.record import write_csv

@@ -14,7 +14,6 @@ from __future__ import annotations
 from presscontrol.commands._args import positive_seconds
 
 import json
-import math
 import sys
 from pathlib import Path
 

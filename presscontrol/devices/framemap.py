@@ -85,7 +85,7 @@ def derive_frame_map(cfg: CanopenConfig) -> FrameMap:
     one-node rules of a map file (one heartbeat, one command frame) do not apply to several nodes."""
     frames = derive_frames(cfg)
     problems, ids = [], {}
-    for i, f in enumerate(frames):
+    for _i, f in enumerate(frames):
         for sub, value, expected in f.check():
             problems.append((f"{f.name}.{sub}", value, expected))
         if f.id in ids:

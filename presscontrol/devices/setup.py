@@ -115,7 +115,7 @@ def _wait_present(node, n: NodeParams, timeout_s: float) -> int:
             if time.monotonic() >= deadline:
                 raise DeviceSetupError([(where(n), f"no answer ({exc})",
                                          f"the node to answer an SDO read of 0x1000 within {timeout_s:g} s "
-                                         f"(is it powered, wired and set to node-id 0x{n.node_id:02X} at the bus bitrate?)")])
+                                         f"(is it powered, wired and set to node-id 0x{n.node_id:02X} at the bus bitrate?)")]) from None
             time.sleep(0.05)
 
 

@@ -220,7 +220,6 @@ class CanIO(PlantIO):
         self._decode_error_seen = False
 
         # preallocated transmit messages
-        import can
 
         cmd = frame_map.command_frame
         self._cmd_encode = cmd.codec.encode_into

@@ -55,7 +55,7 @@ def radau_states(plant, u_seq, hold_open: bool = True, rtol: float = 1e-10) -> n
         # the sample is the open interval (t, t + dt): a load step at a sample instant acts from it on (the
         # collocation point at the interval's end must not see the next sample's load)
         lo, hi = t + 1e-9, t + dt - 1e-9
-        sol = solve_ivp(lambda tt, yy: plant.rhs(min(max(tt, lo), hi), yy, u, hold_open), (t, t + dt), y,
+        sol = solve_ivp(lambda tt, yy, lo=lo, hi=hi, u=u: plant.rhs(min(max(tt, lo), hi), yy, u, hold_open), (t, t + dt), y,
                         method="Radau", rtol=rtol, atol=atol)
         if not sol.success:  # pragma: no cover
             raise RuntimeError(f"Radau failed at t = {t:g} s: {sol.message}")

@@ -56,7 +56,7 @@ def test_canio_against_the_plant_process_over_vcan(vcan_channel, start_process, 
         fb = Feedback()
         fresh = faults = 0
         t0 = time.monotonic()
-        for k in range(N_CYCLES):
+        for _k in range(N_CYCLES):
             io.wait_feedback(2.0)
             st = io.read(time.monotonic(), fb)
             fresh += bool(fb.fresh)

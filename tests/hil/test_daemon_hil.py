@@ -230,7 +230,7 @@ def test_pressd_over_can_comes_up_disabled_enables_bumpless_moves_and_captures(v
         assert st["state"] == "DISABLED" and st["faults"] == [] and st["backend"] == "can", st
         assert st["u_v"] == 0.0 and not st["hold_open"], st
         c0 = rig.plant_status().get("commands", 0)
-        ps = wait_until(lambda: (p := rig.plant_status()).get("commands", 0) > c0 + 20 and p, 30,
+        ps = wait_until(lambda rig=rig, c0=c0: (p := rig.plant_status()).get("commands", 0) > c0 + 20 and p, 30,
                         "commands from pressd at the plant", procs=[rig.pressd, rig.plant])
         assert ps["u_v"] == 0.0 and ps["hold_open"] is False and ps["nmt_state"] == 5 and not ps["safe_state"], ps
         print(f"\nattempt {attempt}: pressd up: DISABLED, x1 {fmt_mm(st['x1_m'])}; plant: {ps['commands']} commands, "
@@ -244,7 +244,7 @@ def test_pressd_over_can_comes_up_disabled_enables_bumpless_moves_and_captures(v
         rig.shutdown()
     else:
         pytest.fail(f"in {ATTEMPTS} attempts pressd never reached HOLDING without a fault")
-    x_hold = wait_until(lambda: (p := rig.plant_status()).get("hold_open") and p, 30, "the holding valve open at the "
+    x_hold = wait_until(lambda rig=rig, c0=c0: (p := rig.plant_status()).get("hold_open") and p, 30, "the holding valve open at the "
                         "plant", procs=[rig.pressd, rig.plant])["x1_m"]
     time.sleep(0.5)
 
@@ -413,7 +413,7 @@ def test_plant_wire_break_latches_transducer_fault_goes_safe_and_reset_is_refuse
     ps = rig.plant_status()
     rig.shutdown()
     tel = telemetry(rig)
-    t, u, hold, safe = tel["t_s"], tel["u_v"], tel["hold_open"], tel["safe_state"]
+    t, u, hold, _safe = tel["t_s"], tel["u_v"], tel["hold_open"], tel["safe_state"]
     i_f = int(np.searchsorted(t, fault_t - 1e-9))      # the first step with the wire broken
     assert i_f < len(t) and hold[i_f - 1] > 0, f"the holding valve was not open when the wire broke (step {i_f})"
     open_after = np.flatnonzero(hold[i_f:] > 0)

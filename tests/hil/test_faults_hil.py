@@ -186,7 +186,7 @@ def test_silent_plant_is_detected_by_the_controller_within_5_cycles(vcan_channel
                              name=f"plant-{attempt}")
         x_start = read_json(status_path)["x1_m"]
         ctl = _start_controller(start_process, vcan_channel, out, 6.0, "timer", cfg, name=f"controller-{attempt}")
-        moved = wait_until(lambda: ("spoiled" if ctl.proc.poll() is not None else None)
+        moved = wait_until(lambda ctl=ctl, status_path=status_path, x_start=x_start: ("spoiled" if ctl.proc.poll() is not None else None)
                            or _under_control(status_path, x_start, 1e-3)(), 60,
                            "the ram to move 1 mm under control", procs=[plant])
         if moved != "spoiled":

@@ -9,7 +9,6 @@ daemon's session is killed at teardown. No timing asserts (the VM is noisy): the
 from __future__ import annotations
 
 import glob
-import json
 import os
 import signal
 import subprocess

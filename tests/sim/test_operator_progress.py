@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from presscontrol.config import load_press_config
-from test_daemon import CONFIG, REPO, Daemon, enable, pressctl, wait_for  # noqa: E402 - tests/sim on sys.path
+from test_daemon import CONFIG, REPO, Daemon, enable, pressctl  # noqa: E402 - tests/sim on sys.path
 
 
 @pytest.fixture(scope="module")

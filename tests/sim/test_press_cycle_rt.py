@@ -4,7 +4,6 @@ stages one by one, the same CyclePipeline as offline. No false alarm over the wh
 hold goes safe as everywhere (valve null, holding valve closed) and the cycle is NOK."""
 
 import numpy as np
-import pytest
 
 from presscontrol.cli import main
 from presscontrol.config import load_scenario

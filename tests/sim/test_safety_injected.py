@@ -141,7 +141,7 @@ def test_workpiece_over_force_with_a_lower_tonnage_limit():
     h = Harness("workpiece", safety=sp)
     res = h.run()
     assert res["fault_bits"] & F.OVER_FORCE, res["faults"]
-    t = h.t()
+    h.t()
     first = np.argmax(h.col("fault_over_force") > 0)
     f = 5.0265e-3 * h.col("p1_pa") - 3.0361e-3 * h.col("p2_pa")
     assert np.all(f[first - sp.force_delay_cycles + 1 : first + 1] > 4.0e4)   # the time filter: 20 cycles above

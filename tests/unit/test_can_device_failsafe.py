@@ -55,7 +55,7 @@ def test_command_timeout_disables_the_valve_and_the_ram_holds(node):
     assert plant.valve_enabled and dev.valve_enabled and plant.x2_mps > 0.025
     m = plant.model
     # the controller goes quiet: the node times out by itself (the ram moves on meanwhile)
-    for k in range(TIMEOUT_CYCLES + 1):
+    for _k in range(TIMEOUT_CYCLES + 1):
         x_last, p2_last = plant.x1_m, plant.p2_pa     # the state the safe outputs start from
         dev.step()
         if dev.safe_state:

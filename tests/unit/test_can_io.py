@@ -6,7 +6,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import struct
 import time
 
 import can

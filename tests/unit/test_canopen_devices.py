@@ -14,7 +14,7 @@ import yaml
 canopen = pytest.importorskip("canopen")
 
 from presscontrol.devices import profiles as P  # noqa: E402
-from presscontrol.devices import setup, sim  # noqa: E402
+from presscontrol.devices import setup  # noqa: E402
 from presscontrol.devices.framemap import check_frame_map, derive_frame_map  # noqa: E402
 from presscontrol.devices.health import NodeHealth  # noqa: E402
 from presscontrol.errors import ConfigError  # noqa: E402

@@ -350,7 +350,7 @@ def test_frames_does_not_import_config():
     import presscontrol.yamlio as Y
 
     imported = {n for n in vars(Y).values() if getattr(n, "__module__", "").startswith("presscontrol.")}
-    assert {getattr(n, "__module__") for n in imported} <= {"presscontrol.errors", "presscontrol.yamlio"}
+    assert {n.__module__ for n in imported} <= {"presscontrol.errors", "presscontrol.yamlio"}
 
 
 def test_read_yaml_top_level_must_be_a_mapping(tmp_path):

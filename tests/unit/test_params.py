@@ -94,7 +94,7 @@ def test_yaml_one_point_one_exponent_strings_are_numbers():
 
 def test_every_parameter_documents_unit_and_description():
     for title_cls in (PressConfig, Scenario):
-        for key, tp, default, unit, rng, desc in reference_rows(title_cls):
+        for key, tp, _default, unit, _rng, desc in reference_rows(title_cls):
             assert desc, f"{key} has no description"
             if tp in ("a number", "an integer"):
                 assert unit, f"{key} has no unit"

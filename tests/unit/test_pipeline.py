@@ -196,12 +196,12 @@ def test_stall_policy_clamps_the_period_every_controller_integrates():
             diag = real.diag
 
             def gap(self):
-                gaps.append(1)
-                real.gap()
+                gaps.append(1)  # noqa: B023 - the spy is used within its own iteration
+                real.gap()  # noqa: B023
 
             def update(self, *a):
                 seen.append(a[-1])
-                return real.update(*a)
+                return real.update(*a)  # noqa: B023
 
         p.controller = Spy()
         seen.clear()

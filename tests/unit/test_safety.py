@@ -264,7 +264,7 @@ def test_force_balance_is_judged_only_at_rest_in_the_zone_and_catches_an_offset(
     assert k + 1 == sp.plausibility_delay_cycles and fbm.residual == pytest.approx(5026.5, rel=1e-3)
     # moving: not judged (the condition is gone, a reset would be accepted, and the window restarts)
     x = 0.05
-    for i in range(50):
+    for _i in range(50):
         x += 1e-4                            # 0.1 m/s
         assert not fbm.update(x, 1e6, p2, 0.0, True, False)
     assert math.isnan(fbm.residual)
