@@ -1,6 +1,6 @@
 """Operator commands: talk to ``pressd`` over its UNIX socket (JSON lines; docs/operating.md).
 
-``status``, ``enable``, ``disable``, ``start``, ``stop``, ``jog``, ``reset``, ``capture``. Operators type mm and mm/s;
+``status``, ``enable``, ``disable``, ``start``, ``stop``, ``jog``, ``reset``, ``capture``, ``cycle``. Operators type mm and mm/s;
 the wire protocol is SI (m, m/s). Exit status: 0 done; 1 refused by the daemon (its reason is printed);
 2 bad input; 3 the daemon is not reachable (the socket path is named).
 """
@@ -223,6 +223,88 @@ def cmd_capture(args) -> int:
     return EXIT_OK if rep.get("ok") else EXIT_REFUSED
 
 
+def _progress(rep: dict) -> str:
+    cyc = rep.get("cycle") or {}
+    step = cyc.get("step") or "-"
+    ph = cyc.get("phase")
+    return (f"{rep.get('state', '?'):8s} step {step}{f' ({ph})' if ph else ''}   force {_fmt(rep.get('force_n'), 1e-3, 2, ' kN')}"
+            f"   position {_fmt(rep.get('x1_m'), 1e3, 3, ' mm')}")
+
+
+def cmd_cycle(args) -> int:
+    """One press cycle: the daemon checks the recipe against its press configuration and runs it; --wait
+    shows the progress and the part's result (Ctrl-C: stop = decompress, then hold)."""
+    path = os.path.abspath(args.recipe)
+    if not os.path.isfile(path):
+        return _usage("cycle", f"--recipe {args.recipe}: no such file")
+    if args.part_id is not None and not (0 < len(args.part_id) <= 128 and args.part_id.isprintable()):
+        return _usage("cycle", f"--part-id {args.part_id!r}: 1 to 128 printable characters")
+    if not (args.timeout > 0):
+        return _usage("cycle", f"--timeout {args.timeout} must be > 0")
+    req = {"cmd": "cycle", "recipe": path}
+    if args.part_id is not None:
+        req["part_id"] = args.part_id
+    try:
+        c = Connection(args.socket)
+    except Unreachable as exc:
+        print(f"pressctl cycle: {exc}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    try:
+        before = c.request({"cmd": "status"}).get("results") or {}
+        seen = int(before.get("stored") or 0) + int(before.get("failed") or 0)
+        rep = c.request(req)
+        if not rep.get("ok"):
+            rc = _print_reply(args, rep)
+            err = str(rep.get("error", ""))
+            return EXIT_USAGE if err.startswith(("field 'recipe'", "field 'part_id'")) else rc
+        if not args.wait:
+            return _print_reply(args, rep)
+        if not args.json:
+            print(f"cycle: {rep.get('recipe')} v{rep.get('recipe_version')} started (steps: "
+                  f"{', '.join(rep.get('steps') or [])}; Ctrl-C stops: decompress, then hold)", file=sys.stderr)
+        t_end = time.monotonic() + args.timeout
+        last_line, last_print = "", 0.0
+        try:
+            while True:
+                st = c.request({"cmd": "status"})
+                res = st.get("results") or {}
+                if st.get("state") != "CYCLE" and int(res.get("stored") or 0) + int(res.get("failed") or 0) > seen:
+                    break
+                if time.monotonic() > t_end:
+                    print(f"pressctl cycle: no result after {args.timeout:g} s (state {st.get('state')})", file=sys.stderr)
+                    return EXIT_REFUSED
+                line = _progress(st)
+                now = time.monotonic()
+                if not args.json and (line != last_line and now - last_print >= 0.2 or now - last_print >= 1.0):
+                    print(line, file=sys.stderr)
+                    last_line, last_print = line, now
+                time.sleep(0.1)
+        except KeyboardInterrupt:
+            r = c.request({"cmd": "stop"})
+            print(f"pressctl cycle: interrupted: stop {'sent (decompress, then hold)' if r.get('ok') else 'refused: ' + str(r.get('error'))}",
+                  file=sys.stderr)
+            return EXIT_REFUSED
+        last = res.get("last") or {}
+        if args.json:
+            print(json.dumps({"ok": True, "cmd": "cycle", "state": st.get("state"), "faults": st.get("faults"), **last,
+                              "store_error": None if last.get("stored") else res.get("error")}))
+        else:
+            print(f"result {last.get('result', '?').upper()}   peak force {_fmt(last.get('peak_force_n'), 1e-3, 2, ' kN')}"
+                  + (f"   ({last['nok_reason']})" if last.get("nok_reason") else ""))
+            if last.get("stored"):
+                print(f"stored as cycle {last.get('cycle')} in {res.get('db')}")
+            else:
+                print(f"NOT STORED: {res.get('error')}", file=sys.stderr)
+            if st.get("faults"):
+                print(f"faults: {', '.join(st['faults'])}", file=sys.stderr)
+        return EXIT_OK if last.get("stored") and last.get("result") == "ok" else EXIT_REFUSED
+    except Unreachable as exc:
+        print(f"pressctl cycle: {exc}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    finally:
+        c.close()
+
+
 def add_parser(sub) -> None:
     def common(p, json_flag=True):
         p.add_argument("--socket", default=DEFAULT_SOCKET, metavar="PATH",
@@ -252,6 +334,14 @@ def add_parser(sub) -> None:
     p.add_argument("--seconds", type=float, default=None, metavar="S", help="continuous jog: end after this long [s] (default: until Ctrl-C)")
     common(p)
     p.set_defaults(func=cmd_jog)
+    p = sub.add_parser("cycle", help="pressd: one press cycle from a recipe (checked by the daemon against its press); "
+                                     "--wait shows step, force and position, then the part's result")
+    p.add_argument("--recipe", required=True, metavar="FILE", help="press-cycle recipe (config/recipes/*.yaml)")
+    p.add_argument("--part-id", default=None, metavar="SN", help="serial number stored with the part")
+    p.add_argument("--wait", action="store_true", help="show the progress and the result (exit 0 only for an OK part, stored)")
+    p.add_argument("--timeout", type=float, default=300.0, metavar="S", help="--wait: longest wait for the result [s] (default 300)")
+    common(p)
+    p.set_defaults(func=cmd_cycle)
     p = sub.add_parser("capture", help="pressd: write the last N seconds of per-cycle rows (every column, every cycle) "
                                        "to a CSV now; prints its path")
     p.add_argument("--seconds", type=float, default=None, metavar="S",

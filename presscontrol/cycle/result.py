@@ -12,14 +12,21 @@ from presscontrol.cycle.recipe import HoldStep, PressStep, ReturnStep
 def part_result(seq) -> dict:
     """The record of one part from a finished (or ended) :class:`~presscontrol.cycle.sequencer.Sequencer`:
     recipe, key values, ok/nok with the first failing element, evaluation details, step times and the curve."""
-    recipe = seq.recipe
     t, x, f, st = seq.curve()
-    loading = [0 <= k < len(seq.steps) and isinstance(seq.steps[k], (PressStep, HoldStep)) for k in st]
-    kv = seq.key_values()
+    return part_record(seq.recipe, seq.key_values(), seq.nok_reason, seq.done, seq.step_times(), t, x, f, st,
+                       bool(seq.curve_truncated))
+
+
+def part_record(recipe, kv, nok_reason, done, steps, t, x, f, st, truncated=False) -> dict:
+    """A part's record from its pieces: the sequencer's key values ``kv`` and ``nok_reason``, whether the cycle
+    ``done``, its ``steps`` (step_times()) and the curve (t, x, F, step index per point). pressd's supervisor
+    calls it with the curve read from the RT child's shared ring and the rest from its result datagram."""
+    n_steps = len(recipe.steps)
+    loading = [0 <= k < n_steps and isinstance(recipe.steps[k], (PressStep, HoldStep)) for k in st]
     ok, why, details = evaluate(recipe.evaluation, x, f, loading, kv, kv.get("hold_force_error_max_n"))
-    if seq.nok_reason:  # the cycle itself failed (timeout, limit, stop, held): that comes first
-        ok, why = False, seq.nok_reason
-    if not seq.done:
+    if nok_reason:  # the cycle itself failed (timeout, limit, stop, held): that comes first
+        ok, why = False, nok_reason
+    if not done:
         ok, why = False, why or "the cycle did not end"
     return {
         "recipe": recipe.name,
@@ -28,9 +35,9 @@ def part_result(seq) -> dict:
         "nok_reason": why,
         "values": kv,
         "evaluation": details,
-        "steps": seq.step_times(),
-        "curve": {"t_s": t, "x_m": x, "force_n": f, "step": st},
-        "curve_truncated": bool(seq.curve_truncated),
+        "steps": steps,
+        "curve": {"t_s": list(t), "x_m": list(x), "force_n": list(f), "step": [int(k) for k in st]},
+        "curve_truncated": bool(truncated),
     }
 
 
@@ -101,4 +108,4 @@ def sim_cycle_report(result, seq, loaded) -> dict:
     return out
 
 
-__all__ = ["part_result", "sim_cycle_report"]
+__all__ = ["part_result", "part_record", "sim_cycle_report"]

@@ -179,7 +179,7 @@ class Sequencer:
     controller (``pipe.controller``), its reference (``pipe.set_trajectory``) and its model (free-motion
     force for contact detection). See the module docstring."""
 
-    def __init__(self, recipe, pipe):
+    def __init__(self, recipe, pipe, curve_points: int | None = None):
         self.recipe = recipe
         self.pipe = pipe
         self.model = pipe.model
@@ -188,7 +188,7 @@ class Sequencer:
         self.t_start = [_NAN] * n
         self.t_end = [_NAN] * n
         self._implicit_dec = DecompressStep(name="decompress (abort)")
-        cap = int(recipe.curve_max_points)
+        cap = int(recipe.curve_max_points if curve_points is None else curve_points)
         self.curve_cap = cap
         self.curve_t = array("d", bytes(8 * cap))
         self.curve_x = array("d", bytes(8 * cap))

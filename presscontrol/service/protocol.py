@@ -20,6 +20,11 @@ Operator protocol (the UNIX stream socket, JSON lines)
     jog_end    - (ends this connection's continuous jog; only the connection that started it may)
     reset      -
     sim_fault  ``fault`` (a simulated sensor fault name), ``on`` (true/false); inprocess backend only
+    cycle      ``recipe`` (the path of a press-cycle recipe file, read and checked by the supervisor against
+               the daemon's press configuration; errors name the key path), optional ``part_id`` (a serial
+               number stored with the part, at most :data:`MAX_PART_ID` characters): runs one press cycle
+               (docs/cycle.md); the axis must be enabled and holding. ``stop`` during it decompresses, then
+               holds; the result is stored by the supervisor in ``<record dir>/results.sqlite``
     capture    optional ``seconds`` (number in (0, capture_ring_s]; default 10 or the ring),
                optional ``out`` (a new file name in the record directory, or its absolute path there):
                the supervisor writes the last ``seconds`` of per-cycle rows as CSV, replies ``path``
@@ -44,6 +49,15 @@ RT link (the socketpair between the supervisor and the RT child, SOCK_SEQPACKET)
     not answer in time" can never run later (a stalled child that resumes finds it expired). Jog renewals
     and jog ends carry the TOKEN of the jog they belong to (the request id of its start): a renewal of a jog
     that is no longer running is refused, never a new start.
+
+    A press cycle (``C_CYCLE``) is the one variable-length command: the CMD record followed by the pickled,
+    already validated :class:`~presscontrol.cycle.recipe.Recipe` (the supervisor built it; at most
+    :data:`MAX_CYCLE_RECORD` bytes). The RT child compiles it into a sequencer while the axis holds and starts
+    it at the same cycle boundary, before the reference stage; no YAML is ever parsed in the RT child. At the
+    end of each press cycle the RT child sends one ``M_RESULT`` record (kind byte + a JSON object: key values,
+    step times, ok/nok reason, the loop times of the cycle's start and end), non-blocking (kept and re-sent
+    next cycle if the socket is full); the force-displacement curve is read by the supervisor from the shared
+    ring between those times.
 """
 
 from __future__ import annotations
@@ -54,13 +68,15 @@ import re
 import struct
 
 # ------------------------------------------------------------------------------------------ RT link
-C_ENABLE, C_DISABLE, C_START, C_STOP, C_JOG, C_JOG_END, C_RESET, C_SIM_FAULT = 1, 2, 3, 4, 5, 6, 7, 8
+C_ENABLE, C_DISABLE, C_START, C_STOP, C_JOG, C_JOG_END, C_RESET, C_SIM_FAULT, C_CYCLE = 1, 2, 3, 4, 5, 6, 7, 8, 9
 CMD_CODES = {"enable": C_ENABLE, "disable": C_DISABLE, "start": C_START, "stop": C_STOP, "jog": C_JOG,
-             "jog_end": C_JOG_END, "reset": C_RESET, "sim_fault": C_SIM_FAULT}
+             "jog_end": C_JOG_END, "reset": C_RESET, "sim_fault": C_SIM_FAULT, "cycle": C_CYCLE}
 # kind, request id, jog token, three numbers (meaning per command), deadline (time.monotonic() s)
 CMD = struct.Struct("<BxxxIIxxxxdddd")
 
-M_ACK, M_STATUS, M_BYE, M_HELLO = 1, 2, 3, 4
+M_ACK, M_STATUS, M_BYE, M_HELLO, M_RESULT = 1, 2, 3, 4, 5
+#: the largest RT-link record (a cycle command with its recipe; the RT child's receive buffer)
+MAX_CYCLE_RECORD = 60000
 # kind, request id, code, extra (bits still latched for a refused reset)
 ACK = struct.Struct("<BxxxIiI")
 
@@ -79,13 +95,17 @@ REFUSALS = {
     10: "a value is outside its physical range (refused by the RT loop)",
     11: "no such jog is running (its lease ran out, or it was stopped or ended): a renewal never restarts "
         "motion, start a new jog",
+    12: "the configured controller has no force control (control.default_controller: one of edo, edo_paper, "
+        "pid, pid_e, pid_ff runs press cycles)",
+    13: "the recipe could not be compiled in the RT loop",
+    14: "a press cycle is running (pressctl stop ends it: decompress, then hold)",
 }
 (R_FAULT, R_FEEDBACK, R_NOT_ENABLED, R_BUSY, R_SOFT_LIMIT, R_CAUSE_PRESENT, R_NOT_SIM, R_UNKNOWN,
- R_EXPIRED, R_BAD_VALUE, R_NO_JOG) = range(1, 12)
+ R_EXPIRED, R_BAD_VALUE, R_NO_JOG, R_NO_FORCE, R_RECIPE, R_IN_CYCLE) = range(1, 15)
 
 # RT child states
-S_DISABLED, S_ENABLING, S_HOLDING, S_MOVING, S_JOGGING, S_STOPPING, S_FAULT = range(7)
-STATE_NAMES = ("DISABLED", "ENABLING", "HOLDING", "MOVING", "JOGGING", "STOPPING", "FAULT")
+S_DISABLED, S_ENABLING, S_HOLDING, S_MOVING, S_JOGGING, S_STOPPING, S_FAULT, S_CYCLE = range(8)
+STATE_NAMES = ("DISABLED", "ENABLING", "HOLDING", "MOVING", "JOGGING", "STOPPING", "FAULT", "CYCLE")
 
 F_ENABLED, F_ARMED, F_FRESH, F_HOLD_OPEN, F_VALID = 1, 2, 4, 8, 16
 
@@ -96,6 +116,9 @@ STATUS_FLOATS = (
     "first_fault_t_s", "soft_min_m", "soft_max_m",
     "io_rx_frames", "io_tx_frames", "io_tx_fail", "io_rx_missed_cycles", "io_sensor_age_s", "io_bus_off",
     "io_error_passive", "io_device_state", "io_emcy_code",
+    # the press cycle: force A1 p1 - A2 p2 from the transducers (always); step index, phase index, time since
+    # the cycle's start and its peak force so far (NaN -> null outside a cycle)
+    "force_n", "cycle_step", "cycle_phase", "cycle_elapsed_s", "cycle_peak_force_n",
 )
 STATUS = struct.Struct("<BBBx" + "Q" + "I" * (len(STATUS_INTS) - 1) + "d" * len(STATUS_FLOATS))
 
@@ -126,6 +149,7 @@ MAX_DEPTH = 4           # nesting of JSON arrays/objects in a request (a request
 MAX_INT_DIGITS = 20     # digits of an integer literal (the largest id is 2**63)
 MAX_STR = 4096          # characters of a string value (a path, a fault name, an id)
 MAX_ID = 128            # characters of a string id
+MAX_PART_ID = 128       # characters of a cycle's part_id
 
 # who may send what: "read" = members of service.socket_group, "control" = members of service.control_group
 LEVELS = {"status": "read"}
@@ -177,6 +201,7 @@ SCHEMA = {
     "reset": {},
     "sim_fault": {"fault": (True, "str"), "on": (True, "bool")},
     "capture": {"seconds": (False, "num"), "out": (False, "str")},  # values checked by the supervisor (the ring)
+    "cycle": {"recipe": (True, "str"), "part_id": (False, "str")},  # the recipe: checked by the supervisor
 }
 
 
@@ -328,6 +353,12 @@ def validate(req: dict, lim: Limits) -> tuple[str, dict]:
                     raise ProtocolError(f"field {k!r}: only for a continuous jog (without 'distance_m')")
         if "lease_s" in out:
             _in_range("lease_s", out["lease_s"], lim.jog_lease_min_s, lim.jog_lease_max_s, "s")
+    elif cmd == "cycle":
+        pid = out.get("part_id")
+        if pid is not None and not (0 < len(pid) <= MAX_PART_ID and pid.isprintable()):
+            raise ProtocolError(f"field 'part_id': {show(pid)} must be 1 to {MAX_PART_ID} printable characters")
+        if not out["recipe"]:
+            raise ProtocolError("field 'recipe': an empty path")
     elif cmd == "sim_fault":
         if out["fault"] not in lim.sim_faults:
             raise ProtocolError(f"field 'fault': unknown fault {show(out['fault'])} (one of " + ", ".join(lim.sim_faults) + ")")
@@ -351,5 +382,17 @@ def encode_command(code: int, req_id: int, cmd: str, f: dict, lim: Limits, token
     return CMD.pack(code, req_id, token, a, b, c, deadline)
 
 
+def encode_cycle(req_id: int, recipe, deadline: float) -> bytes:
+    """The RT-link record of a press cycle: the CMD header and the pickled, validated Recipe (ValueError if
+    it would exceed MAX_CYCLE_RECORD)."""
+    import pickle
+
+    body = pickle.dumps(recipe, protocol=pickle.HIGHEST_PROTOCOL)
+    rec = CMD.pack(C_CYCLE, req_id, 0, math.nan, math.nan, math.nan, deadline) + body
+    if len(rec) > MAX_CYCLE_RECORD:
+        raise ValueError(f"the compiled recipe is {len(rec)} bytes (at most {MAX_CYCLE_RECORD}): fewer steps or windows")
+    return rec
+
+
 __all__ = [n for n in dir() if n.isupper() or n in ("decode_status", "ProtocolError", "Limits", "parse_line", "validate",
-                                                    "encode_command", "level_of", "show")]
+                                                    "encode_command", "encode_cycle", "level_of", "show")]

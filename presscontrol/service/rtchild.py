@@ -18,6 +18,15 @@ the supervise stage, before the enable check and the reference stage:
 4. EOF or a broken socketpair (the supervisor died) -> latch SUPERVISOR_LOST (valve null, holding valve
    closed) and stop the loop; the loop writes safe outputs and the process exits.
 
+Press cycles: the pipeline is a :class:`~presscontrol.cycle.pipeline.CyclePipeline` without a recipe (the
+configured controller's force-capable variant, in position mode without limits). A ``C_CYCLE`` record
+brings the validated recipe (pickled by the supervisor, never YAML); it is compiled and started in the
+supervise stage of the cycle it arrives in (the axis enabled and holding), so the sequencer acts from that
+cycle's reference stage on. ``stop`` decompresses, then holds (``stop_cycle``); a fault or a disable ends the
+cycle NOK (the fault table's reaction acts as always). At the cycle's end one ``M_RESULT`` record goes to
+the supervisor (non-blocking; kept and re-sent next cycle when the socket is full); the curve stays in the
+shared ring, where the supervisor reads it.
+
 Nothing in the cycle logs, blocks or allocates beyond the unpacking of an arriving command.
 """
 
@@ -34,14 +43,16 @@ import sys
 import time
 
 from presscontrol.params import Move
-from presscontrol.rt.loop import MONITOR_BASE
+from presscontrol.rt.loop import MONITOR_BASE, fault_names
 from presscontrol.trajectory import MovesTrajectory
 from presscontrol.service import protocol as P
 from presscontrol.service.motion import MutableHold, VelocityProfile
 
 SUPERVISOR_LOST = MONITOR_BASE  # shown as MONITOR_0 by fault_names()
 
-M_HOLD, M_MOVE, M_JOG, M_STOP = 0, 1, 2, 3
+M_HOLD, M_MOVE, M_JOG, M_STOP, M_CYCLE = 0, 1, 2, 3, 4
+#: points of the sequencer's own curve buffer in the daemon (the stored curve comes from the shared ring)
+DAEMON_CURVE_POINTS = 16
 
 
 class RecordingIO:
@@ -111,7 +122,11 @@ class RtService:
         self.jog_token = 0  # the request id of the running continuous jog's start (renewals must carry it)
         self.lost = False
         self.dropped = 0
-        self._rx = bytearray(max(P.CMD.size, 64))
+        self._rx = bytearray(P.MAX_CYCLE_RECORD)
+        self.cycles = 0  # press cycles ended since the start (the result records' sequence number)
+        self._result = None  # an M_RESULT record not yet accepted by the socket
+        self._result_pending = False
+        self.can_cycle = hasattr(pipeline, "start_cycle")
         self._ack = bytearray(P.ACK.size)
         self._ack_pending = False
         self.expired = 0
@@ -133,6 +148,8 @@ class RtService:
         rx = self._rx
         if self._ack_pending:
             self._send_ack()
+        if self._result_pending:
+            self._send_result()
         for _ in range(8):  # at most a few commands per cycle
             if self._ack_pending:  # the supervisor is not reading: no new command until it has our answer
                 break
@@ -146,6 +163,8 @@ class RtService:
                 return self._lose(loop)
             if n == P.CMD.size:
                 self._command(loop, *P.CMD.unpack_from(rx))
+            elif n > P.CMD.size and rx[0] == P.C_CYCLE:
+                self._cycle_command(loop, n)
             # (a record of another size is not a command of this protocol: ignored)
         self._step(loop)
         dt_us = loop.dt_s * 1e6
@@ -172,6 +191,16 @@ class RtService:
 
     def _step(self, loop) -> None:
         pipe = self.pipe
+        if self.mode == M_CYCLE:
+            seq = pipe.seq
+            if not seq.done and (loop.fault_bits or not loop.enabled):
+                # the sequencer cannot act any more (valve at null, or the hold reaction's stop): NOK
+                pipe.end_cycle("fault: " + ", ".join(fault_names(loop.fault_bits)) if loop.fault_bits
+                               else "disabled during the cycle")
+            if seq.done:
+                self._cycle_ended(loop)
+                self.mode = M_HOLD
+                self.target_m = math.nan
         if loop.fault_bits and loop.enabled and not (loop.fault_bits & ~loop.hold_mask):
             self.mode = M_HOLD  # a fault reacting 'hold': the safety monitor brought the reference to rest
             self.enable_pending = False
@@ -224,6 +253,8 @@ class RtService:
             return P.S_JOGGING
         if m == M_STOP:
             return P.S_STOPPING
+        if m == M_CYCLE:
+            return P.S_CYCLE
         return P.S_HOLDING
 
     # ------------------------------------------------------------------ commands (when one arrives)
@@ -239,6 +270,78 @@ class RtService:
         P.ACK.pack_into(self._ack, 0, P.M_ACK, req_id, r, extra)
         self._ack_pending = True
         self._send_ack()
+
+    def _cycle_command(self, loop, n) -> None:
+        """A press cycle: the CMD header, then the pickled Recipe (from the supervisor, already validated)."""
+        _, req_id, _token, _a, _b, _c, deadline = P.CMD.unpack_from(self._rx)
+        if not (self.clock() <= deadline):
+            self.expired += 1
+            r, extra = P.R_EXPIRED, 0
+        else:
+            r, extra = self._start_cycle(loop, n)
+        P.ACK.pack_into(self._ack, 0, P.M_ACK, req_id, r, extra)
+        self._ack_pending = True
+        self._send_ack()
+
+    def _motion_refused(self, loop):
+        """Why no motion command may start now (a refusal code and its extra), or None."""
+        if loop.fault_bits:
+            return P.R_FAULT, loop.fault_bits
+        if not loop.enabled:
+            return P.R_NOT_ENABLED, 0
+        if self.mode == M_CYCLE:
+            return P.R_IN_CYCLE, 0
+        return None
+
+    def _start_cycle(self, loop, n):
+        if not self.can_cycle:
+            return P.R_NO_FORCE, 0
+        why = self._motion_refused(loop)
+        if why is not None:
+            return why
+        if self.mode != M_HOLD:
+            return P.R_BUSY, 0
+        import pickle
+
+        from presscontrol.cycle.recipe import Recipe
+
+        try:
+            recipe = pickle.loads(bytes(self._rx[P.CMD.size:n]))
+            if not isinstance(recipe, Recipe):
+                return P.R_RECIPE, 0
+            self.pipe.load(recipe, DAEMON_CURVE_POINTS)
+            self.pipe.start_cycle(loop.t_s)
+        except Exception:  # noqa: BLE001 - a recipe that cannot run is refused; the axis keeps holding
+            self.pipe.end_cycle("not started")
+            self.hold.x = self.pipe.x1d
+            self.pipe.set_trajectory(self.hold, loop.t_s)
+            return P.R_RECIPE, 0
+        self.mode = M_CYCLE
+        self.target_m = math.nan
+        self.limit_hit = 0
+        return P.R_OK, 0
+
+    def _cycle_ended(self, loop) -> None:
+        """Once per press cycle (not per control cycle): the result record for the supervisor."""
+        seq = self.pipe.seq
+        self.cycles += 1
+        rec = {"n": self.cycles, "recipe": seq.recipe.name, "done": seq.done, "nok_reason": seq.nok_reason,
+               "values": seq.key_values(), "steps": seq.step_times(), "t_start_s": seq.t_cycle0,
+               "t_end_s": seq.t_cycle1 if seq.t_cycle1 == seq.t_cycle1 else loop.t_s,
+               "fault_bits": loop.fault_bits}
+        self._result = bytes([P.M_RESULT]) + json.dumps(rec, default=str).encode()[: P.MAX_CYCLE_RECORD - 1]
+        self._result_pending = True
+        self._send_result()
+
+    def _send_result(self) -> None:
+        try:
+            self.sock.send(self._result)
+            self._result_pending = False
+        except (BlockingIOError, InterruptedError):
+            pass  # kept; re-sent next cycle
+        except OSError:
+            self._result_pending = False
+            self.lost = True
 
     def _send_ack(self) -> None:
         try:
@@ -296,6 +399,9 @@ class RtService:
                 return P.R_CAUSE_PRESENT, left
             return P.R_OK, 0
         if code == P.C_STOP:
+            if active and self.mode == M_CYCLE:
+                pipe.stop_cycle()  # decompress, then hold (the sequencer)
+                return P.R_OK, 0
             if active and self.mode in (M_MOVE, M_JOG):
                 self._decelerate(loop, self.move_a if self.mode == M_MOVE else self.jog_a,
                                  self.move_j if self.mode == M_MOVE else self.jog_j)
@@ -318,10 +424,9 @@ class RtService:
                 plant.clear_fault(self.sim_faults[i])
             return P.R_OK, 0
         if code in (P.C_START, P.C_JOG):
-            if loop.fault_bits:
-                return P.R_FAULT, loop.fault_bits
-            if not loop.enabled:
-                return P.R_NOT_ENABLED, 0
+            why = self._motion_refused(loop)
+            if why is not None:
+                return why
             lo, hi = self.lim.soft_min_m, self.lim.soft_max_m
             if code == P.C_JOG and c != c:  # continuous jog (distance NaN)
                 if token:  # a renewal: only of the running jog it belongs to, never a (re)start
@@ -433,6 +538,15 @@ class RtService:
         v[32] = h.error_passive
         v[33] = h.device_state
         v[34] = h.emcy_code
+        v[35] = pipe.model.load_force(fb.p1_pa, fb.p2_pa)
+        if self.mode == M_CYCLE:
+            seq = pipe.seq
+            v[36] = seq.k
+            v[37] = seq.phase
+            v[38] = loop.t_s - seq.t_cycle0
+            v[39] = seq.peak_force
+        else:
+            v[36] = v[37] = v[38] = v[39] = math.nan
         P.STATUS.pack_into(self._st, 0, *v)
         self._pmax = 0.0
         self._lmax = 0.0
@@ -450,10 +564,38 @@ def _pdeathsig() -> None:
         pass
 
 
+#: the in-process press follows the loop's clock through stalls up to this long (then it stalls too)
+FOLLOW_CLOCK_MAX_S = 0.1
+
+
+def _follow_clock_bounded(cls, plant):
+    """The simulated press for pressd: it keeps moving while the loop misses slots (as ``pressctl run`` with
+    the real clock), so that the reference (wall time) and the ram (plant time) stay together; in lock-step a
+    missed slot would advance the reference but not the plant, and a press cycle would read the lag as a
+    speed drop (a false contact). A stall longer than FOLLOW_CLOCK_MAX_S (a SIGSTOP of the loop, a debugger)
+    is followed for FOLLOW_CLOCK_MAX_S only: the rest the simulated press stalls with the loop, instead of
+    running the held command for seconds."""
+
+    class DaemonInProcessIO(cls):
+        def read(self, now_s, fb):
+            if self._t_origin is not None:
+                dt = self.plant.dt_s
+                behind = int((now_s - self._t_origin) / dt + 0.5) - self._steps
+                if behind > self.max_catch_up_steps:
+                    self._t_origin += (behind - self.max_catch_up_steps) * dt
+            return cls.read(self, now_s, fb)
+
+    return DaemonInProcessIO(plant, follow_clock=True,
+                             max_catch_up_steps=max(1, int(round(FOLLOW_CLOCK_MAX_S / plant.dt_s))))
+
+
 def build(args, sock, shared_ring: bool = False):
     """(cfg, loop, svc, backend). ``shared_ring``: the loop records into a shared-memory ring
     (``loop.shared_ring``, :class:`SharedRing`; the caller destroys it), else into a private one."""
+    from presscontrol.control.force import FORCE_CONTROLLERS
     from presscontrol.control.pipeline import make_pipeline
+    from presscontrol.cycle.pipeline import CyclePipeline
+    from presscontrol.hydraulics import HydraulicModel
     from presscontrol.params import TrajectoryParams
     from presscontrol.rt.loop import RtLoop
     from presscontrol.service.settings import limits_of, load_daemon_config
@@ -468,7 +610,7 @@ def build(args, sock, shared_ring: bool = False):
             raise SystemExit("pressd: --backend inprocess needs --scenario FILE (which simulated press)")
         loaded = load_scenario(args.scenario)
         plant = Plant.from_scenario(loaded, dt_s=1.0 / cfg.loop.rate_hz)
-        inner = InProcessIO(plant)
+        inner = _follow_clock_bounded(InProcessIO, plant)
     else:
         from pathlib import Path
 
@@ -482,7 +624,12 @@ def build(args, sock, shared_ring: bool = False):
     backend = RecordingIO(inner)
     backend.open()
     x0 = float(getattr(getattr(inner, "plant", None), "x1_m", 0.1))
-    pipe = make_pipeline(cfg, None, TrajectoryParams(kind="hold", start_m=min(max(x0, 0.0), 10.0)))
+    x0 = min(max(x0, 0.0), 10.0)
+    name = cfg.control.default_controller
+    if name in FORCE_CONTROLLERS:  # press cycles possible: the force-capable variant, position mode until one
+        pipe = CyclePipeline(HydraulicModel(cfg.press), cfg.control, name, None, x0, auto_start=False)
+    else:
+        pipe = make_pipeline(cfg, None, TrajectoryParams(kind="hold", start_m=x0))
     lim = limits_of(cfg, sp)
     svc = RtService(sock, pipe, backend, lim, sp, sim_faults=lim.sim_faults)
     pos = cfg.sensors.position

@@ -34,6 +34,12 @@ wait: it reads the child's records as they come, and the child never blocks on i
   with their values cut (the rest counted), and the event log rotates at ``event_log_max_bytes``.
 * Per-cycle captures (:mod:`presscontrol.service.capture`): the RT child's ring in shared memory, mapped
   read-only; a CSV around every latched fault and on request (``capture``), written by one worker thread.
+* Press cycles (``cycle``): the recipe file is read and checked here against the daemon's press
+  configuration (a ConfigError names the key path; nothing is sent to the loop), pickled into the RT link's
+  cycle record and started by the RT child. Its ``M_RESULT`` at the cycle's end, with the curve read from the
+  shared ring, is stored by the capture worker thread in ``<record dir>/results.sqlite``
+  (:mod:`presscontrol.cycle.store`); a store that fails (locked, full disk, ...) is reported in the status
+  (``results.error``) and the event log (``results_store_failed``); the press cycle has ended safe already.
 * The RT child exiting by itself is logged and ends the supervisor with a non-zero status: it is never
   restarted here (systemd's Restart= brings the whole service back, disabled). A crash of the supervisor
   itself is logged (``crash``, with the traceback), the RT child is stopped safely, and the exit is 1.
@@ -266,6 +272,9 @@ class Supervisor:
         self._done: queue.SimpleQueue = queue.SimpleQueue()
         self._worker = None
         self._wake_r = self._wake_w = None
+        self.cycle_req: dict[int, dict] = {}   # cycle commands waiting for their ACK (by request id)
+        self.cycle_active: dict | None = None   # the press cycle the RT child runs (or ran last)
+        self.results = {"db": None, "stored": 0, "failed": 0, "next_cycle": None, "error": None, "last": None}
 
     # ------------------------------------------------------------------ set-up
     def prepare(self) -> None:
@@ -298,6 +307,7 @@ class Supervisor:
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
         self.sel.register(self._wake_r, selectors.EVENT_READ, ("wake", None))
+        self._open_results()
         self._worker = threading.Thread(target=self._capture_worker, name="capture", daemon=True)
         self._worker.start()
         self.sel.register(self.listener, selectors.EVENT_READ, ("listen", None))
@@ -562,6 +572,8 @@ class Supervisor:
                 self.log.info("rt_setup", **(self.rt_report or {}))
                 self.events.write("rt_setup", **(self.rt_report or {}))
                 self._attach_ring(ring, (self.rt_report or {}).get("rate_hz"))
+            elif kind == P.M_RESULT:
+                self._on_result(bytes(buf[1:n]))
             elif kind == P.M_BYE:
                 try:
                     self.bye = json.loads(bytes(buf[1:n]))
@@ -607,8 +619,14 @@ class Supervisor:
                 self._note("late_ack", "late_ack", None, rid=rid, code=code, reason=P.REFUSALS.get(code))
             return
         cl, cmd, _deadline, req, fields = item
+        cyc = self.cycle_req.pop(rid, None)
         if code == P.R_OK:
             rep = {"ok": True, "cmd": cmd}
+            if cyc is not None:
+                self.cycle_active = cyc
+                rep.update(recipe=cyc["recipe"].name, recipe_version=cyc["recipe"].version,
+                           steps=[s.name for s in cyc["recipe"].steps], part_id=cyc["part_id"],
+                           next_cycle=self.results["next_cycle"])
         else:
             reason = P.REFUSALS.get(code, f"refused (code {code})")
             if code in (P.R_CAUSE_PRESENT, P.R_FAULT) and extra:
@@ -634,21 +652,25 @@ class Supervisor:
                 cl.jog_token = 0
             self._reply(cl, rep, req)
 
-    def _send_child(self, code: int, cmd: str, fields: dict, client, req, token: int = 0) -> None:
+    def _send_child(self, code: int, cmd: str, fields: dict, client, req, token: int = 0, recipe=None) -> int:
         rid = self.next_id
         self.next_id = (self.next_id + 1) & 0x7FFFFFFF or 1
         now = time.monotonic()
         timeout = float(self.sp.command_timeout_s)
         # the RT child acts only before HALF the timeout: what is answered "not in time" never runs later
-        rec = P.encode_command(code, rid, cmd, fields, self.lim, token=token, deadline=now + 0.5 * timeout)
+        if recipe is not None:
+            rec = P.encode_cycle(rid, recipe, deadline=now + 0.5 * timeout)
+        else:
+            rec = P.encode_command(code, rid, cmd, fields, self.lim, token=token, deadline=now + 0.5 * timeout)
         try:
             self.link.send(rec)
         except (BlockingIOError, OSError) as exc:
             why = "the RT loop is not reading its commands (stalled?)" if isinstance(exc, BlockingIOError) else \
                 f"the RT loop is not reachable ({exc})"
             self._reply(client, {"ok": False, "cmd": cmd, "error": why + "; the command was not sent"}, req)
-            return
+            return 0
         self.pending[rid] = (client, cmd, now + timeout, req, fields)
+        return rid
 
     def _child_gone(self) -> None:
         try:
@@ -878,6 +900,9 @@ class Supervisor:
         if self.stopping:
             self._reply(cl, {"ok": False, "cmd": cmd, "error": "pressd is stopping"}, req)
             return
+        if cmd == "cycle":
+            self._request_cycle(cl, fields, req)
+            return
         if cmd == "sim_fault" and self.args.backend != "inprocess":
             self._reply(cl, {"ok": False, "cmd": cmd, "error": "field 'cmd': sim_fault is only available with --backend inprocess"}, req)
             return
@@ -913,6 +938,19 @@ class Supervisor:
         rep["backend"] = self.args.backend
         rep["rt_pid"] = self.child.pid if self.child else None
         rep["clients"] = len(self.clients)
+        rep["results"] = {k: v for k, v in self.results.items()}
+        cyc = self.cycle_active
+        if cyc is not None:
+            steps = cyc["recipe"].steps
+            k = st.get("cycle_step")
+            ph = st.get("cycle_phase")
+            from presscontrol.cycle.sequencer import PHASE_NAMES
+
+            rep["cycle"] = {"recipe": cyc["recipe"].name, "part_id": cyc["part_id"],
+                            "running": st["state"] == "CYCLE",
+                            "step": (steps[int(k)].name if k is not None and 0 <= int(k) < len(steps)
+                                     else ("decompress (abort)" if k is not None and int(k) == -2 else None)),
+                            "phase": PHASE_NAMES[int(ph)] if ph is not None and 0 <= int(ph) < len(PHASE_NAMES) else None}
         if self.rt_report:
             rt = self.rt_report.get("rt", {})
             rep["rt_setup"] = {k: (v.get("ok") if isinstance(v, dict) else v) for k, v in rt.items() if k != "kernel"}
@@ -1004,6 +1042,130 @@ class Supervisor:
         self.log.info("exit", code=self.exit_code)
         self.notifier.close()
 
+    # ------------------------------------------------------------------ press cycles
+    def _open_results(self) -> None:
+        """The results database in the record directory (created if missing): its cycle counter for the
+        status. A database that cannot be opened is reported, not fatal (the press still runs; each cycle's
+        store is tried again and reported)."""
+        if not self.args.record_dir:
+            return
+        from presscontrol.cycle.store import DB_NAME, ResultStore, StoreError
+
+        path = Path(os.path.realpath(self.args.record_dir)) / DB_NAME
+        self.results["db"] = str(path)
+        try:
+            with ResultStore(path) as st:
+                self.results["next_cycle"] = st.next_cycle()
+        except StoreError as exc:
+            self.results["error"] = str(exc)
+            self.log.error("results_unavailable", error=str(exc))
+            self.events.write("results_unavailable", error=str(exc))
+
+    def _request_cycle(self, cl, fields, req) -> None:
+        from presscontrol.cycle.recipe import load_recipe
+        from presscontrol.errors import PressControlError
+
+        if not self.args.record_dir:
+            self._bad(cl, "field 'cmd': cycle needs pressd --record-dir (where each part's result is stored)",
+                      None, req, "cycle")
+            return
+        path = fields["recipe"]
+        if not os.path.isabs(path):
+            self._bad(cl, f"field 'recipe': {P.show(path)} is not an absolute path (pressctl cycle sends one)",
+                      None, req, "cycle")
+            return
+        try:
+            recipe = load_recipe(path, self.cfg)  # the relief setting: the daemon's press configuration's
+        except (PressControlError, OSError, ValueError) as exc:
+            self._bad(cl, f"field 'recipe': {exc}"[:2000], None, req, "cycle")
+            return
+        try:
+            P.encode_cycle(0, recipe, 0.0)
+        except ValueError as exc:
+            self._bad(cl, f"field 'recipe': {exc}", None, req, "cycle")
+            return
+        rid = self._send_child(P.C_CYCLE, "cycle", fields, cl, req, recipe=recipe)
+        if rid:
+            self.cycle_req[rid] = {"recipe": recipe, "path": path, "part_id": fields.get("part_id")}
+
+    def _on_result(self, raw: bytes) -> None:
+        try:
+            res = json.loads(raw)
+            if not isinstance(res, dict):
+                raise ValueError("not an object")
+        except ValueError as exc:
+            self.log.error("cycle_result_unreadable", error=str(exc))
+            self.events.write("cycle_result_unreadable", error=str(exc))
+            return
+        cyc = self.cycle_active
+        self.log.info("cycle_ended", recipe=res.get("recipe"), nok_reason=res.get("nok_reason") or None,
+                      peak_force_n=(res.get("values") or {}).get("peak_force_n"))
+        if cyc is None or cyc["recipe"].name != res.get("recipe"):
+            self.events.write("cycle_result_orphan", result=res)
+            return
+        self._jobs.put(("result", {"res": res, "cycle": cyc}, None, None, None))
+
+    def _store_result(self, info: dict) -> dict:
+        """(capture worker thread) The part's record from the result datagram and the ring's curve, stored."""
+        from presscontrol.cycle.result import part_record
+        from presscontrol.cycle.store import ResultStore, StoreError
+
+        res, cyc = info["res"], info["cycle"]
+        recipe = cyc["recipe"]
+        t0, t1 = float(res["t_start_s"]), float(res["t_end_s"])
+        t = x = f = st = ()
+        truncated = True
+        ring = self.ring
+        if ring is not None:
+            rate = ring.rate_hz
+            n = int((ring.newest_t_s() - t0) * rate) + 100
+            rows = ring.view.snapshot(last=n)[1]
+            cols = ring.view.index
+            if rows.shape[0]:
+                tt = rows[:, cols["t_s"]]
+                m = (tt >= t0 - 1e-9) & (tt <= t1 + 1e-9) & (rows[:, cols["enabled"]] > 0.5) \
+                    if "enabled" in cols else (tt >= t0 - 1e-9) & (tt <= t1 + 1e-9)
+                sel = rows[m][:: int(recipe.curve_every_cycles)]
+                cap = int(recipe.curve_max_points)
+                truncated = bool(tt[0] > t0 + 1.5 / rate) or sel.shape[0] > cap
+                sel = sel[:cap]
+                t = sel[:, cols["t_s"]].tolist()
+                x = sel[:, cols["x1_m"]].tolist()
+                f = sel[:, cols["force_n"]].tolist()
+                nsteps = len(recipe.steps)
+                st = [int(k) if 0 <= k < nsteps else -1 for k in sel[:, cols["cycle_step"]].tolist()]
+        part = part_record(recipe, res["values"], res["nok_reason"], bool(res["done"]), res["steps"], t, x, f, st,
+                           truncated)
+        out = {"kind": "result", "recipe": recipe.name, "part_id": cyc["part_id"], "result": part["result"],
+               "nok_reason": part["nok_reason"], "peak_force_n": part["values"].get("peak_force_n"),
+               "curve_points": len(t), "curve_truncated": truncated}
+        try:
+            with ResultStore(self.results["db"]) as db:
+                out["cycle"] = db.add(part, source="pressd", part_id=cyc["part_id"])
+                out["next_cycle"] = db.next_cycle()
+        except StoreError as exc:
+            out["error"] = str(exc)
+        return out
+
+    def _on_result_done(self, res: dict) -> None:
+        err = res.get("error")
+        if err:
+            self.results["failed"] += 1
+            self.results["error"] = err
+            self.results["last"] = {k: res.get(k) for k in ("recipe", "part_id", "result", "nok_reason", "peak_force_n")}
+            self.results["last"]["stored"] = False
+            self.log.error("results_store_failed", **res)
+            self.events.write("results_store_failed", **res)
+            return
+        self.results["stored"] += 1
+        self.results["error"] = None
+        self.results["next_cycle"] = res.get("next_cycle")
+        self.results["last"] = {k: res.get(k) for k in ("cycle", "recipe", "part_id", "result", "nok_reason",
+                                                          "peak_force_n", "curve_points")}
+        self.results["last"]["stored"] = True
+        self.log.info("part_stored", **res)
+        self.events.write("part_stored", **res)
+
     # ------------------------------------------------------------------ captures
     def _attach_ring(self, ring, rate_hz) -> None:
         if not ring:
@@ -1060,6 +1222,22 @@ class Supervisor:
             if job is None:
                 return
             kind, info, path, cl, req = job
+            if kind == "result":
+                try:
+                    res = self._store_result(info)
+                except Exception as exc:  # noqa: BLE001 - reported, never fatal (the cycle has ended safe)
+                    r = info["res"]
+                    res = {"kind": "result", "recipe": r.get("recipe"), "part_id": info["cycle"]["part_id"],
+                           "result": "nok" if r.get("nok_reason") else None, "nok_reason": r.get("nok_reason"),
+                           "peak_force_n": (r.get("values") or {}).get("peak_force_n"),
+                           "error": f"{type(exc).__name__}: {exc}"[:1000]}
+                res.update(cl=None, req=None)
+                self._done.put(res)
+                try:
+                    self._wake_w.send(b"x")
+                except OSError:
+                    pass
+                continue
             res = {"kind": kind, "path": str(path), "cl": cl, "req": req}
             try:
                 ring = self.ring
@@ -1104,6 +1282,9 @@ class Supervisor:
             except queue.Empty:
                 return
             cl, req = res.pop("cl"), res.pop("req")
+            if res.get("kind") == "result":
+                self._on_result_done(res)
+                continue
             err = res.get("error")
             if err:
                 self.log.error("capture_failed", **res)

@@ -37,7 +37,8 @@ def wait_for(pred, timeout_s, what, poll_s=0.02):
 
 
 class Daemon:
-    def __init__(self, tmp_path: Path, extra_env=None, config=None, sock_path=None, preexec_fn=None, name="pressd"):
+    def __init__(self, tmp_path: Path, extra_env=None, config=None, sock_path=None, preexec_fn=None, name="pressd",
+                 scenario=None):
         self.dir = tmp_path
         self.sock_path = str(sock_path or tmp_path / "pressd.sock")
         self.name = name
@@ -53,7 +54,7 @@ class Daemon:
         self.stderr = open(tmp_path / f"{name}.stderr", "wb")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "presscontrol.service.daemon", "--config", str(config or CONFIG), "--backend", "inprocess",
-             "--scenario", str(SCENARIO), "--socket", self.sock_path, "--record-dir", str(self.record), "--no-rt"],
+             "--scenario", str(scenario or SCENARIO), "--socket", self.sock_path, "--record-dir", str(self.record), "--no-rt"],
             env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=self.stderr, start_new_session=True,
             preexec_fn=preexec_fn)
         self.conn = None
