@@ -74,7 +74,8 @@ def daemon_config(tmp_path: Path, channel: str) -> Path:
 class Rig:
     """One attempt: a lock-step plant, pressd on the same bus, and a socket client."""
 
-    def __init__(self, start_process, tmp_path: Path, channel: str, tag: str, *plant_extra: str):
+    def __init__(self, start_process, tmp_path: Path, channel: str, tag: str, *plant_extra: str,
+                 scenario_name: str = SCENARIO):
         self.dir = tmp_path / tag
         self.dir.mkdir()
         self.status_path = self.dir / "plant-status.json"
@@ -83,7 +84,7 @@ class Rig:
         self.rec = self.dir / "rec"
         self.cfg = daemon_config(self.dir, channel)
         self.plant = start_process(
-            PRESSCTL, "plant", "--channel", channel, "--interface", "socketcan", "--scenario", scenario(SCENARIO),
+            PRESSCTL, "plant", "--channel", channel, "--interface", "socketcan", "--scenario", scenario(scenario_name),
             "--pacing", "lockstep", "--lockstep-idle-s", str(LOCKSTEP_IDLE_S),
             "--command-timeout-cycles", str(COMMAND_TIMEOUT_CYCLES), "--duration", "900",
             "--status-file", self.status_path, "--status-interval-s", "0.02", "--telemetry", self.telemetry,
@@ -134,14 +135,14 @@ class Rig:
         return read_json(self.status_path) or {}
 
     # ---- the CLI
-    def pressctl(self, *args: str) -> subprocess.CompletedProcess:
+    def pressctl(self, *args: str, timeout: float = CLI_TIMEOUT_S) -> subprocess.CompletedProcess:
         env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))
         try:
             return subprocess.run([sys.executable, "-m", PRESSCTL, *args, "--socket", str(self.sock_path)],
-                                  stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=CLI_TIMEOUT_S,
+                                  stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=timeout,
                                   cwd=REPO_ROOT, env=env)
         except subprocess.TimeoutExpired as exc:
-            pytest.fail(f"pressctl {' '.join(args)} did not finish in {CLI_TIMEOUT_S} s: {exc}", pytrace=False)
+            pytest.fail(f"pressctl {' '.join(args)} did not finish in {timeout} s: {exc}", pytrace=False)
 
     def events(self) -> list[dict]:
         p = self.rec / "events.jsonl"
@@ -200,10 +201,10 @@ def gone(pid: int) -> bool:
     return stat.rsplit(")", 1)[-1].split()[0] in ("Z", "X")
 
 
-def up_holding(start_process, tmp_path, channel, tag_prefix, *plant_extra) -> tuple[Rig, dict, int]:
+def up_holding(start_process, tmp_path, channel, tag_prefix, *plant_extra, scenario_name=SCENARIO) -> tuple[Rig, dict, int]:
     """A rig that came up DISABLED and was enabled to HOLDING without a spurious fault (ATTEMPTS tries)."""
     for attempt in range(1, ATTEMPTS + 1):
-        rig = Rig(start_process, tmp_path, channel, f"{tag_prefix}{attempt}", *plant_extra)
+        rig = Rig(start_process, tmp_path, channel, f"{tag_prefix}{attempt}", *plant_extra, scenario_name=scenario_name)
         bring_up(rig)
         ok, st = enable(rig)
         if ok:
@@ -444,3 +445,75 @@ def test_plant_wire_break_latches_transducer_fault_goes_safe_and_reset_is_refuse
     assert r_reset.returncode == 1 and "P1_TRANSDUCER" in r_reset.stderr, \
         f"reset while the wire is broken: exit {r_reset.returncode} {r_reset.stdout} {r_reset.stderr}"
     assert st2["state"] == "FAULT" and st2["faults"], st2
+
+
+# ------------------------------------------------------------------------------------------------ press cycles
+CYCLE_SCENARIO = "press-cycle.yaml"   # nominal press, a 2e7 N/m part at 120 mm, the ram at 20 mm
+CYCLE_WALL_S = 600.0                  # one press cycle (~7 s of plant time) in a loaded guest
+HOLD_FAULT_IN_CYCLE_S = 5.0           # plant time from the cycle's start to the wire break: mid-hold with a 3 s dwell
+FAULT_AT_S = 40.0                     # plant time of the wire break (the first cycle is done long before)
+
+
+def _hil_recipe(path: Path) -> Path:
+    """The shipped recipe with a 3 s dwell (a wide target for a fault at a plant time)."""
+    text = (REPO_ROOT / "config" / "recipes" / "press-50kN.yaml").read_text()
+    text = text.replace("press_config: ../press.yaml", f"press_config: {REPO_ROOT / 'config' / 'press.yaml'}")
+    assert "    dwell_s: 1.0 " in text
+    path.write_text(text.replace("    dwell_s: 1.0 ", "    dwell_s: 3.0 "))
+    return path
+
+
+def test_press_cycle_through_pressd_over_can_stored_and_a_fault_in_the_hold_goes_safe(vcan_channel, start_process,
+                                                                                     tmp_path):
+    """``pressctl cycle --wait`` through pressd --backend can against the lock-step plant of press-cycle.yaml:
+    every step, the part in <record dir>/results.sqlite; then a second cycle with the plant's p1 wire break
+    (at a plant time chosen to fall into its hold): FAULT, outputs safe at the plant, the part NOK and stored."""
+    from presscontrol.cycle.store import ResultStore
+
+    recipe = _hil_recipe(tmp_path / "recipe-hil.yaml")
+    for attempt in range(1, ATTEMPTS + 1):
+        rig, st, _ = up_holding(start_process, tmp_path, vcan_channel, f"c{attempt}-",
+                                "--fault", f"p1_wire_break@{FAULT_AT_S}", scenario_name=CYCLE_SCENARIO)
+        r = rig.pressctl("cycle", "--recipe", str(recipe), "--part-id", "HIL-1", "--wait", timeout=CYCLE_WALL_S)
+        st = rig.status()
+        t_plant = rig.plant_status().get("t_s", 0.0)
+        if st.get("faults") or t_plant > FAULT_AT_S - HOLD_FAULT_IN_CYCLE_S - 1.0:
+            print(f"\nattempt {attempt}: first cycle spoiled (faults {st.get('faults')}, plant t {t_plant:.1f} s); again")
+            rig.shutdown()
+            continue
+        first = dict(rc=r.returncode, out=r.stdout, err=r.stderr[-2000:])
+        # the second cycle, started so that the wire break falls into its hold
+        wait_until(lambda: rig.plant_status().get("t_s", 0.0) >= FAULT_AT_S - HOLD_FAULT_IN_CYCLE_S, CYCLE_WALL_S,
+                   "the plant time to start the second cycle", procs=[rig.pressd, rig.plant], poll=0.01)
+        rep = rig.request({"cmd": "cycle", "recipe": str(recipe), "part_id": "HIL-2"})
+        assert rep.get("ok"), rep
+        st = wait_until(lambda: (s := rig.status()).get("state") == "FAULT" and s, CYCLE_WALL_S,
+                        "FAULT after the wire break", procs=[rig.pressd, rig.plant], poll=0.05)
+        wait_until(lambda: rig.status().get("results", {}).get("stored", 0) + rig.status().get("results", {}).get("failed", 0) >= 2,
+                   120, "the faulted part's result", procs=[rig.pressd, rig.plant], poll=0.1)
+        st = rig.status()
+        ps = rig.plant_status()
+        rig.shutdown()
+        with ResultStore(rig.rec / "results.sqlite") as db:
+            parts = db.parts()
+            curve1 = db.curve(parts[0]["cycle"]) if parts else None
+        names2 = [s["name"] for s in parts[1]["steps"]] if len(parts) > 1 else []
+        if len(parts) > 1 and "hold" not in names2:
+            print(f"\nattempt {attempt}: the wire break came before the hold (steps {names2}); again")
+            continue
+        break
+    else:
+        pytest.fail(f"in {ATTEMPTS} attempts no run had both cycles unspoiled")
+    p1, p2 = parts[0], parts[1]
+    print(f"\nattempt {attempt}: cycle 1 {p1['result']} ({p1['nok_reason'] or '-'}), peak {p1['peak_force_n']:.0f} N, "
+          f"hold mean {p1['hold_force_mean_n']:.0f} N, cycle time {p1['cycle_time_s']:.2f} s, {len(curve1['x_m'])} curve "
+          f"points; pressctl exit {first['rc']}: {first['out'].strip()}; cycle 2 {p2['result']} ({p2['nok_reason']}), "
+          f"steps {names2}; pressd {st['state']} {st['faults']}; plant u {ps['u_v']} V hold_open {ps['hold_open']}")
+    assert first["rc"] in (0, 1) and "stored as cycle 1" in first["out"], first
+    assert [s["name"] for s in p1["steps"]] == ["approach", "press", "hold", "decompress", "return"], p1["steps"]
+    assert p1["part_id"] == "HIL-1" and abs(p1["peak_force_n"] - 5e4) < 2500.0 and len(curve1["x_m"]) > 1000
+    assert first["rc"] == (0 if p1["result"] == "ok" else 1)
+    assert p2["part_id"] == "HIL-2" and p2["result"] == "nok" and p2["nok_reason"], p2
+    assert "P1_TRANSDUCER" in st["faults"], st["faults"]
+    assert st["u_v"] == 0.0 and not st["hold_open"], st
+    assert ps["u_v"] == 0.0 and ps["hold_open"] is False, f"the plant does not apply the safe command: {ps}"
