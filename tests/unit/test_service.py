@@ -166,7 +166,11 @@ class Rig:
         self.rid += 1
         if deadline is None:
             deadline = time.monotonic() + 10.0
-        self.sup.send(P.CMD.pack(code, self.rid, token, a, b, c, deadline))
+        return self.send_record(P.CMD.pack(code, self.rid, token, a, b, c, deadline))
+
+    def send_record(self, record):
+        """Send one RT-link record (request id ``self.rid``), run a cycle, return its ACK's (code, extra)."""
+        self.sup.send(record)
         self.cycles(1)
         while True:
             m = self.sup.recv(4096)

@@ -64,14 +64,7 @@ def _send_cycle(rig, payload, deadline=None):
     rig.rid += 1
     hdr = P.CMD.pack(P.C_CYCLE, rig.rid, 0, math.nan, math.nan, math.nan,
                      time.monotonic() + 10.0 if deadline is None else deadline)
-    rig.sup.send(hdr + payload)
-    rig.cycles(1)
-    while True:
-        m = rig.sup.recv(65536)
-        if m[0] == P.M_ACK:
-            _, rid, code, extra = P.ACK.unpack(m)
-            assert rid == rig.rid
-            return code
+    return rig.send_record(hdr + payload)[0]
 
 
 def _results(rig):
