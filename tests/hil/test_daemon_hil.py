@@ -455,11 +455,14 @@ FAULT_AT_S = 40.0                     # plant time of the wire break (the first 
 
 
 def _hil_recipe(path: Path) -> Path:
-    """The shipped recipe with a 3 s dwell (a wide target for a fault at a plant time)."""
+    """The shipped recipe with a 3 s dwell (a wide target for a fault at a plant time) and its cycle-time limit
+    2 s longer to match."""
     text = (REPO_ROOT / "config" / "recipes" / "press-50kN.yaml").read_text()
     text = text.replace("press_config: ../press.yaml", f"press_config: {REPO_ROOT / 'config' / 'press.yaml'}")
-    assert "    dwell_s: 1.0 " in text
-    path.write_text(text.replace("    dwell_s: 1.0 ", "    dwell_s: 3.0 "))
+    for old, new in (("    dwell_s: 1.0 ", "    dwell_s: 3.0 "), ("      max: 8.0 ", "      max: 10.0 ")):
+        assert old in text, old
+        text = text.replace(old, new)
+    path.write_text(text)
     return path
 
 
@@ -512,7 +515,9 @@ def test_press_cycle_through_pressd_over_can_stored_and_a_fault_in_the_hold_goes
     assert first["rc"] in (0, 1) and "stored as cycle 1" in first["out"], first
     assert [s["name"] for s in p1["steps"]] == ["approach", "press", "hold", "decompress", "return"], p1["steps"]
     assert p1["part_id"] == "HIL-1" and abs(p1["peak_force_n"] - 5e4) < 2500.0 and len(curve1["x_m"]) > 1000
-    assert first["rc"] == (0 if p1["result"] == "ok" else 1)
+    # lock-step: the plant's time is the loop's, guest stalls do not change the physics, so the part is good
+    assert p1["result"] == "ok" and first["rc"] == 0, p1
+    assert abs(p1["hold_force_mean_n"] - 5e4) < 500.0
     assert p2["part_id"] == "HIL-2" and p2["result"] == "nok" and p2["nok_reason"], p2
     assert "P1_TRANSDUCER" in st["faults"], st["faults"]
     assert st["u_v"] == 0.0 and not st["hold_open"], st
