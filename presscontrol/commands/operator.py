@@ -123,6 +123,18 @@ def cmd_status(args) -> int:
         f"io         {rep.get('backend')}  rx {rep['io_rx_frames']:.0f}  tx {rep['io_tx_frames']:.0f}  tx_fail {rep['io_tx_fail']:.0f}  "
         f"bus_off {rep['io_bus_off']:.0f}  device_state {rep['io_device_state']:.0f}  sensor_age {_fmt(rep['io_sensor_age_s'], 1e3, 1, ' ms')}",
     ]
+    cyc = rep.get("press_cycle")
+    if cyc:
+        lines.append(f"cycle      {cyc.get('recipe')}  part {cyc.get('part_id') or '-'}  "
+                     + (f"step {cyc.get('step') or '-'} ({cyc.get('phase') or '-'})  force {_fmt(rep.get('force_n'), 1e-3, 2, ' kN')}  "
+                        f"peak {_fmt(rep.get('cycle_peak_force_n'), 1e-3, 2, ' kN')}  {_fmt(rep.get('cycle_elapsed_s'), 1, 2, ' s')}"
+                        if cyc.get("running") else "not running"))
+    res = rep.get("results") or {}
+    if res.get("db"):
+        last = res.get("last") or {}
+        lines.append(f"results    {res.get('stored', 0)} stored, {res.get('failed', 0)} failed, next cycle {res.get('next_cycle')}"
+                     + (f"; last: cycle {last.get('cycle') or '-'} {str(last.get('result') or '?').upper()}" if last else "")
+                     + (f"; STORE ERROR: {res['error']}" if res.get("error") else ""))
     print("\n".join(lines))
     return EXIT_OK
 
@@ -224,7 +236,7 @@ def cmd_capture(args) -> int:
 
 
 def _progress(rep: dict) -> str:
-    cyc = rep.get("cycle") or {}
+    cyc = rep.get("press_cycle") or {}
     step = cyc.get("step") or "-"
     ph = cyc.get("phase")
     return (f"{rep.get('state', '?'):8s} step {step}{f' ({ph})' if ph else ''}   force {_fmt(rep.get('force_n'), 1e-3, 2, ' kN')}"

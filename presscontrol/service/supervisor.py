@@ -946,7 +946,7 @@ class Supervisor:
             ph = st.get("cycle_phase")
             from presscontrol.cycle.sequencer import PHASE_NAMES
 
-            rep["cycle"] = {"recipe": cyc["recipe"].name, "part_id": cyc["part_id"],
+            rep["press_cycle"] = {"recipe": cyc["recipe"].name, "part_id": cyc["part_id"],
                             "running": st["state"] == "CYCLE",
                             "step": (steps[int(k)].name if k is not None and 0 <= int(k) < len(steps)
                                      else ("decompress (abort)" if k is not None and int(k) == -2 else None)),

@@ -72,7 +72,7 @@ def _done(d, n_before=0):
 
 
 def _wait_step(d, name):
-    return wait_for(lambda: (lambda s: s if (s.get("cycle") or {}).get("step") == name else None)(d.status()),
+    return wait_for(lambda: (lambda s: s if (s.get("press_cycle") or {}).get("step") == name else None)(d.status()),
                     CYCLE_S, f"step {name}", poll_s=0.05)
 
 
@@ -124,6 +124,9 @@ def test_one_cycle_end_to_end_with_its_result_in_the_database(press, capsys, rec
     assert max(curve["force_n"]) > 4.8e4 and abs(curve["x_m"][-1] - 0.10) < 1e-3
     ev = [e for e in press.events() if e.get("event") == "part_stored"]
     assert ev and ev[-1]["cycle"] == 1 and ev[-1]["result"] == last["result"]
+    assert main(["status", "--socket", press.sock_path]) == 0
+    text = capsys.readouterr().out
+    assert "cycle      press-50kN  part SN-0001  not running" in text and "1 stored, 0 failed, next cycle 2" in text
 
 
 def test_a_recipe_the_press_cannot_make_is_refused_naming_the_key_and_nothing_moves(press, tmp_path, capsys, recipe_path):
