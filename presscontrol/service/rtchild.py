@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import dataclasses
 import json
 import math
 import os
@@ -564,29 +565,31 @@ def _pdeathsig() -> None:
         pass
 
 
-#: the in-process press follows the loop's clock through stalls up to this long (then it stalls too)
-FOLLOW_CLOCK_MAX_S = 0.1
+def _paced_lockstep(cls, plant):
+    """The simulated press for pressd, as the HIL rig runs its plant: lock-step (one plant step per command,
+    so the plant's time is the loop's and a stall of the loop is a stall of the press, never a dead time in
+    the control loop) and paced like an I/O node, one sample per period of the wall clock; the loop runs in
+    bus pacing on it (``t_s`` = sample count x period). After a stall the samples resume at the next slot,
+    with no catching up (the press waited too). In the loop's timer pacing with the loop's wall-clock time the
+    reference would run ahead of the ram on every missed slot, which a press cycle reads as a contact."""
 
+    class PacedInProcessIO(cls):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            self._next = None
 
-def _follow_clock_bounded(cls, plant):
-    """The simulated press for pressd: it keeps moving while the loop misses slots (as ``pressctl run`` with
-    the real clock), so that the reference (wall time) and the ram (plant time) stay together; in lock-step a
-    missed slot would advance the reference but not the plant, and a press cycle would read the lag as a
-    speed drop (a false contact). A stall longer than FOLLOW_CLOCK_MAX_S (a SIGSTOP of the loop, a debugger)
-    is followed for FOLLOW_CLOCK_MAX_S only: the rest the simulated press stalls with the loop, instead of
-    running the held command for seconds."""
+        def wait_feedback(self, timeout_s):
+            T = self.plant.dt_s
+            now = time.monotonic()
+            nxt = self._next
+            if nxt is None or nxt < now - T:
+                nxt = now
+            if nxt > now:
+                time.sleep(nxt - now)
+            self._next = nxt + T
+            return True
 
-    class DaemonInProcessIO(cls):
-        def read(self, now_s, fb):
-            if self._t_origin is not None:
-                dt = self.plant.dt_s
-                behind = int((now_s - self._t_origin) / dt + 0.5) - self._steps
-                if behind > self.max_catch_up_steps:
-                    self._t_origin += (behind - self.max_catch_up_steps) * dt
-            return cls.read(self, now_s, fb)
-
-    return DaemonInProcessIO(plant, follow_clock=True,
-                             max_catch_up_steps=max(1, int(round(FOLLOW_CLOCK_MAX_S / plant.dt_s))))
+    return PacedInProcessIO(plant)
 
 
 def build(args, sock, shared_ring: bool = False):
@@ -601,6 +604,7 @@ def build(args, sock, shared_ring: bool = False):
     from presscontrol.service.settings import limits_of, load_daemon_config
 
     cfg, sp = load_daemon_config(args.config)
+    lp = cfg.loop
     if args.backend == "inprocess":
         from presscontrol.config import load_scenario
         from presscontrol.sim.inprocess import InProcessIO
@@ -610,7 +614,8 @@ def build(args, sock, shared_ring: bool = False):
             raise SystemExit("pressd: --backend inprocess needs --scenario FILE (which simulated press)")
         loaded = load_scenario(args.scenario)
         plant = Plant.from_scenario(loaded, dt_s=1.0 / cfg.loop.rate_hz)
-        inner = _follow_clock_bounded(InProcessIO, plant)
+        inner = _paced_lockstep(InProcessIO, plant)
+        lp = dataclasses.replace(cfg.loop, pacing="bus")
     else:
         from pathlib import Path
 
@@ -640,12 +645,12 @@ def build(args, sock, shared_ring: bool = False):
               p_range_pa=(-0.02 * prange, 1.04 * prange), **safety_loop_kwargs(cfg, pipe, monitors=(svc,)))
     # the ring the loop records into lives in shared memory (the supervisor reads it for captures); the
     # column set is the loop's, so a probe loop (one row) names them first
-    columns = RtLoop(backend, pipe, cfg.loop, ring_capacity=1, close_backend=False, **kw).columns
+    columns = RtLoop(backend, pipe, lp, ring_capacity=1, close_backend=False, **kw).columns
     capacity = max(1, int(round(sp.capture_ring_s * cfg.loop.rate_hz)))
     shared = SharedRing.create(columns, capacity) if shared_ring else None
     recorder = shared.ring if shared is not None else None
     try:
-        loop = RtLoop(backend, pipe, cfg.loop, recorder=recorder, ring_capacity=None if shared else capacity, **kw)
+        loop = RtLoop(backend, pipe, lp, recorder=recorder, ring_capacity=None if shared else capacity, **kw)
     except BaseException:
         if shared is not None:
             shared.destroy()

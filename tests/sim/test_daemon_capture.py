@@ -74,9 +74,11 @@ def assert_contiguous(cols, data):
     period = data[:, cols.index("period_us")] * 1e-6
     dt = np.diff(t)
     assert np.all(dt > 0)
-    # every cycle is there: t_s advances by exactly the measured period of the next row
-    assert np.allclose(dt, period[1:], atol=2e-6), "rows missing from the capture"
-    assert abs(np.median(dt) - PERIOD_S) < 0.1 * PERIOD_S
+    # every cycle is there. The in-process press of pressd is lock-step and the loop runs in bus pacing on
+    # it (its time is sample count x period, as on the HIL rig): t_s advances by exactly one period per row,
+    # whatever the wall clock did (that is in period_us)
+    assert np.allclose(dt, PERIOD_S, atol=2e-6), "rows missing from the capture"
+    assert np.all(period > 0)
 
 
 def test_on_demand_capture_writes_the_last_seconds(daemon, tmp_path):

@@ -6,12 +6,9 @@ runs end to end, the status shows step, force and position, and the part (key va
 ``<record dir>/results.sqlite``; ``stop`` in the hold decompresses, then holds (no return); a fault in the
 hold goes safe (valve null, holding valve closed) and the part is NOK; a locked database is reported (status
 and event log) while the cycle ends safe; a restart keeps the results and the cycle counter.
-Every wait polls with a deadline (the VM is loaded): no timing asserts. The recipe is the shipped one made
-gentle for a non-real-time VM: the approach's contact detection off (it ends at its target, 5 mm above the
-part; the press step finds the contact), approach and return at 20 mm/s instead of 50, and a short return
-(to 100 mm). A stall of tens of ms (the VM) makes the ram fall behind its reference with the force up, which
-is what a contact looks like to the approach's detector, and at 50 mm/s stalls of that size trip the
-following-error monitor now and then: both end the cycle safe, but they are not what these tests are about.
+Every wait polls with a deadline (the VM is loaded): no timing asserts. pressd's in-process press is
+lock-step and paced like an I/O node (the loop in bus pacing on it, as on the HIL rig), so the VM's stalls
+stall the press too and do not change the physics: the shipped recipe runs as offline.
 """
 
 from __future__ import annotations
@@ -31,8 +28,7 @@ from test_daemon import REPO, Daemon, enable, wait_for
 
 SCN = REPO / "config" / "scenarios" / "press-cycle.yaml"
 SHIPPED = REPO / "config" / "recipes" / "press-50kN.yaml"
-APPROACH_CONTACT = "contact_force_n: 2000.0        # N, contact: force above"
-CYCLE_S = 60.0  # generous bound of one cycle (about 9 s of loop time) on a loaded VM
+CYCLE_S = 60.0  # generous bound of one cycle (about 6.5 s of loop time) on a loaded VM
 
 
 def _up(tmp_path, name="pressd"):
@@ -87,10 +83,8 @@ def _recipe(tmp_path, name="recipe.yaml", **changes):
 
 
 @pytest.fixture(scope="module")
-def recipe_path(tmp_path_factory):
-    return _recipe(tmp_path_factory.mktemp("recipe"), **{APPROACH_CONTACT: "contact_force_n: null  # off",
-                                                         "speed_mps: 0.05 ": "speed_mps: 0.02 ",
-                                                         "to_m: 0.02 ": "to_m: 0.10 "})
+def recipe_path():
+    return SHIPPED
 
 
 def test_one_cycle_end_to_end_with_its_result_in_the_database(press, capsys, recipe_path):
@@ -99,10 +93,8 @@ def test_one_cycle_end_to_end_with_its_result_in_the_database(press, capsys, rec
     out = capsys.readouterr()
     st = press.status()
     last = st["results"]["last"]
-    # ok/nok is the recipe's evaluation of this part (its windows see the stalls of a loaded VM in the curve);
-    # the exit status says which, and the cycle itself ran every step without a fault
-    assert last["stored"] and last["cycle"] == 1, out.out + out.err
-    assert rc == (0 if last["result"] == "ok" else 1), out.out + out.err
+    assert last["stored"] and last["cycle"] == 1 and last["result"] == "ok", out.out + out.err
+    assert rc == 0, out.out + out.err
     assert f"result {last['result'].upper()}" in out.out and "stored as cycle 1" in out.out
     assert not any(w in (last["nok_reason"] or "") for w in ("fault", "timeout", "limit", "stopped", "held")), last
     # the progress display named the steps with force and position
@@ -121,7 +113,7 @@ def test_one_cycle_end_to_end_with_its_result_in_the_database(press, capsys, rec
         curve = db.curve(1)
     # the curve from the shared ring: the whole cycle, loading up to the peak, the ram back at the return's target
     assert len(curve["x_m"]) > 3000 and not curve["truncated"]
-    assert max(curve["force_n"]) > 4.8e4 and abs(curve["x_m"][-1] - 0.10) < 1e-3
+    assert max(curve["force_n"]) > 4.8e4 and abs(curve["x_m"][-1] - 0.02) < 1e-3
     ev = [e for e in press.events() if e.get("event") == "part_stored"]
     assert ev and ev[-1]["cycle"] == 1 and ev[-1]["result"] == last["result"]
     assert main(["status", "--socket", press.sock_path]) == 0
@@ -201,7 +193,7 @@ def test_a_locked_database_is_reported_and_the_cycle_ends_safe(press, recipe_pat
     ev = [e for e in press.events() if e.get("event") == "results_store_failed"]
     assert ev and "locked" in ev[-1]["error"]
     # the ram went back to the return position: the cycle ended as the recipe says
-    assert abs(st["x1_m"] - 0.10) < 1e-3
+    assert abs(st["x1_m"] - 0.02) < 1e-3
 
 
 def test_a_restart_keeps_the_results_and_the_cycle_counter(tmp_path, capsys, recipe_path):
