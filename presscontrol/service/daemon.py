@@ -31,6 +31,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", metavar="FILE", default=None, help="inprocess: which simulated press (a scenario file)")
     p.add_argument("--socket", metavar="PATH", default=DEFAULT_SOCKET, help=f"operator socket (default {DEFAULT_SOCKET})")
     p.add_argument("--record-dir", metavar="DIR", default=None, help="where the event/fault log (events.jsonl) is kept")
+    p.add_argument("--plant-clock", choices=("wall", "paced"), default="wall",
+                   help="inprocess: 'wall' (default) the simulated press moves on through a stall of the loop under the "
+                        "command last written, as a real one (a long stall latches LOOP_OVERRUN); 'paced' lock-step, "
+                        "one sample per period of wall time, the loop in bus pacing on it (a stall stalls the press too: "
+                        "reproducible physics on a loaded machine, as the HIL rig)")
     p.add_argument("--no-rt", action="store_true", help="request no real-time settings (SCHED_FIFO, mlockall, ...) in the RT child")
     p.add_argument("--metrics", metavar="LISTEN", default=None,
                    help="serve Prometheus/OpenMetrics on 127.0.0.1:PORT, [::1]:PORT or unix:/PATH (default: off; docs/metrics.md)")

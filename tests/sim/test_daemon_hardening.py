@@ -621,3 +621,20 @@ def test_the_listen_backlog_takes_a_burst_of_connections(daemon):
     daemon.conn.close()
     daemon.conn = None
     wait_for(lambda: daemon.status()["rt_alive"], 10, "the daemon serving again")
+
+
+def test_with_the_wall_clock_press_a_long_stall_latches_loop_overrun(tmp_path):
+    """--plant-clock wall (pressd's default): the simulated press moves on while the RT child is stopped, as a
+    real one does, and a stall longer than loop.overrun_fault_slots latches LOOP_OVERRUN: outputs safe."""
+    d = Daemon(tmp_path, plant_clock="wall")
+    try:
+        d.wait_up()
+        enable(d)
+        rt = d.status()["rt_pid"]
+        os.kill(rt, signal.SIGSTOP)
+        time.sleep(0.4)                                    # 400 slots at 1 kHz (the limit is 100)
+        os.kill(rt, signal.SIGCONT)
+        st = d.wait_state("FAULT", 10)
+        assert "LOOP_OVERRUN" in st["faults"] and st["u_v"] == 0.0 and st["hold_open"] is False, st
+    finally:
+        stop(d)
