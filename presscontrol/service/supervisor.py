@@ -244,6 +244,8 @@ class Supervisor:
         except OSError as exc:
             raise StartupError(f"--record-dir {args.record_dir}: cannot write the event log there "
                                f"({exc.strerror or exc})") from None
+        self.events_checked = 0.0        # the last retry of the event log's backlog (monotonic s)
+        self.events_failures_logged = 0  # event-log write failures already reported to the journal
         self.notifier = Notifier()
         self.wd_interval = watchdog_interval_s()
         self.sel = selectors.DefaultSelector()
@@ -527,7 +529,8 @@ class Supervisor:
         return {"state": (self.status or {}).get("state"), "clients": len(self.clients), "pending": len(self.pending),
                 "statuses": self.statuses, "watchdog_pings": self.wd_sent, "watchdog_max_gap_s": round(self.wd_max_gap_s, 3),
                 "suppressed_logs": {k: r.suppressed_total for k, r in self.rate.items()},
-                "event_log_failures": self.events.failures, "log_failures": LOG_STREAM.failures}
+                "event_log_failures": self.events.failures, "event_log_backlog": len(self.events.backlog),
+                "event_log_dropped": self.events.dropped, "log_failures": LOG_STREAM.failures}
 
     def _tick(self) -> None:
         now = time.monotonic()
@@ -554,6 +557,13 @@ class Supervisor:
             self.events.write("rt_resumed")
         if self.fault_captures:
             self._due_fault_captures(now)
+        if now - self.events_checked >= 1.0:  # the event log: retry what a full disk kept back, say so once a second
+            self.events_checked = now
+            waiting = self.events.retry()
+            if self.events.failures != self.events_failures_logged:
+                self.events_failures_logged = self.events.failures
+                self.log.error("event_log_write_failed", error=self.events.last_error[:200], failures=self.events.failures,
+                               backlog=waiting, dropped=self.events.dropped)
         if self.metrics is not None:
             self.metrics.tick(self.ring)
         if self.wd_interval and alive and self.ready and not self.stopping and now - self.last_wd >= self.wd_interval:
