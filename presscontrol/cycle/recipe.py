@@ -57,6 +57,8 @@ class ApproachStep:
     pull_limit_n: float = param(-3e4, "N", "pulling-force limit (negative A1 p1 - A2 p2) during the move", -1e8, 0.0)
     contact_force_n: float | None = param(2000.0, "N", "contact: the force exceeds the free-motion model force by this while the speed drops below contact_speed_ratio of the reference's (null: no detection)", 1.0, 1e7)
     contact_speed_ratio: float = param(0.5, "-", "contact: measured speed below this fraction of the reference speed", 0.0, 1.0)
+    contact_min_speed_ratio: float = param(0.2, "-", "contact is looked for only while the reference speed is at least this fraction of speed_mps (at the start and the end of the move a force offset or the acceleration force is no contact)", 0.01, 1.0)
+    contact_confirm_s: float = param(0.003, "s", "contact: the condition must hold this long without a break (3 cycles at 1 kHz) before the approach ends", 0.0, 0.1)
     position_tolerance_m: float = param(2e-4, "m", "the move has arrived when the reference has and |x1 - to_m| is below this", 1e-7, 0.1)
     timeout_s: float = param(10.0, "s", "longest step time; then the cycle is NOK and ends safe (decompress, return)", 0.01, 1e5)
 
@@ -86,6 +88,7 @@ class PressStep:
     profile: str = param("sin2", "-", "force ramp shape (sin2: rate-continuous, peak rate ramp_nps; linear)", choices=PROFILES)
     contact_force_n: float = param(2000.0, "N", "contact: the force rises this far above the free-motion model force with the speed below contact_speed_ratio x speed_mps", 1.0, 1e7)
     contact_speed_ratio: float = param(0.5, "-", "contact: speed drop, as a fraction of the search speed", 0.0, 1.0)
+    contact_confirm_s: float = param(0.003, "s", "force mode: the contact condition must hold this long without a break (3 cycles at 1 kHz) before the force ramp starts", 0.0, 0.1)
     force_tolerance_n: float = param(250.0, "N", "force mode: the step ends once the ramp is done and |F - force_n| is below this", 1.0, 1e6)
     position_tolerance_m: float = param(2e-4, "m", "position mode: arrival tolerance", 1e-7, 0.1)
     pull_limit_n: float = param(-3e4, "N", "pulling-force limit (negative) in position mode", -1e8, 0.0)
@@ -135,7 +138,7 @@ class DecompressStep:
     to_force_n: float = param(0.0, "N", "force at the end of the step (not below 0: a pull in force mode lifts the ram off the part with no speed limit upwards)", 0.0, 1e8)
     tolerance_n: float = param(500.0, "N", "the step ends once the ramp is done and F is below to_force_n + this", 1.0, 1e6)
     settle_speed_mps: float = param(5e-4, "m/s", "... and the ram (springing back with the part) has come to rest within this speed, so that the hand-back to position control is bumpless", 1e-6, 1.0)
-    timeout_s: float = param(5.0, "s", "longest step time (NOK; the cycle then goes on to return)", 0.01, 1e5)
+    timeout_s: float = param(5.0, "s", "longest step time (NOK; the cycle then returns only if the measured force is at most 2 kN, else it holds the position)", 0.01, 1e5)
 
     def check(self):
         return _text_problems("name", self.name)

@@ -26,8 +26,8 @@ def part_record(recipe, kv, nok_reason, done, steps, t, x, f, st, truncated=Fals
     ok, why, details = evaluate(recipe.evaluation, x, f, loading, kv, kv.get("hold_force_error_max_n"))
     if nok_reason:  # the cycle itself failed (timeout, limit, stop, held): that comes first
         ok, why = False, nok_reason
-    if not done:
-        ok, why = False, why or "the cycle did not end"
+    if not done:  # cut off (the run or a daemon stop ended first): the operator reads that first
+        ok, why = False, "the cycle did not end" + (f" ({why})" if why else "")
     return {
         "recipe": recipe.name,
         "recipe_version": recipe.version,

@@ -13,10 +13,12 @@ Steps and their phases (docs/cycle.md has the whole story):
 
 * ``approach``: a jerk-limited move with the force limit as an override; ends when the move has arrived,
   or early on contact (force above the free-motion model force by ``contact_force_n`` with the speed below
-  ``contact_speed_ratio`` of the reference's).
+  ``contact_speed_ratio`` of the reference's, looked for only while the reference runs at
+  ``contact_min_speed_ratio`` x ``speed_mps`` or faster, and held ``contact_confirm_s`` without a break).
 * ``press`` (force): force mode. SEARCH: the force loop aims at the contact level (free-motion force +
   contact_force_n) and the speed-limit loop (ramped up from the present speed at ``accel_mps2``) moves the
-  ram at ``speed_mps``; contact = the force loop has taken over and the speed has dropped. RAMP: the force
+  ram at ``speed_mps``; contact = the force loop has taken over and the speed has dropped, for
+  ``contact_confirm_s`` without a break. RAMP: the force
   reference ramps to ``force_n`` (sin2 or linear, peak rate ``ramp_nps``). SETTLE: ends when |F - force_n|
   <= force_tolerance_n ("force reached": the hold starts). The position limit ``to_m`` is a limit loop; held
   there 50 ms short of the force, the part is NOK.
@@ -28,8 +30,11 @@ Steps and their phases (docs/cycle.md has the whole story):
 
 Faults of the cycle (a step's timeout, the position limit in force mode, a position move held by its force
 limit for LIMIT_NOK_S) make the part NOK and end the cycle safe: decompress (the recipe's next decompress step, or an implicit one at 2e5 N/s), then the recipe's
-return step if there is one. ``stop()`` (the operator) decompresses, then holds the position: no return.
-When the cycle has ended (``done``) the pipeline holds the last position.
+return step if there is one. A return (after a fault or after a decompress step's timeout) starts only if the
+MEASURED force is at most RETURN_FORCE_MAX_N; otherwise (a stuck or offset sensor, NaN) the cycle ends NOK
+holding the position. A non-finite force ends the cycle NOK at once, holding the position (from force mode at
+the ram; a position move comes to rest smoothly). ``stop()`` (the operator) decompresses, then holds the
+position: no return. When the cycle has ended (``done``) the pipeline holds the last position.
 """
 
 from __future__ import annotations
@@ -45,7 +50,15 @@ from presscontrol.control.force import (
     SEL_FMIN,
     SEL_LIMIT,
 )
-from presscontrol.cycle.recipe import ApproachStep, DecompressStep, HoldStep, PressStep, ReturnStep
+from presscontrol.control.pipeline import Pipeline
+from presscontrol.cycle.recipe import (
+    RETURN_FORCE_MAX_N,
+    ApproachStep,
+    DecompressStep,
+    HoldStep,
+    PressStep,
+    ReturnStep,
+)
 from presscontrol.params import Move
 from presscontrol.trajectory import HoldTrajectory, MovesTrajectory, Trajectory
 
@@ -64,6 +77,8 @@ XLIMIT_NOK_S = 0.05
 LIMIT_NOK_S = 0.1
 #: force mode: the limiting position reference runs at most this far ahead of the ram
 LEAD_M = 5e-4
+#: slack on the contact confirmation time (float sums of the cycle period)
+_CONFIRM_EPS_S = 1e-6
 
 
 class ForceRamp:
@@ -234,6 +249,7 @@ class Sequencer:
         self._leash_on = False
         self._t_prev = _NAN
         self.t_xlim = _NAN
+        self._tc = self._xc = self._fc = _NAN
         for i in range(len(self.t_start)):
             self.t_start[i] = _NAN
             self.t_end[i] = _NAN
@@ -323,6 +339,7 @@ class Sequencer:
         self.step = s
         self.t0_step = t
         self.t_xlim = _NAN
+        self._tc = _NAN
         if isinstance(s, (ApproachStep, ReturnStep)):
             self.phase = PH_MOVE
             self._position_mode(t, x1, s.force_limit_n, s.pull_limit_n, hold=False)
@@ -387,7 +404,7 @@ class Sequencer:
 
     def _after_decompress(self, t, x1, x2, F):
         self._end_step(t)
-        if self._allow_return:
+        if self._allow_return and F <= RETURN_FORCE_MAX_N:  # NaN: not known to be unloaded, no return
             for i in range(self._k_abort + 1, len(self.steps)):
                 if isinstance(self.steps[i], ReturnStep):
                     self.k = i
@@ -397,6 +414,18 @@ class Sequencer:
                     return
         self._position_mode(t, x1)
         self._hold_here(t, x1)
+        self._finish(t, x1)
+
+    def _hold_end(self, t, x1):
+        """End the cycle at once holding the position (the force is not known): from force mode a position
+        hold at the ram (bumpless hand-back); in a position move the reference comes to rest smoothly."""
+        self._end_step(t)
+        if self.pipe.controller.fmode == MODE_FORCE:
+            self._position_mode(t, x1)
+        else:
+            self._position_mode(t, x1)
+            Pipeline.hold(self.pipe)
+            self.pipe.t0 = t
         self._finish(t, x1)
 
     def _finish(self, t, x1):
@@ -431,15 +460,27 @@ class Sequencer:
             tp = self._t_prev
             self.leash.advance(t - tp if t > tp else 0.0, x1, x2)
         self._t_prev = t
+        if not (-_INF < F < _INF):
+            # NaN or infinite force (a transducer fault): no decision of the cycle can be taken on it
+            self._fail(f"force measurement not finite ({F}) in step {self.step.name}: the position is held")
+            self._hold_end(t, x1)
+            return
         s = self.step
         c = self.pipe.controller
         tau = t - self.t0_step
         timeout = getattr(s, "timeout_s", _INF)
         if tau > timeout and not isinstance(s, HoldStep):
-            self._fail(f"timeout in step {s.name} ({timeout:g} s)")
-            if self.aborting or isinstance(s, ReturnStep):
+            if isinstance(s, DecompressStep):
+                self._fail(f"timeout in step {s.name} ({timeout:g} s) at {F:.0f} N"
+                           + ("" if F <= RETURN_FORCE_MAX_N else ": the position is held, no return"))
+            else:
+                self._fail(f"timeout in step {s.name} ({timeout:g} s)")
+            if self.aborting or isinstance(s, (ReturnStep, DecompressStep)):
                 if isinstance(s, ReturnStep):
                     self._allow_return = False
+                if not self.aborting:  # the recipe's own decompress step: what follows it
+                    self.aborting = True
+                    self._k_abort = self.k
                 self._after_decompress(t, x1, x2, F)
             else:
                 self._to_decompress(t, x1, x2, F, allow_return=not self.stopping)
@@ -449,10 +490,14 @@ class Sequencer:
                 p = self.pipe
                 m = self.model
                 free = m.m * p.a1d - m.G + m.b * p.v1d + m.friction(p.v1d)
-                if F - free > s.contact_force_n and x2 < s.contact_speed_ratio * p.v1d:
-                    self._contact(t, x1, F)
-                    self._begin(self.k + 1, t, x1, x2, F)
-                    return
+                if (p.v1d >= s.contact_min_speed_ratio * s.speed_mps and F - free > s.contact_force_n
+                        and x2 < s.contact_speed_ratio * p.v1d):
+                    if self._confirmed(t, x1, F, s.contact_confirm_s):
+                        self._contact(self._tc, self._xc, self._fc)
+                        self._begin(self.k + 1, t, x1, x2, F)
+                        return
+                else:
+                    self._tc = _NAN
             if self._arrived(t, x1, s.to_m, s.position_tolerance_m):
                 self._begin(self.k + 1, t, x1, x2, F)
             else:
@@ -476,9 +521,12 @@ class Sequencer:
             if ph == PH_SEARCH:
                 if (c.sel == SEL_FORCE and F > self.f_contact_level - 0.5 * s.contact_force_n
                         and x2 < s.contact_speed_ratio * s.speed_mps):
-                    self._contact(t, x1, F)
-                    self.phase = PH_RAMP
-                    self.ramp.start(t, self.fd, s.force_n, s.ramp_nps, s.profile == "sin2")
+                    if self._confirmed(t, x1, F, s.contact_confirm_s):
+                        self._contact(self._tc, self._xc, self._fc)
+                        self.phase = PH_RAMP
+                        self.ramp.start(t, self.fd, s.force_n, s.ramp_nps, s.profile == "sin2")
+                else:
+                    self._tc = _NAN
             elif ph == PH_RAMP:
                 f, fdot = self.ramp.value(t)
                 self.fd = f
@@ -548,6 +596,16 @@ class Sequencer:
     def _free(self, v):
         m = self.model
         return -m.G + m.b * v + m.friction(v)
+
+    def _confirmed(self, t, x1, F, confirm_s) -> bool:
+        """The contact condition holds in this cycle: True once it has held for ``confirm_s`` without a break
+        (its first cycle's time, position and force are kept in _tc, _xc, _fc; the caller resets _tc on a
+        break)."""
+        if self._tc != self._tc:
+            self._tc = t
+            self._xc = x1
+            self._fc = F
+        return t - self._tc >= confirm_s - _CONFIRM_EPS_S
 
     def _contact(self, t, x1, F):
         if self.contact_t != self.contact_t:

@@ -88,11 +88,8 @@ def test_sim_out_never_writes_through_a_symlink(tmp_path, capsys):
     assert rc == 2 and victim.read_text() == "precious\n"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "sequencer.py approach contact test (F - free > contact_force_n and x2 < ratio x v1d): at the start of the move "
-    "v1d is a few um/s, so a cap transducer offset of +1 MPa (+5 kN, inside the scenario's declared range) is "
-    "'contact' 2 ms into the approach at 20 mm, in the air; the press step then searches from there for 5 s and "
-    "times out. Contact should need the reference to have reached a speed (e.g. a fraction of speed_mps)"))
+# a cap transducer offset of +1 MPa (+5 kN) was taken as contact 2 ms into the approach (fixed: contact needs the
+# reference at contact_min_speed_ratio x speed_mps and the condition held for contact_confirm_s)
 def test_a_force_offset_is_not_contact_at_standstill(tmp_path, capsys):
     scn = _scenario(tmp_path, scenario_edit=lambda s: s.setdefault("sensors", {}).setdefault("pressure", {})
                     .update(offset_p1_pa=1e6))

@@ -23,9 +23,9 @@ SURFACE_M = 0.12
 STEPS = range(len(RECIPE.steps))
 
 
-def _run(fault=None, t_end_s=40.0, dt=1e-3):
+def _run(fault=None, t_end_s=40.0, dt=1e-3, speed=None):
     """(sequencer, pipeline, starts) of one cycle on the idealised press; ``fault(t, seq, pipe, F)`` returns
-    the measured force (and may act on the pipeline). ``starts``: (step, measured force, true force) at each
+    the measured force (and may act on the pipeline), ``speed(t, seq, v)`` the measured speed. ``starts``: (step, measured force, true force) at each
     step's first cycle."""
     pipe = make_cycle_pipeline(CFG, None, RECIPE, 0.02)
     seq, c, a1 = pipe.seq, pipe.controller, pipe.model.A1
@@ -44,7 +44,8 @@ def _run(fault=None, t_end_s=40.0, dt=1e-3):
         v, x = (xn - x) / dt, xn
         f_true = K_NPM * max(0.0, x - SURFACE_M)
         f_meas = fault(t, seq, pipe, f_true) if fault else f_true
-        pipe.x1, pipe.x2, pipe.p1, pipe.p2 = x, v, f_meas / a1, 0.0
+        v_meas = speed(t, seq, v) if speed else v
+        pipe.x1, pipe.x2, pipe.p1, pipe.p2 = x, v_meas, f_meas / a1, 0.0
         pipe.reference(t)
         if seq.k != k_prev:
             starts.append((seq.steps[seq.k] if 0 <= seq.k < len(seq.steps) else seq.k, f_meas, f_true))
@@ -127,20 +128,16 @@ def test_a_stuck_force_sensor_outside_the_decompress_ends_safe(k):
     _ends_safe(*_run(fault))
 
 
-XFAIL_RETURN = pytest.mark.xfail(strict=True, reason=(
-    "sequencer.py: a decompress step (the recipe's or the implicit abort one) that times out goes on to the "
-    "return whatever the measured force (NaN, stuck at the press force, an offset): the return starts with "
-    "the part possibly still loaded. It should end the cycle holding (force mode at 0 N or a position hold "
-    "after a valve null), NOK, with no return, when F is not known to be below RETURN_FORCE_MAX_N"))
+# the defect these tests found (fixed): a decompress step that timed out went on to the return whatever the
+# measured force (NaN, stuck at the press force, an offset); the cycle now ends NOK holding the position when F
+# is not known to be below RETURN_FORCE_MAX_N
 
 
-@XFAIL_RETURN
 @pytest.mark.parametrize("k", STEPS[:4])
 def test_no_return_while_the_measured_force_is_nan(k):
     _ends_safe(*_run(_from_step(k, lambda f: math.nan)))
 
 
-@XFAIL_RETURN
 @pytest.mark.parametrize("k", [2, 3])
 def test_no_return_while_the_force_sensor_is_stuck_at_the_press_force(k):
     state = {"v": None}
@@ -152,15 +149,11 @@ def test_no_return_while_the_force_sensor_is_stuck_at_the_press_force(k):
     _ends_safe(*_run(fault))
 
 
-@XFAIL_RETURN
 @pytest.mark.parametrize("k", STEPS[:4])
 def test_no_return_while_the_measured_force_reads_30_kN_high(k):
     _ends_safe(*_run(_from_step(k, lambda f: f + 30000.0)))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "sequencer.py: a non-finite force measurement is not a fault of the cycle: NaN for 5 cycles while pressing, "
-    "or NaN from the return on, still gives an OK part (every comparison with NaN is False, so nothing trips)"))
 @pytest.mark.parametrize("k,n", [(1, 5), (2, 5), (4, 10**9)])
 def test_a_nan_force_measurement_makes_the_part_nok(k, n):
     state = {"n": 0}
@@ -174,10 +167,8 @@ def test_a_nan_force_measurement_makes_the_part_nok(k, n):
     assert seq.done and not seq.ok
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "cycle/result.py part_result: a cycle that did not end (a run or a daemon stop cut it off, e.g. in a dwell of "
-    "1e5 s) is NOK, but its reason is the first failing evaluation element (a window the curve has not left yet), "
-    "not 'the cycle did not end', which is what the operator needs to read first"))
+# cycle/result.py part_result: a cycle cut off mid-dwell was NOK with the first failing evaluation element as its
+# reason (fixed: "the cycle did not end" comes first)
 def test_a_cycle_cut_off_mid_dwell_says_it_did_not_end():
     from presscontrol.cycle.result import part_result
 
@@ -185,3 +176,34 @@ def test_a_cycle_cut_off_mid_dwell_says_it_did_not_end():
     assert not seq.done
     part = part_result(seq)
     assert part["result"] == "nok" and part["nok_reason"].startswith("the cycle did not end"), part["nok_reason"]
+
+
+@pytest.mark.parametrize("n,contact", [(1, False), (3, False), (4, True), (10, True)])
+def test_approach_contact_needs_the_condition_held_for_contact_confirm_s(n, contact):
+    """In the middle of the approach (the reference at 50 mm/s, the free-motion force 4.5 kN), the force reads
+    8 kN high and the speed 0 for n cycles: a contact only once the condition has held contact_confirm_s (3 ms: its 4th cycle), recorded at its
+    first cycle."""
+    t_on = 1.0
+    assert RECIPE.steps[0].contact_confirm_s == pytest.approx(0.003)
+
+    def on(t, seq):
+        return seq.k == 0 and t_on - 1e-9 <= t < t_on + (n - 0.5) * 1e-3
+
+    seq, _, _ = _run(lambda t, seq, pipe, f: f + 8000.0 if on(t, seq) else f,
+                     speed=lambda t, seq, v: 0.0 if on(t, seq) else v)
+    t_end = seq.t_end[0]
+    if contact:
+        assert t_end == pytest.approx(t_on + 3e-3, abs=1e-6) and seq.contact_t == pytest.approx(t_on, abs=1e-6)
+    else:
+        assert t_end > 2.0 and seq.ok  # it moved on to its target; the cycle is OK
+
+
+def test_approach_contact_is_not_looked_for_while_the_reference_is_nearly_at_rest():
+    """The force 5 kN high and the speed 0 over the first 20 ms of the approach (the reference below
+    contact_min_speed_ratio x speed_mps): no contact, the approach moves on to its target."""
+    def on(t, seq):
+        return seq.k == 0 and t - seq.t0_step < 0.02
+
+    seq, _, _ = _run(lambda t, seq, pipe, f: f + 5000.0 if on(t, seq) else f,
+                     speed=lambda t, seq, v: 0.0 if on(t, seq) else v)
+    assert seq.t_end[0] > 2.0 and seq.ok
