@@ -207,3 +207,21 @@ def test_approach_contact_is_not_looked_for_while_the_reference_is_nearly_at_res
     seq, _, _ = _run(lambda t, seq, pipe, f: f + 5000.0 if on(t, seq) else f,
                      speed=lambda t, seq, v: 0.0 if on(t, seq) else v)
     assert seq.t_end[0] > 2.0 and seq.ok
+
+
+def test_a_decompress_timeout_with_the_force_measured_low_still_returns():
+    """The decompress step cannot end because the ram never comes to rest (the speed reads 10 mm/s) but the
+    measured force is near 0: NOK on the timeout, and the return runs (the part is unloaded)."""
+    k_dec = next(i for i, s in enumerate(RECIPE.steps) if s.TYPE == "decompress")
+    seq, pipe, starts = _run(speed=lambda t, seq, v: 0.01 if seq.k == k_dec else v)
+    assert not seq.ok and seq.nok_reason.startswith("timeout in step decompress") and "no return" not in seq.nok_reason
+    assert [getattr(s, "name", s) for s, _, _ in starts][-2:] == ["return", len(RECIPE.steps)]
+    _ends_safe(seq, pipe, starts)
+
+
+def test_a_decompress_timeout_with_the_force_stuck_high_holds_and_says_so():
+    k_dec = next(i for i, s in enumerate(RECIPE.steps) if s.TYPE == "decompress")
+    seq, pipe, starts = _run(_from_step(k_dec - 1, lambda f: 40000.0))
+    assert not seq.ok and "the position is held, no return" in seq.nok_reason
+    assert not any(isinstance(s, ReturnStep) for s, _, _ in starts)
+    _ends_safe(seq, pipe, starts)
