@@ -44,7 +44,12 @@ OBSERVE_S = 1.5                    # plant time observed after the safe state
 DETECT_MAX_CYCLES = 5              # silent plant: latched within this many controller cycles
 MOVING_MPS = 2e-3                  # "the ram moves": |x2| above this when the last command arrived
 KILL_AFTER_M = 3e-3                # SIGKILL the controller once the ram has moved this far under control
-KILL_ATTEMPTS = 3                  # pre-kill phases spoiled by a guest stall (see the test) are started again
+# pre-kill phases spoiled by a guest stall (see the tests) are started again. 10, not 3: since this wave's
+# heavier cycle (the EDO's flow estimate, more monitors, a wider ring: compute p50 37-53 us on the host) the
+# uniprocessor guest overruns more often, and 1 to 6 attempts were spoiled per run (measured 2026-12-15); a
+# spoiled attempt is a correct latch that shows nothing about the fault, and the attempt that runs is judged
+# by the same limits
+KILL_ATTEMPTS = 10
 
 
 def _start_plant(start_process, channel, status_path, pacing, *extra, name="plant"):
