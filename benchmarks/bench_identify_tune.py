@@ -13,9 +13,12 @@ valve edges (1.15 / 0.85) and twice its null leakage: a press that differs from 
    identified-hw1.yaml``: hardware-I (the test cycle: reference, sensors, loads, valve data sheet) with its
    plant replaced by the identified press;
 3. ``pressctl tune`` of each controller on (a) identified-hw1.yaml and (b) true-hw1.yaml (hardware-I on the
-   true press): same budget, seed, window, perturbed plants and objective, no held-out runs;
+   true press): same budget, seed, window, perturbed plants and objective, no held-out runs (defaults: budget
+   16, seed 1, one perturbed plant, window 12 s = one period of trajectory I; a 6 s window sees only the
+   first half period and tunes away from where hardware-I's error is);
 4. both tuned gain sets (and the untuned press.yaml gains) run the whole 48 s of true-hw1.yaml; printed:
-   max|e|, RMS e and the ratio identified-tuned / true-tuned (issue 13 asks for <= 1.5).
+   max|e|, RMS e, rms du (valve activity, the objective's other term) and the ratios identified-tuned /
+   true-tuned of max|e| and RMS e (issue 13 asks for <= 1.5; exit 1 if a ratio is above).
 
 Every command is printed as run. Writes its files to --workdir (default: a new temporary directory).
 """
@@ -97,9 +100,9 @@ def evaluate(true_hw: Path, controller: str, gains: dict) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--controller", nargs="+", default=["pid_ff"])
-    ap.add_argument("--budget", type=int, default=12)
+    ap.add_argument("--budget", type=int, default=16)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--window", type=float, default=6.0)
+    ap.add_argument("--window", type=float, default=12.0)
     ap.add_argument("--plants", type=int, default=1)
     ap.add_argument("--max-steps", type=int, default=12)
     ap.add_argument("--workdir", default=None)
@@ -136,14 +139,14 @@ def main(argv=None) -> int:
             print(f"{c} tuned on {label}: " + " ".join(f"{k}={g[k]:.4g}" for k in keys))
     print(f"\nOn the TRUE press's hardware-I (48 s, {true_hw.name}); tuning: budget {a.budget}, seed {a.seed}, "
           f"window {a.window:g} s, {a.plants} perturbed plant(s)")
-    print(f"{'controller':<10} {'gains':<22} {'max|e| um':>10} {'RMS e um':>9}")
+    print(f"{'controller':<10} {'gains':<22} {'max|e| um':>10} {'RMS e um':>9} {'rms du mV':>10}")
     ok = True
     for c, res in rows:
         for label in ("untuned", "true", "identified"):
             r = res[label]
             name = {"untuned": "press.yaml (untuned)", "true": "tuned on true press",
                     "identified": "tuned on identified"}[label]
-            print(f"{c:<10} {name:<22} {r['max_abs_error_m'] * 1e6:>10.2f} {r['rms_error_m'] * 1e6:>9.2f}")
+            print(f"{c:<10} {name:<22} {r['max_abs_error_m'] * 1e6:>10.2f} {r['rms_error_m'] * 1e6:>9.2f} {r['rms_du_v'] * 1e3:>10.2f}")
         rmax = res["identified"]["max_abs_error_m"] / res["true"]["max_abs_error_m"]
         rrms = res["identified"]["rms_error_m"] / res["true"]["rms_error_m"]
         ok = ok and rmax <= 1.5 and rrms <= 1.5
