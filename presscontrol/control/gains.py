@@ -26,14 +26,8 @@ class ForceParams:
     widen_d_bounds: bool = param(True, "-", "widen the EDO's d_hat projection to what the press can push against (ps A1 + G, ps A2): the part's reaction is a disturbance to the mechanical observer")
 
 
-try:  # the baselines live in their own modules
-    from presscontrol.control.arc import ARC_SOFT, ARC_TUNED, ArcGains
-except ImportError:  # pragma: no cover - only while arc.py is being written
-    ArcGains = ARC_TUNED = ARC_SOFT = None
-try:
-    from presscontrol.control.pid import PID_39, PID_40, PID_FF, PidGains
-except ImportError:  # pragma: no cover - only while pid.py is being written
-    PidGains = PID_39 = PID_40 = PID_FF = None
+from presscontrol.control.arc import ARC_SOFT, ARC_TUNED, ArcGains  # noqa: E402 - after ForceParams, as declared
+from presscontrol.control.pid import PID_39, PID_40, PID_FF, PidGains  # noqa: E402
 
 
 def _gain_set(value, doc: str):
@@ -45,11 +39,11 @@ def _gain_set(value, doc: str):
 CONTROLLERS = {
     "edo": "EDO, corrected, with the flow-gain/leakage estimate and the valve data sheet's terms (docs/control.md): observer 200 rad/s, tanh layer, integral term",
     "edo_paper": "EDO with the paper's Table 2 gains, literal sgn(s)",
-    "arc": "adaptive robust control (Yao et al. 2000) with the same loop gains as the EDO",
+    "arc": "adaptive robust control (Yao et al. 2000); config/press.yaml carries the gains of pressctl tune",
     "arc_soft": "ARC with softer loop gains (robust to a 25 Hz valve)",
     "pid": "PID (39), the paper's simulation gains",
     "pid_e": "PID (40), the paper's experiment gains",
-    "pid_ff": "PID (39) plus velocity feed-forward (the fair baseline)",
+    "pid_ff": "PID plus velocity feed-forward and the valve data sheet's terms (the fair baseline); config/press.yaml carries the gains of pressctl tune",
 }
 
 _fields = [
@@ -66,17 +60,13 @@ _fields = [
     ("edo", EdoGains, section(EdoGains, "EDO: w1 = 2 m w_o, k12 = m^2 w_o^2 (w_o = 200 rad/s), lambda 150, lambda_i 3000, c3 300, tanh layer phi = 0.026 m/s, flow estimate (0.5 s window)")),
     ("edo_paper", EdoGains, _gain_set(EDO_PAPER, "EDO, the paper's Table 2 literally (w1 6000, k12 8, lambda 60, c3 150), sgn(s) (phi = 0), no integral term")),
 ]
-if ArcGains is not None:
-    _fields += [
-        ("arc", ArcGains, _gain_set(ARC_TUNED, "ARC, the same loop gains as the tuned EDO (k1 150, k2 400, k3 300)")),
-        ("arc_soft", ArcGains, _gain_set(ARC_SOFT, "ARC, softer loop gains (k1 100, k2 300, k3 200)")),
-    ]
-if PidGains is not None:
-    _fields += [
-        ("pid", PidGains, _gain_set(PID_39, "PID (39): 2300 V/m, 100 V/(m s), 10 V s/m")),
-        ("pid_e", PidGains, _gain_set(PID_40, "PID (40): 1800 V/m, 300 V/(m s), 10 V s/m")),
-        ("pid_ff", PidGains, _gain_set(PID_FF, "PID (39) plus velocity feed-forward v1d/Kv")),
-    ]
+_fields += [
+    ("arc", ArcGains, _gain_set(ARC_TUNED, "ARC; the code's defaults are the EDO's loop gains (k1 150, k2 400, k3 300), config/press.yaml carries the gains of pressctl tune (docs/tuning.md)")),
+    ("arc_soft", ArcGains, _gain_set(ARC_SOFT, "ARC, softer loop gains (k1 100, k2 300, k3 200)")),
+    ("pid", PidGains, _gain_set(PID_39, "PID (39): 2300 V/m, 100 V/(m s), 10 V s/m")),
+    ("pid_e", PidGains, _gain_set(PID_40, "PID (40): 1800 V/m, 300 V/(m s), 10 V s/m")),
+    ("pid_ff", PidGains, _gain_set(PID_FF, "PID plus velocity feed-forward v1d/Kv; the code's defaults are (39)'s gains, config/press.yaml carries the gains of pressctl tune (docs/tuning.md)")),
+]
 
 
 def _make_record():
