@@ -326,6 +326,18 @@ class RtLoop:
                 self.enabled = False
             self._enable_request = False
 
+    def _latch_between_cycles(self, bits: int) -> None:
+        """Latch a fault found outside the cycle (the pacing's missed-slot check) and, when its
+        reaction forces the outputs, write valve null and the holding valve closed at once: the next cycle's
+        limit stage would do it one period later, and until then the stalled cycle's command would stand (and
+        ``u_v`` in the status would still show it next to the latched fault)."""
+        self._latch(bits)
+        if self.fault_bits & self._force_mask and (self.u_v != 0.0 or self.hold_open):
+            self.u_v = 0.0
+            self._u_last = 0.0
+            self.hold_open = False
+            self.backend.write(0.0, False)
+
     # ------------------------------------------------------------------ the cycle
     def run(self, duration_s: float | None = None, max_cycles: int | None = None) -> dict:
         """Run cycles until ``stop()``, ``max_cycles`` cycles, or ``duration_s`` of closed loop (counted from
@@ -361,7 +373,7 @@ class RtLoop:
                         if n > self.max_missed_in_one:
                             self.max_missed_in_one = n
                         if self.overrun_fault_slots and n >= self.overrun_fault_slots:
-                            self._latch(LOOP_OVERRUN)
+                            self._latch_between_cycles(LOOP_OVERRUN)
                 else:
                     wake = clock.sleep_until(deadline)
                     late = wake - deadline
@@ -380,7 +392,7 @@ class RtLoop:
                         if n > self.max_missed_in_one:
                             self.max_missed_in_one = n
                         if self.overrun_fault_slots and n >= self.overrun_fault_slots:
-                            self._latch(LOOP_OVERRUN)
+                            self._latch_between_cycles(LOOP_OVERRUN)
                     deadline = nxt
                 if self.cycle == limit_cycles:
                     break

@@ -155,6 +155,39 @@ def test_overrun_fault_when_enabled():
     assert io.writes[-1] == (0.0, False)
 
 
+class LoggingStallIO(ScriptedIO):
+    """Logs each read, so a write between two reads is visible."""
+
+    def read(self, now_s, fb):
+        self.writes.append(("read", None))
+        return super().read(now_s, fb)
+
+
+def test_an_overrun_fault_found_after_a_stalled_cycle_writes_null_before_the_next_cycle():
+    """The timer pacing finds the missed slots after the stalled cycle's write: the null write and the closed
+    holding valve must follow at once, not one cycle later (CI saw a FAULT status with the old command)."""
+    clock = FakeClock()
+    pipe = StallPipeline(clock, at_cycle=3, stall_s=10.2 * T)
+    io = LoggingStallIO()
+    pipe_u = 0.7
+
+    def control(dt_s, _orig=pipe.control):
+        _orig(dt_s)
+        return pipe_u
+
+    pipe.control = control
+    loop, _, _ = make(io=io, pipe=pipe, clock=clock, overrun_fault_slots=5)
+    loop.run(max_cycles=8)
+    assert loop.fault_bits & LOOP_OVERRUN
+    reads = [i for i, w in enumerate(io.writes) if w[0] == "read"]
+    # the stalled cycle is the 4th (index 3 of the controlled cycles): its write, then the null write, then a read
+    stalled_write = reads[3] + 1
+    assert io.writes[stalled_write] == (pipe_u, True)
+    assert io.writes[stalled_write + 1] == (0.0, False)
+    assert io.writes[stalled_write + 2][0] == "read"
+    assert loop.u_v == 0.0 and loop.hold_open is False
+
+
 def test_overrun_threshold_counts_late_cycles_inside_the_slot():
     clock = FakeClock()
     pipe = StallPipeline(clock, at_cycle=2, stall_s=0.6 * T)
