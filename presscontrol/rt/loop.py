@@ -378,6 +378,11 @@ class RtLoop:
                     wake = clock.sleep_until(deadline)
                     late = wake - deadline
                     dt = wake - prev_wake
+                    # woke so late that the slots missed already reach the fault (the check after the cycle
+                    # counts them): latch before the cycle, so that it writes null instead of a command
+                    # integrated over the stall
+                    if self.overrun_fault_slots and late > self.overrun_fault_slots * T:
+                        self._latch(LOOP_OVERRUN)
                 prev_wake = wake
                 step(wake - t_start, wake, dt, late)
                 if not bus:

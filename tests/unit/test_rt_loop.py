@@ -188,6 +188,38 @@ def test_an_overrun_fault_found_after_a_stalled_cycle_writes_null_before_the_nex
     assert loop.u_v == 0.0 and loop.hold_open is False
 
 
+def test_a_wake_up_late_by_more_than_the_fault_slots_writes_null_in_that_cycle_not_a_command():
+    """A stall during the sleep (timer pacing): the cycle that wakes has already missed overrun_fault_slots
+    slots, so it must not write a command integrated over the stall with the holding valve open (a lock-step
+    press would run a whole step on it); it writes null, closed, and LOOP_OVERRUN is latched."""
+    clock = FakeClock()
+    clock.stall_at(3 * T, 10.2 * T)
+    io = LoggingStallIO()
+    pipe = RecordingPipeline()
+    pipe.control = lambda dt_s: 0.7
+    loop, _, _ = make(io=io, pipe=pipe, clock=clock, overrun_fault_slots=5)
+    loop.run(max_cycles=8)
+    assert loop.fault_bits & LOOP_OVERRUN
+    reads = [i for i, w in enumerate(io.writes) if w[0] == "read"]
+    assert [io.writes[r + 1] for r in reads[:3]] == [(0.7, True)] * 3   # closed loop before the stall
+    # the cycle that woke 10.2 T late: its one write is null, holding valve closed, and nothing else moved
+    assert io.writes[reads[3] + 1] == (0.0, False)
+    assert all(w == (0.0, False) for w in io.writes[reads[3] + 1:] if w[0] != "read")
+    assert col(loop, "lateness_us")[3] == pytest.approx(10200.0)
+    assert loop.missed_slots == 10  # the count after the cycle is the same as without the early latch
+
+
+def test_a_late_wake_up_below_the_fault_slots_is_not_a_fault():
+    clock = FakeClock()
+    clock.stall_at(3 * T, 4.9 * T)
+    pipe = RecordingPipeline()
+    pipe.control = lambda dt_s: 0.7
+    loop, io, _ = make(pipe=pipe, clock=clock, overrun_fault_slots=5)
+    loop.run(max_cycles=8)
+    assert loop.fault_bits == 0
+    assert io.writes[:8] == [(0.7, True)] * 8  # (then the shutdown's safe output)
+
+
 def test_overrun_threshold_counts_late_cycles_inside_the_slot():
     clock = FakeClock()
     pipe = StallPipeline(clock, at_cycle=2, stall_s=0.6 * T)
