@@ -144,7 +144,7 @@ class RtService:
     # ------------------------------------------------------------------ per cycle
     def __call__(self, loop) -> int:
         if self.lost:
-            return SUPERVISOR_LOST
+            return self._lose(loop)
         sock = self.sock
         rx = self._rx
         if self._ack_pending:
@@ -181,8 +181,8 @@ class RtService:
         if self._count >= self.every:
             self._count = 0
             self._send_status(loop)
-            if self.lost:
-                return SUPERVISOR_LOST
+        if self.lost:  # a send (ACK, result, status) found the socketpair broken: in this very cycle
+            return self._lose(loop)
         return 0
 
     def _lose(self, loop) -> int:

@@ -304,6 +304,35 @@ def test_supervisor_eof_latches_and_stops(rig):
     assert rig.backend.last_u_v == 0.0 and not rig.backend.last_hold_open
 
 
+@pytest.mark.parametrize("when", ["status", "ack"])
+def test_a_socketpair_broken_for_sending_latches_in_that_cycle_and_stops(rig, when):
+    """The supervisor can no longer read what the RT child sends (its end shut for reading: send -> EPIPE,
+    recv -> EAGAIN, no EOF). Failing to send a status or an ACK is 'supervisor lost' like an EOF: latched in
+    that very cycle (valve null, holding valve closed at its write) and the loop stops. It used to latch
+    only in the next cycle after a failed ACK (the command it answered ran one cycle with the holding valve
+    open) and never to stop the loop."""
+    rig.cycles(100)
+    assert rig.send(P.C_ENABLE)[0] == P.R_OK
+    rig.cycles(100)
+    assert rig.backend.last_hold_open
+    rig.drain()
+    rig.sup.shutdown(socket.SHUT_RD)
+    if when == "ack":
+        rig.svc._count = -10 ** 6  # no status record in this cycle: only the ACK's send fails
+        rig.rid += 1
+        rig.sup.send(P.CMD.pack(P.C_START, rig.rid, 0, 0.10, 0.02, math.nan, time.monotonic() + 60))
+        rig.cycles(1)
+    else:
+        for _ in range(rig.svc.every):
+            rig.cycles(1)
+            if rig.svc.lost:
+                break
+    assert rig.svc.lost
+    assert rig.loop.fault_bits & (1 << 16)
+    assert rig.backend.last_u_v == 0.0 and rig.backend.last_hold_open is False  # in that same cycle
+    assert rig.loop._stop
+
+
 def test_fault_capture_covers_its_window_across_skipped_slots():
     # an overrun leaves a gap in t_s; the capture must still reach capture_post_s after the latch (CI saw a
     # capture end 3 ms short where a 6 ms gap straddled the window's end)
