@@ -379,10 +379,10 @@ class RtLoop:
                     late = wake - deadline
                     dt = wake - prev_wake
                     # woke so late that the slots missed already reach the fault (the check after the cycle
-                    # counts them): latch before the cycle, so that it writes null instead of a command
-                    # integrated over the stall
+                    # counts them): latch now, null at once, so that the cycle neither writes a command
+                    # integrated over the stall nor reports the fault next to the old command
                     if self.overrun_fault_slots and late > self.overrun_fault_slots * T:
-                        self._latch(LOOP_OVERRUN)
+                        self._latch_between_cycles(LOOP_OVERRUN)
                 prev_wake = wake
                 step(wake - t_start, wake, dt, late)
                 if not bus:
