@@ -70,8 +70,13 @@ def test_trajectory_II_lockstep_over_vcan_tracks_like_offline_and_loses_no_frame
     status_path = tmp_path / "plant-status.json"
     hil_csv = tmp_path / "hil.csv"
     telemetry = tmp_path / "plant-telemetry.csv"
+    # --lockstep-idle-s: lock-step for the whole test. With the default (1 s without a command: the controller
+    # died, free-run on the wall clock) a loaded machine's controller took longer than that from its last
+    # command to its exit (writing the per-cycle file), and the free-running plant's TPDOs and command timeout
+    # were counted against the run (CI: "6052 commands but 7791 sensor frames answered them")
     plant = start_process(PRESSCTL, "plant", "--channel", vcan_channel, "--interface", "socketcan",
                           "--scenario", scenario(SCENARIO), "--pacing", "lockstep",
+                          "--lockstep-idle-s", str(RUN_TIMEOUT_S),
                           "--duration", str(RUN_TIMEOUT_S), "--status-file", status_path, "--telemetry", telemetry,
                           name="plant")
     plant.wait_for_output("READY", timeout=60)

@@ -10,8 +10,9 @@ Three OS processes (plus the RT child pressd starts) on a real kernel SocketCAN 
   ``loop.pacing: bus`` (a cycle starts on the plant's sensor frame: with a lock-step plant that is the only
   pacing that works, since the plant's time only advances when a command arrives, and bus pacing is the
   loop's "device is the time base" mode), ``loop.bus_timeout_s: 0.5`` (a 5-100 ms guest stall freezes both
-  processes; the shipped 2 ms would latch FEEDBACK_LOST) and ``loop.spin_us: 0`` (no busy-wait on the one
-  guest CPU). The daemon never sleeps on a timer in bus pacing, so lock-step and the daemon agree.
+  processes; the shipped 2 ms would latch FEEDBACK_LOST), ``loop.spin_us: 0`` (no busy-wait on the one
+  guest CPU) and ``loop.overrun_fault_slots: 1000`` (a guest stall is not a stall of the lock-step press).
+  The daemon never sleeps on a timer in bus pacing, so lock-step and the daemon agree.
 * ``pressctl status|enable|start|capture|reset --socket ...`` as the operator would type them; the test polls
   the same socket with its own JSON-lines client (a CLI start costs ~1 s of Python imports in the guest).
 
@@ -56,6 +57,11 @@ OBSERVE_S = 1.5                     # plant time observed after the last command
 ATTEMPTS = 3
 EMCY_P1 = 0x7302                    # CiA 301 EMCY: sensor fault, p1 (presscontrol.frames.EMCY_SENSOR + 2)
 REACT_MAX_STEPS = 5                 # wire break -> outputs safe at the plant, in plant steps (1 ms each)
+# a guest stall freezes pressd and the lock-step plant together (the press waits: no hazard); at the shipped
+# 100 slots such stalls latched LOOP_OVERRUN after the enable, where no attempt is restarted (CI under load:
+# "start refused: a fault is latched: LOOP_OVERRUN" at plant t 1.25 s while HOLDING). The loop's overrun
+# policy is test_fault_matrix_hil's storm case and tests/sim; here a stall must last 1 s to latch
+OVERRUN_FAULT_SLOTS = 1000
 
 
 # ------------------------------------------------------------------------------------------------ set-up
@@ -64,7 +70,8 @@ def daemon_config(tmp_path: Path, channel: str) -> Path:
 
     doc = yaml.safe_load(CONFIG.read_text())
     doc["frame_map"] = str((CONFIG.parent / doc["frame_map"]).resolve())
-    doc.setdefault("loop", {}).update(pacing="bus", bus_timeout_s=LOCKSTEP_BUS_TIMEOUT_S, spin_us=0.0)
+    doc.setdefault("loop", {}).update(pacing="bus", bus_timeout_s=LOCKSTEP_BUS_TIMEOUT_S, spin_us=0.0,
+                                      overrun_fault_slots=OVERRUN_FAULT_SLOTS)
     doc.setdefault("can", {}).update(interface="socketcan", channel=channel)
     path = tmp_path / "press-daemon-hil.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
