@@ -41,11 +41,18 @@ def scenario(name: str) -> Path:
 # time out, run on the old sample and latch FEEDBACK_LOST after 3 such cycles. The tests' lock-step config
 # waits up to 0.5 s instead (a dead plant still latches FEEDBACK_LOST, after 3 x 0.5 s).
 LOCKSTEP_BUS_TIMEOUT_S = 0.5
+# Likewise a guest stall of >= 100 ms (the shipped loop.overrun_fault_slots at 1 kHz) latched LOOP_OVERRUN in the
+# middle of the closed-loop run and after pressd's enable under load (CI: 7 other test runs on 2 cores), though a
+# lock-step press waits through it. The loop's overrun policy is test_fault_matrix_hil's storm case (its own
+# setting) and tests/sim; with the tests' lock-step configs only a stall of 1 s latches.
+LOCKSTEP_OVERRUN_FAULT_SLOTS = 1000
 
 
 def lockstep_config(tmp_path: Path, bus_timeout_s: float = LOCKSTEP_BUS_TIMEOUT_S) -> Path:
-    """config/press.yaml with ``loop.bus_timeout_s`` raised (and its frame map path made absolute)."""
-    return loop_config(tmp_path, "press-lockstep.yaml", bus_timeout_s=bus_timeout_s)
+    """config/press.yaml with ``loop.bus_timeout_s`` and ``loop.overrun_fault_slots`` raised (and its frame map
+    path made absolute)."""
+    return loop_config(tmp_path, "press-lockstep.yaml", bus_timeout_s=bus_timeout_s,
+                       overrun_fault_slots=LOCKSTEP_OVERRUN_FAULT_SLOTS)
 
 
 def loop_config(tmp_path: Path, name: str, **loop) -> Path:

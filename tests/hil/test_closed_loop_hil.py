@@ -2,8 +2,9 @@
 
 ``pressctl plant`` (the simulated press as CAN devices, lock-step pacing: one plant step per command, so
 machine stalls do not change the physics) and ``pressctl run --backend can`` (the RT loop with EDO, bus
-pacing: a cycle starts on the sensor frame; ``loop.bus_timeout_s`` raised to 0.5 s, see
-``_procs.lockstep_config``) talk over a real kernel SocketCAN channel. Asserted:
+pacing: a cycle starts on the sensor frame; ``loop.bus_timeout_s`` raised to 0.5 s and
+``loop.overrun_fault_slots`` to 1000, see ``_procs.lockstep_config``) talk over a real kernel SocketCAN channel.
+Asserted:
 
 * tracking, from the scenario's ``metric_start_s`` on: max |e| within 2x of ``pressctl sim`` (the offline
   in-process reference, same scenario and controller), both as the controller measured it (x1 reading - x1d,

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _procs import CONFIG, LOCKSTEP_BUS_TIMEOUT_S, PRESSCTL, REPO_ROOT, fmt_mm, load_cycles, need, read_json, \
+from _procs import CONFIG, LOCKSTEP_BUS_TIMEOUT_S, LOCKSTEP_OVERRUN_FAULT_SLOTS, PRESSCTL, REPO_ROOT, fmt_mm, load_cycles, need, read_json, \
     scenario, signal_process, stop_gently, wait_until
 
 pytestmark = pytest.mark.hil
@@ -57,11 +57,6 @@ OBSERVE_S = 1.5                     # plant time observed after the last command
 ATTEMPTS = 3
 EMCY_P1 = 0x7302                    # CiA 301 EMCY: sensor fault, p1 (presscontrol.frames.EMCY_SENSOR + 2)
 REACT_MAX_STEPS = 5                 # wire break -> outputs safe at the plant, in plant steps (1 ms each)
-# a guest stall freezes pressd and the lock-step plant together (the press waits: no hazard); at the shipped
-# 100 slots such stalls latched LOOP_OVERRUN after the enable, where no attempt is restarted (CI under load:
-# "start refused: a fault is latched: LOOP_OVERRUN" at plant t 1.25 s while HOLDING). The loop's overrun
-# policy is test_fault_matrix_hil's storm case and tests/sim; here a stall must last 1 s to latch
-OVERRUN_FAULT_SLOTS = 1000
 
 
 # ------------------------------------------------------------------------------------------------ set-up
@@ -71,7 +66,7 @@ def daemon_config(tmp_path: Path, channel: str) -> Path:
     doc = yaml.safe_load(CONFIG.read_text())
     doc["frame_map"] = str((CONFIG.parent / doc["frame_map"]).resolve())
     doc.setdefault("loop", {}).update(pacing="bus", bus_timeout_s=LOCKSTEP_BUS_TIMEOUT_S, spin_us=0.0,
-                                      overrun_fault_slots=OVERRUN_FAULT_SLOTS)
+                                      overrun_fault_slots=LOCKSTEP_OVERRUN_FAULT_SLOTS)
     doc.setdefault("can", {}).update(interface="socketcan", channel=channel)
     path = tmp_path / "press-daemon-hil.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
@@ -317,9 +312,14 @@ def test_pressd_over_can_comes_up_disabled_enables_bumpless_moves_and_captures(v
     # the onset (20 um) lags the S-curve's start by (6 * 20 um / j)^(1/3) = 23 ms: add it to the elapsed time
     onset_lag = (6 * 20e-6 / sp.move_jerk_mps3) ** (1 / 3)
     err = np.abs(x - target_m)
-    outside = np.flatnonzero(err[i0:] >= REACH_TOL_M)
+    # judged while pressd held it (the holding valve open by its command): after the shutdown's safe output the
+    # ram sinks with the valve at null, and a plant left without commands for LOCKSTEP_IDLE_S (a slow shutdown
+    # on a loaded machine) free-runs on the wall clock, which CI saw as "did not stay within tolerance"
+    i_end = int(np.flatnonzero(hold > 0)[-1]) + 1
+    outside = np.flatnonzero(err[i0:i_end] >= REACH_TOL_M)
     i_reach = i0 + int(outside[-1]) + 1
-    assert i_reach < len(t), "the ram did not stay within tolerance of the target"
+    assert i_reach < i_end, "the ram did not stay within tolerance of the target while held"
+    assert t[i_end - 1] - t[i_reach] >= 1.2, "held at the target for less than the 1.2 s waited for"
     elapsed = t[i_reach] - t[i0] + onset_lag
     overshoot = float(np.max(target_m - x[i0:])) if np.any(x[i0:] < target_m) else 0.0
     v_peak = float(np.max(np.abs(tel["x2_mps"][i0:i_reach]))) if "x2_mps" in tel else float("nan")
