@@ -238,11 +238,14 @@ def test_jog_lease_expiry_stops_the_motion(daemon):
     enable(daemon)
     x0 = daemon.status()["x1_m"]
     conn = daemon.connect()
-    assert daemon.request({"cmd": "jog", "velocity_mps": -0.01, "lease_s": 0.2}, conn)["ok"]
+    # a 0.5 s lease renewed every 0.05 s (the CLI renews every lease/3): a loaded machine may hold this test
+    # process back a few hundred ms between two renewals, which must not end the jog before the test stops
+    # renewing (0.2 s left too little)
+    assert daemon.request({"cmd": "jog", "velocity_mps": -0.01, "lease_s": 0.5}, conn)["ok"]
     t_end = time.monotonic() + 1.0
     while time.monotonic() < t_end:  # renew like the CLI does
         time.sleep(0.05)
-        assert daemon.request({"cmd": "jog", "velocity_mps": -0.01, "lease_s": 0.2, "renew": True}, conn)["ok"]
+        assert daemon.request({"cmd": "jog", "velocity_mps": -0.01, "lease_s": 0.5, "renew": True}, conn)["ok"]
     assert daemon.status()["state"] == "JOGGING"
     # stop renewing but keep the connection open: the lease alone must end the jog
     st = daemon.wait_state("HOLDING", timeout_s=5)
@@ -255,7 +258,10 @@ def test_jog_lease_expiry_stops_the_motion(daemon):
 
 def test_jog_ends_when_the_cli_is_interrupted(daemon):
     enable(daemon)
-    p = subprocess.Popen([sys.executable, "-m", "presscontrol.cli", "jog", "--velocity", "-8", "--socket", daemon.sock_path],
+    # --lease 1 (renewed every 0.33 s): the shipped 0.2 s lease ends the jog if the CLI process is held back
+    # 0.2 s on a loaded machine, before the SIGINT this test is about
+    p = subprocess.Popen([sys.executable, "-m", "presscontrol.cli", "jog", "--velocity", "-8", "--lease", "1",
+                          "--socket", daemon.sock_path],
                          cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         daemon.wait_state("JOGGING", timeout_s=15)
@@ -265,6 +271,8 @@ def test_jog_ends_when_the_cli_is_interrupted(daemon):
         out, err = p.communicate(timeout=10)
         assert p.returncode == 0, err
         daemon.wait_state("HOLDING", timeout_s=5)
+        # ended by the CLI's jog_end (not by its lease running out)
+        assert [e for e in daemon.events() if e["event"] == "command" and e["cmd"] == "jog_end" and e["ok"]]
     finally:
         if p.poll() is None:
             p.kill()

@@ -220,12 +220,13 @@ def test_a_command_that_timed_out_never_runs_after_the_stall(daemon):
 def test_a_frozen_jog_client_cannot_restart_the_motion(daemon):
     st = enable(daemon)
     conn = daemon.connect()
-    rep = daemon.request({"cmd": "jog", "velocity_mps": -0.01, "lease_s": 0.2}, conn)
+    # a 0.5 s lease renewed every 0.05 s: a loaded machine holding this process back must not end it early
+    rep = daemon.request({"cmd": "jog", "velocity_mps": -0.01, "lease_s": 0.5}, conn)
     assert rep["ok"] and rep["jog"] > 0
     for _ in range(5):
         time.sleep(0.05)
-        assert daemon.request({"cmd": "jog", "velocity_mps": -0.01, "lease_s": 0.2, "renew": True}, conn)["ok"]
-    time.sleep(0.8)  # the client froze: the lease ran out
+        assert daemon.request({"cmd": "jog", "velocity_mps": -0.01, "lease_s": 0.5, "renew": True}, conn)["ok"]
+    time.sleep(1.2)  # the client froze: the lease ran out (HOLDING is waited for below)
     held = daemon.wait_state("HOLDING", timeout_s=5)
     rep = daemon.request({"cmd": "jog", "velocity_mps": -0.01, "lease_s": 0.2, "renew": True}, conn)
     assert rep["ok"] is False and "never restarts" in rep["error"], rep
