@@ -141,7 +141,7 @@ def main() -> int:
         tb = min(tb, ls.scenario.duration_s)
         res = runner.simulate(ls, runner.make_controller(ls, name), duration_s=tb)
         u = res.column("u_v").tolist()
-        x0 = float(res.column("x1_m")[0])
+        x0 = float(res.column("x1_true_m")[0])
         ka = int(round(ta / 1e-3))
         # the state at t_a: the recorded commands replayed up to there (any accurate start will do)
         p = make_plant(ls, x0)

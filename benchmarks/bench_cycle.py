@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     ld = load_scenario(SCENARIO)
     pipe = runner.make_controller(ld, args.controller)
     res = runner.simulate(ld, pipe, controller=args.controller)
-    xs, p1s, p2s = (res.column(c).tolist() for c in ("x1_meas_m", "p1_meas_pa", "p2_meas_pa"))
+    xs, p1s, p2s = (res.column(c).tolist() for c in ("x1_m", "p1_pa", "p2_pa"))
     steps = res.column("cycle_step").tolist()
     names = [s.name for s in pipe.seq.steps]
     plain = make_pipeline(ld.config, args.controller, TrajectoryParams(kind="hold", start_m=xs[0]))

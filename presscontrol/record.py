@@ -241,6 +241,24 @@ def _fmt(v: float) -> str:
     return f"{v:.10g}"
 
 
+#: columns that only files of an older ``pressctl sim`` have (before one name got one meaning, issue 8): there
+#: ``x1_m``, ``x2_mps``, ``p1_pa``, ``p2_pa`` were the simulator's TRUTH and these the measurement. Today the
+#: measurement is ``x1_m``, ``p1_pa``, ``p2_pa`` everywhere and the truth ``x1_true_m``, ``x2_true_mps``,
+#: ``p1_true_pa``, ``p2_true_pa``.
+LEGACY_COLUMNS = {"x1_meas_m": "x1_m", "p1_meas_pa": "p1_pa", "p2_meas_pa": "p2_pa"}
+
+
+def legacy_problem(header) -> str | None:
+    """None, or what is wrong with a per-cycle file whose ``header`` is of an older ``pressctl sim`` (its
+    ``x1_m`` is the truth, not the measurement: read as today's columns it would mislead, so it is refused)."""
+    old = [c for c in LEGACY_COLUMNS if c in header]
+    if not old:
+        return None
+    return (f"a per-cycle file of this version: column {old[0]} is from an older pressctl sim, whose x1_m/p1_pa/p2_pa "
+            f"are the simulator's truth (now x1_true_m/p1_true_pa/p2_true_pa; {old[0]} is now {LEGACY_COLUMNS[old[0]]}): "
+            "re-run pressctl sim")
+
+
 def read_csv(path) -> tuple[tuple[str, ...], np.ndarray]:
     """Read a per-cycle file written by :func:`write_csv` (or any CSV with a header of numeric columns)."""
     with open(path, newline="") as fh:

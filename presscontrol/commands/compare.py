@@ -24,7 +24,7 @@ from pathlib import Path
 
 DEFAULT_CONTROLLERS = ("edo", "arc", "pid", "pid_ff", "edo_paper")
 #: signals kept for the plots (decimated), by column name
-PLOT_COLUMNS = ("t_s", "x1_m", "x1d_m", "u_v", "p1_pa", "p2_pa", "b_hat_nspm", "d_hat_n")
+PLOT_COLUMNS = ("t_s", "x1_true_m", "x1d_m", "u_v", "p1_true_pa", "p2_true_pa", "b_hat_nspm", "d_hat_n")
 PLOT_DECIMATE = 5
 
 
@@ -57,18 +57,18 @@ def run_one(job):
     s = res.summary()
     s["scenario"] = loaded.name
     s["controller"] = controller
-    s["finite"] = bool(np.isfinite(res.data[:, [res.columns.index(c) for c in ("x1_m", "u_v")]]).all())
+    s["finite"] = bool(np.isfinite(res.data[:, [res.columns.index(c) for c in ("x1_true_m", "u_v")]]).all())
     s["sat_samples"] = int(np.count_nonzero(res.column("sat"))) if "sat" in res.columns else 0
     s["input_fault_samples"] = int(np.count_nonzero(res.column("input_fault"))) if "input_fault" in res.columns else 0
     plot = None
     if want_plot:
         plot = {c: res.column(c)[::PLOT_DECIMATE].copy() for c in PLOT_COLUMNS if c in res.columns}
-        e = res.column("x1_m") - res.column("x1d_m")
+        e = res.error()  # the TRUE error x1_true_m - x1d_m, the one the summary reports
         # keep the error's peaks: per decimation bin, the sample of largest magnitude
         n = len(e) // PLOT_DECIMATE * PLOT_DECIMATE
         if n:
             blk = e[:n].reshape(-1, PLOT_DECIMATE)
-            plot["e_m"] = blk[np.arange(blk.shape[0]), np.argmax(np.abs(blk), axis=1)]
+            plot["e_true_m"] = blk[np.arange(blk.shape[0]), np.argmax(np.abs(blk), axis=1)]
             for c in plot:
                 plot[c] = plot[c][: blk.shape[0]]
         plot["step_edges"] = tuple(res.step_edges)
@@ -174,7 +174,7 @@ def write_plots(plot_dir: Path, results) -> list[Path]:
         for name, d in _drawing_order(runs):
             t = d["t_s"]
             m = t >= d["metric_start_s"]
-            ax.plot(t[m], d["e_m"][m] * 1e6, label=name, **_line_style(name))
+            ax.plot(t[m], d["e_true_m"][m] * 1e6, label=name, **_line_style(name))
         for edge in runs[0][1]["step_edges"]:
             ax.axvline(edge, color="0.6", lw=0.6, ls=":")
         ax.set_xlabel("t [s]")
@@ -203,8 +203,8 @@ def write_plots(plot_dir: Path, results) -> list[Path]:
         # pressures (fig 8/9): one panel per controller
         fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.2 * len(runs) + 0.6), sharex=True, squeeze=False)
         for ax, (name, d) in zip(axes[:, 0], runs):
-            ax.plot(d["t_s"], d["p1_pa"] * 1e-6, lw=0.8, label="p1 (cap)")
-            ax.plot(d["t_s"], d["p2_pa"] * 1e-6, lw=0.8, label="p2 (rod)")
+            ax.plot(d["t_s"], d["p1_true_pa"] * 1e-6, lw=0.8, label="p1 (cap)")
+            ax.plot(d["t_s"], d["p2_true_pa"] * 1e-6, lw=0.8, label="p2 (rod)")
             ax.set_ylabel(f"{name}\n[MPa]")
             ax.grid(True, alpha=0.3)
         axes[0, 0].legend(loc="upper right", fontsize=8)

@@ -50,7 +50,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("identify", help="fit the press model (flow gains, overlap, leakage, bulk modulus, friction, mass) to a recorded stroke",
                        description=__doc__.split("\n\n", 1)[1].strip() if __doc__ else None)
     p.add_argument("--csv", required=True, metavar="FILE",
-                   help="recorded stroke: t_s, u_v and the measured x1_m, p1_pa, p2_pa (x1_meas_m, ... in a pressctl sim file)")
+                   help="recorded stroke: t_s, u_v and the measured x1_m, p1_pa, p2_pa (a capture, pressctl run or sim file)")
     p.add_argument("--config", metavar="FILE", default="config/press.yaml",
                    help="press configuration the fit starts from (default config/press.yaml)")
     p.add_argument("--scenario", metavar="FILE", default=None,

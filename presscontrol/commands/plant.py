@@ -8,7 +8,7 @@
 The node behaves as :mod:`presscontrol.sim.can_device` describes (pre-operational until NMT start, TPDOs on
 SYNC, heartbeat, command timeout to valve null + holding valve closed, EMCY). ``--status-file`` is a JSON
 snapshot (true state, applied outputs, safe state, frame counters) rewritten atomically every
-``--status-interval-s`` and at exit; ``--telemetry`` a per-step CSV (``t_s, x1_m, ..., safe_state, ...``).
+``--status-interval-s`` and at exit; ``--telemetry`` a per-step CSV (``t_s, x1_true_m, ..., safe_state, ...``: the TRUE state).
 Prints ``READY`` once the node is on the bus and a JSON summary at exit. SIGTERM/SIGINT stop it cleanly
 (exit 0). SIGUSR1 ends lock-step for good: from then on the plant runs on the wall clock (HIL tests warm the
 controller up in lock-step, then let the press run in real time, with the node's real command timeout).

@@ -38,7 +38,7 @@ def load(path: str):
     import numpy as np
 
     from presscontrol.errors import ConfigError
-    from presscontrol.record import read_csv
+    from presscontrol.record import legacy_problem, read_csv
 
     p = Path(path)
     if not p.is_file():
@@ -51,6 +51,9 @@ def load(path: str):
         raise ConfigError([("FILE", path, f"a per-cycle CSV with a t_s column (its header: {', '.join(cols[:8])}...)")])
     if data.shape[0] == 0:
         raise ConfigError([("FILE", path, "at least one row")])
+    old = legacy_problem(cols)
+    if old:
+        raise ConfigError([("FILE", path, old)])
     return cols, np.asarray(data, dtype=float)
 
 
@@ -71,10 +74,8 @@ def default_panels(cols) -> list[tuple[str, list[tuple[str, str, dict]]]]:
     """[(y label, [(column, legend, line style), ...]), ...] for the columns this file has."""
     thin = {"lw": 0.7}
     panels = []
-    # a run or a capture records the measured x1_m (and x1_true_m on the simulated press); a sim file records
-    # the true x1_m and the measured x1_meas_m
-    sim_file = "x1_meas_m" in cols
-    pos = [("x1_m", "x1 (true, simulated)" if sim_file else "x1 (measured)", {"lw": 1.0})]
+    # every file records the measured x1_m; a simulated press also its true x1_true_m
+    pos = [("x1_m", "x1 (measured)", {"lw": 1.0})]
     if "x1d_m" in cols:
         pos.append(("x1d_m", "x1d (reference)", {"lw": 0.9, "ls": "--"}))
     if "x1_true_m" in cols:

@@ -17,10 +17,9 @@ clock after a stall, holding the last command, as a real press keeps moving (``-
 lock-step, no sleeping, results independent of the machine); ``can`` talks to the press (or ``pressctl plant``) over
 python-can; ``loopback`` echoes the command (timing tests only).
 
-The per-cycle file has the leading columns of ``pressctl sim`` (``t_s, x1_m, p1_pa, p2_pa, u_v``, then the
-pipeline's ``x1d_m, ..., e_m, ...``) with two differences: here ``x1_m, p1_pa, p2_pa`` are the MEASURED values
-(what the controller saw; ``pressctl sim`` records the true state there and the readings as ``x1_meas_m``...),
-and there is no ``x2_mps`` (the velocity estimate is ``x2_est_mps``). ``t_s`` is 0 at the enable; the settle
+The per-cycle file starts with ``t_s, x1_m, p1_pa, p2_pa, u_v`` (``x1_m, p1_pa, p2_pa`` are the MEASURED
+values, what the controller saw, as in every per-cycle file), then the pipeline's ``x1d_m, ..., e_m, ...``
+(``e_m`` = x1_m - x1d_m); the velocity estimate is ``x2_est_mps``. ``t_s`` is 0 at the enable; the settle
 cycles before it have t_s < 0 (``enabled`` = 0). With ``--backend inprocess`` the plant's true state follows
 as ``x1_true_m, x2_true_mps, p1_true_pa, p2_true_pa, load_n, spool_v``. Then the loop's timing (``period_us``,
 ``lateness_us``, ``compute_us``, ``t_<stage>_us``), counters (``overruns``, ``missed_slots``), the feedback age,

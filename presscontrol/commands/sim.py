@@ -4,8 +4,10 @@
 
 Closed loop with a controller (default ``edo`` when the control package is present, ``p`` the plain
 proportional stand-in otherwise), or open loop with ``--valve-file`` (a recorded ``t_s,u_v`` command file;
-with an ``x1_m`` column the errors are the model minus the recording). The per-cycle CSV's columns carry
-their units (``t_s, x1_m, x2_mps, p1_pa, p2_pa, u_v, x1_meas_m, ...``). Bad input exits 2 and writes nothing.
+with a measured ``x1_m`` column the errors are the model minus the recording). The per-cycle CSV's columns
+carry their units: the simulator's TRUE state ``t_s, x1_true_m, x2_true_mps, p1_true_pa, p2_true_pa``, the
+command ``u_v``, the measurement ``x1_m, p1_pa, p2_pa`` (the names the RT loop and the captures give it),
+``load_n``, ``spool_v``, then the pipeline's columns. Bad input exits 2 and writes nothing.
 A scenario with a ``recipe:`` runs that press cycle; the summary then has a ``cycle`` object (docs/cycle.md).
 """
 

@@ -46,8 +46,8 @@ def sim_cycle_report(result, seq, loaded) -> dict:
     simulated plant (the press's own record, from the transducers, is ``part``)."""
     press = loaded.config.press
     t = result.column("t_s")
-    p1 = result.column("p1_pa")
-    p2 = result.column("p2_pa")
+    p1 = result.column("p1_true_pa")
+    p2 = result.column("p2_true_pa")
     F = press.area_cap_m2 * p1 - press.area_rod_m2 * p2
     u = result.column("u_v")
     dt = float(t[1] - t[0]) if len(t) > 1 else 1e-3

@@ -3,9 +3,9 @@
 The model is :class:`presscontrol.sim.plant.Plant` (eqs (1)-(7) of :mod:`presscontrol.hydraulics` plus the
 valve spool, overlap, edge gains, null leakage and Stribeck friction), built from the press configuration
 with the parameters under test. It is driven by the RECORDED command and compared with the RECORDED
-measurements: position ``x1``, pressures ``p1``, ``p2`` and the command ``u`` -- what a real press records
-(in a file of ``pressctl sim`` the measured columns ``x1_meas_m``, ``p1_meas_pa``, ``p2_meas_pa`` are used,
-never the simulator's true state).
+measurements: position ``x1_m``, pressures ``p1_pa``, ``p2_pa`` and the command ``u_v`` -- what a real press
+records, and the names every per-cycle file gives the measurement (a file of ``pressctl sim`` carries the
+simulator's true state as ``x1_true_m``, ... besides; it is never used).
 
 Output error in windows (multiple shooting with measured initial states): the record is cut into windows
 of ``window_s`` (1 s); each window's replay starts from the recorded state at its first sample (position and
@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from presscontrol.errors import ConfigError
+from presscontrol.record import legacy_problem
 from presscontrol.params import Deviations, FrictionExtras, PlantParams, PressParams, SensorParams, StepLoad
 
 # --------------------------------------------------------------------------------------------- parameters
@@ -62,6 +63,9 @@ NAMES = tuple(p[0] for p in PARAMETERS)
 _LEAK_UNIT = 1e-13
 _OFFSET_UNIT = 1e3
 
+
+#: the columns of a recorded stroke that identification reads: the command and the measurement
+RECORDING_COLUMNS = ("t_s", "u_v", "x1_m", "p1_pa", "p2_pa")
 
 @dataclass(frozen=True)
 class BaseModel:
@@ -167,10 +171,9 @@ class Recording:
 
     @classmethod
     def from_columns(cls, columns, data, source: str = "") -> "Recording":
-        """From named columns (a pressctl sim result: its measured columns, not the truth)."""
+        """From named columns (of a pressctl sim result too: its measured columns, never the truth)."""
         columns = tuple(columns)
-        sim = "x1_meas_m" in columns
-        names = ("t_s", "u_v") + (("x1_meas_m", "p1_meas_pa", "p2_meas_pa") if sim else ("x1_m", "p1_pa", "p2_pa"))
+        names = RECORDING_COLUMNS
         t, u, x1, p1, p2 = (np.asarray(data[:, columns.index(c)], dtype=float) for c in names)
         return cls(t=t, u=u, x1=x1, p1=p1, p2=p2, dt_s=float(np.median(np.diff(t))), source=source, columns=columns)
 
@@ -238,16 +241,18 @@ def _read_table(path, src: str):
 
 
 def read_recording(path) -> Recording:
-    """Read a per-cycle CSV of a stroke: ``t_s``, ``u_v`` and the measured ``x1``, ``p1``, ``p2`` --
-    ``x1_meas_m``, ``p1_meas_pa``, ``p2_meas_pa`` if present (a ``pressctl sim`` file, whose ``x1_m`` is the
-    simulator's truth), else ``x1_m``, ``p1_pa``, ``p2_pa`` (a pressd / ``pressctl run`` recording, which
-    holds only measurements). Problems name the file, the column and the row (limits: MAX_ROWS, MAX_CSV_BYTES)."""
+    """Read a per-cycle CSV of a stroke: ``t_s``, ``u_v`` and the measured ``x1_m``, ``p1_pa``, ``p2_pa`` (a
+    capture, a ``pressctl run`` or a ``pressctl sim`` file; an older sim file, whose ``x1_m`` was the truth, is
+    refused naming its ``x1_meas_m``). Problems name the file, the column and the row (limits: MAX_ROWS,
+    MAX_CSV_BYTES)."""
     src = str(path)
     if not Path(path).is_file():
         raise ConfigError([("--csv", src, "an existing CSV file of a recorded stroke")])
     header, data = _read_table(path, src)
-    sim_file = "x1_meas_m" in header
-    names = ("t_s", "u_v") + (("x1_meas_m", "p1_meas_pa", "p2_meas_pa") if sim_file else ("x1_m", "p1_pa", "p2_pa"))
+    old = legacy_problem(header)
+    if old:
+        raise ConfigError([("line 1", ",".join(header)[:200], old)], source=src)
+    names = RECORDING_COLUMNS
     missing = [c for c in names if c not in header]
     if missing:
         raise ConfigError([("line 1", ",".join(header)[:200], f"a header with column(s) {', '.join(missing)}")], source=src)

@@ -119,15 +119,15 @@ def cycle_estimates(columns, data, model, params: MonitorParams = MonitorParams(
     columns = tuple(columns)
     t = _col(columns, data, "t_s")
     u = _col(columns, data, "u_v")
-    p1 = _col(columns, data, "p1_meas_pa", "p1_pa")
-    p2 = _col(columns, data, "p2_meas_pa", "p2_pa")
+    p1 = _col(columns, data, "p1_pa")
+    p2 = _col(columns, data, "p2_pa")
     v = _col(columns, data, "x2_est_mps")
     vd = _col(columns, data, "v1d_mps")
     ad = _col(columns, data, "a1d_mps2")
     dt = float(np.median(np.diff(t)))
     out = {"leakage": math.nan, "friction_n": math.nan}
     # rest: the last rest_s of the cycle, if the reference is at rest there and the ram (nearly) still
-    x = _col(columns, data, "x1_meas_m", "x1_m")
+    x = _col(columns, data, "x1_m")
     n_rest = int(round(params.rest_s / dt))
     if n_rest >= 10 and len(t) > n_rest and (vd[-n_rest:] == 0.0).all():
         sl = slice(len(t) - n_rest, len(t))

@@ -47,7 +47,7 @@ Pacing (:meth:`CanDevice.run`):
   press does not stop physically), so its command timeout applies as on the real machine.
 
 The status snapshot (:meth:`status`, written atomically as JSON by ``pressctl plant --status-file``) has the
-true state and what the node applies: ``t_s, x1_m, x2_mps, p1_pa, p2_pa, u_v, hold_open, valve_enabled,
+true state and what the node applies: ``t_s, x1_true_m, x2_true_mps, p1_true_pa, p2_true_pa, u_v, hold_open, valve_enabled,
 safe_state, nmt_state`` and the counters ``frames: {received, lost}``, ``commands``, ``timeouts``, ...
 """
 
@@ -87,7 +87,7 @@ from presscontrol.frames import (
 #: faults an analog input module detects itself, and the EMCY code it sends for each
 DETECTED_FAULTS = {"p1_wire_break": EMCY_SENSOR + 2, "p1_short": EMCY_SENSOR + 2,
                    "p2_wire_break": EMCY_SENSOR + 3, "p2_short": EMCY_SENSOR + 3}
-TELEMETRY_COLUMNS = ("t_s", "x1_m", "x2_mps", "p1_pa", "p2_pa", "u_v", "hold_open", "safe_state", "nmt_state",
+TELEMETRY_COLUMNS = ("t_s", "x1_true_m", "x2_true_mps", "p1_true_pa", "p2_true_pa", "u_v", "hold_open", "safe_state", "nmt_state",
                      "commands", "frames_lost", "missed_steps", "timeouts", "permissive", "sensor_frames_dropped")
 #: events of the node itself (``schedule_event``): its permissive input (the e-stop chain) opening and closing,
 #: and a burst of N sensor frames that never reach the bus (``drop_sensor_frames``, N given as ``count``)
@@ -446,7 +446,7 @@ class CanDevice:
     def status(self) -> dict:
         p = self.plant
         return {
-            "t_s": round(p.t_s, 9), "x1_m": p.x1_m, "x2_mps": p.x2_mps, "p1_pa": p.p1_pa, "p2_pa": p.p2_pa,
+            "t_s": round(p.t_s, 9), "x1_true_m": p.x1_m, "x2_true_mps": p.x2_mps, "p1_true_pa": p.p1_pa, "p2_true_pa": p.p2_pa,
             "u_v": self.u_v, "hold_open": bool(self.hold_open), "valve_enabled": bool(self.valve_enabled),
             "safe_state": bool(self.safe_state),
             "timed_out": bool(self._timed_out), "nmt_state": self.state, "status_bits": self.status_bits(),

@@ -21,8 +21,8 @@ press whose controller holds null. Only a real loss of the enable puts the valve
 sets ``plant.valve_enabled = False`` (docs/model.md, "Safe states").
 
 ``extra_columns`` (recorded by the loop after the pipeline's columns) are the plant's TRUE state at the
-sample instant, the same quantities ``pressctl sim`` records as ``x1_m, x2_mps, p1_pa, p2_pa, load_n,
-spool_v`` but suffixed ``_true`` where the loop's own columns carry the readings.
+sample instant, the same columns as in ``pressctl sim``'s files: ``x1_true_m, x2_true_mps, p1_true_pa,
+p2_true_pa, load_n, spool_v`` (the loop's own ``x1_m, p1_pa, p2_pa`` are the readings).
 """
 
 from __future__ import annotations

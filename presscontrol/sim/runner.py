@@ -2,14 +2,18 @@
 
 ``simulate(loaded_scenario, pipeline)`` runs the 1 kHz cycle in simulated time, in this order each cycle:
 the sensors are read at t_k (``plant.measure()``), the pipeline computes the command from the readings, the
-row of signals at t_k is recorded (TRUE state, command, readings, load, spool, then the pipeline's columns),
+row of signals at t_k is recorded (TRUE state ``x1_true_m, x2_true_mps, p1_true_pa, p2_true_pa``, command,
+readings ``x1_m, p1_pa, p2_pa`` -- the names the RT loop and the captures give the measurement --, load,
+spool, then the pipeline's columns),
 and the plant advances to t_k+1 with the command held.
 
 ``open_loop(loaded_scenario, valve_csv)`` drives the plant with a recorded ``t_s,u_v`` command sequence
-(previous-value hold at the 1 ms samples). If the file also carries ``x1_m`` (and ``p1_pa``, ``p2_pa``), as
-the per-cycle files of ``pressctl sim``/``pressctl run`` do, the plant starts from the recorded state and the
-summary's errors are the model's position minus the recorded one: how a user checks the model against a
-recorded run.
+(previous-value hold at the 1 ms samples). If the file also carries the position ``x1_m`` (and ``p1_pa``,
+``p2_pa``), as the per-cycle files of ``pressctl run`` and the captures do, the plant starts from the
+recorded state and the summary's errors are the model's (true) position minus the recorded one: how a user
+checks the model against a recorded run. A file of a simulation (``pressctl sim``, an in-process ``pressctl
+run``) also has the simulator's truth ``x1_true_m``, ``p1_true_pa``, ``p2_true_pa``; that is the recorded
+state then (free of sensor noise).
 
 ``PController`` is a plain proportional position controller with the pipeline interface, the stand-in until
 ``presscontrol.control.pipeline`` exists (and always available as controller ``p``).
@@ -27,17 +31,19 @@ from pathlib import Path
 import numpy as np
 
 from presscontrol.errors import ConfigError
-from presscontrol.record import write_csv as _write_csv
+from presscontrol.record import legacy_problem, write_csv as _write_csv
 from presscontrol.sim.plant import Plant
 
-BASE_COLUMNS = ("t_s", "x1_m", "x2_mps", "p1_pa", "p2_pa", "u_v",
-                "x1_meas_m", "p1_meas_pa", "p2_meas_pa", "load_n", "spool_v")
+BASE_COLUMNS = ("t_s", "x1_true_m", "x2_true_mps", "p1_true_pa", "p2_true_pa", "u_v",
+                "x1_m", "p1_pa", "p2_pa", "load_n", "spool_v")
 _CHUNK = 1000
+_STATE_MEASURED = ("x1_m", "p1_pa", "p2_pa")
+_STATE_TRUE = ("x1_true_m", "p1_true_pa", "p2_true_pa")
 
 
 # ------------------------------------------------------------------------------------------------ stand-in
 class PController:
-    """u = kp (x1d - x1_meas) [V], limited to +-u_max, on the scenario's reference (presscontrol.trajectory).
+    """u = kp (x1d - x1_m) [V], limited to +-u_max, on the scenario's reference (presscontrol.trajectory).
 
     The pipeline interface: ``columns``, ``values`` (updated in place), ``reset(t, x1, p1, p2)``,
     ``step(t, dt, x1, p1, p2) -> u``. Columns: ``x1d_m, v1d_mps, x2_est_mps, e_m, u_v``. ``kp`` 1000 V/m
@@ -164,7 +170,7 @@ class SimResult:
         """TRUE x1 minus the reference (or, open loop, minus the recorded position) at the sample instants."""
         if self.reference_column not in self.columns:
             return None
-        return self.column("x1_m") - self.column(self.reference_column)
+        return self.column("x1_true_m") - self.column(self.reference_column)
 
     def summary(self) -> dict:
         t = self.column("t_s")
@@ -265,8 +271,10 @@ def simulate(loaded, pipeline, duration_s: float | None = None, dt_s: float = 1e
 
 
 def read_valve_csv(path, u_max_v: float):
-    """Read and validate a recorded command file: columns ``t_s`` and ``u_v`` (others kept if numeric:
-    ``x1_m``, ``p1_pa``, ``p2_pa`` are used). Problems name the file, line, column and value."""
+    """Read and validate a recorded command file: columns ``t_s`` and ``u_v`` (others kept if numeric: the
+    measured ``x1_m``, ``p1_pa``, ``p2_pa`` and a simulation's true ``x1_true_m``, ``p1_true_pa``,
+    ``p2_true_pa`` are used). Problems name the file, line, column and value; a file
+    of an older ``pressctl sim`` (``x1_meas_m``: its ``x1_m`` was the truth) is refused, naming the column."""
     path = Path(path)
     src = str(path)
     if not path.is_file():
@@ -276,10 +284,13 @@ def read_valve_csv(path, u_max_v: float):
     if not rows:
         raise ConfigError([("line 1", "", "a header with columns t_s, u_v")], source=src)
     header = [h.strip() for h in rows[0]]
+    old = legacy_problem(header)
+    if old:
+        raise ConfigError([("line 1", ",".join(header)[:200], old)], source=src)
     missing = [c for c in ("t_s", "u_v") if c not in header]
     if missing:
         raise ConfigError([("line 1", ",".join(header)[:200], f"a header with column(s) {', '.join(missing)}")], source=src)
-    wanted = [c for c in ("t_s", "u_v", "x1_m", "p1_pa", "p2_pa") if c in header]
+    wanted = [c for c in ("t_s", "u_v") + _STATE_MEASURED + _STATE_TRUE if c in header]
     idx = [header.index(c) for c in wanted]
     cols = {c: [] for c in wanted}
     problems = []
@@ -324,11 +335,13 @@ def open_loop(loaded, valve_csv_path, dt_s: float = 1e-3, duration_s: float | No
     T = span if duration_s is None else min(duration_s, span)
     n = int(round(T / dt_s))
     plant = Plant.from_scenario(loaded, dt_s=dt_s)
-    has_x = "x1_m" in rec
+    # the recorded state: a simulation's truth where the file has it, else the measurement
+    xc, p1c, p2c = _STATE_TRUE if _STATE_TRUE[0] in rec else _STATE_MEASURED
+    has_x = xc in rec
     if has_x:
-        x0 = min(max(float(rec["x1_m"][0]), 0.0), press.stroke_m)
-        p1 = float(rec["p1_pa"][0]) if "p1_pa" in rec else None
-        p2 = float(rec["p2_pa"][0]) if "p2_pa" in rec else None
+        x0 = min(max(float(rec[xc][0]), 0.0), press.stroke_m)
+        p1 = float(rec[p1c][0]) if p1c in rec else None
+        p2 = float(rec[p2c][0]) if p2c in rec else None
         plant.reset(x0, p1, p2, t_s=t0)
     else:
         plant.reset(plant.x1_m, t_s=t0)
@@ -338,7 +351,7 @@ def open_loop(loaded, valve_csv_path, dt_s: float = 1e-3, duration_s: float | No
     u_seq = ur[np.clip(j, 0, len(ur) - 1)].tolist()
     columns = BASE_COLUMNS + (("x1_rec_m",) if has_x else ())
     if has_x:
-        x_rec = np.interp(ts, tr, rec["x1_m"]).tolist()
+        x_rec = np.interp(ts, tr, rec[xc]).tolist()
     buf: list[float] = []
     ext = buf.extend
     wall0 = time.perf_counter()

@@ -81,7 +81,7 @@ def run_case(case: Case) -> dict:
     T = case.duration_s if case.duration_s is None else min(case.duration_s, base.scenario.duration_s)
     res = simulate(base, pipe, duration_s=T, plant=plant, controller=case.controller)
     s = res.summary()
-    cols = [res.columns.index(c) for c in ("x1_m", "u_v")]
+    cols = [res.columns.index(c) for c in ("x1_true_m", "u_v")]
     finite = bool(np.isfinite(res.data[:, cols]).all()) and not plant.bad_commands
     out = {k: s.get(k) for k in ("max_abs_error_m", "max_abs_error_outside_steps_m", "rms_error_m", "peak_abs_u_v",
                                  "rms_du_v", "duration_s", "wall_s")}

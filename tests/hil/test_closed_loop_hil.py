@@ -122,7 +122,7 @@ def test_trajectory_II_lockstep_over_vcan_tracks_like_offline_and_loses_no_frame
     # the TRUE error, as the offline summary counts it: the plant's per-step telemetry aligned to the cycles
     # (lock-step: cycle i used the sample taken after plant step i; the alignment is found, then checked)
     tel = load_cycles(telemetry)
-    x1_true = need(tel, "x1_m", "plant telemetry")
+    x1_true = need(tel, "x1_true_m", "plant telemetry")
     x1_meas = cols["x1_m"]
     idx = np.flatnonzero(m)
     best = None

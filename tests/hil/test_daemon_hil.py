@@ -187,7 +187,7 @@ def enable(rig: Rig) -> tuple[bool, dict]:
 
 def telemetry(rig: Rig) -> dict[str, np.ndarray]:
     tel = load_cycles(rig.telemetry)
-    for c in ("t_s", "x1_m", "u_v", "hold_open", "safe_state", "commands"):
+    for c in ("t_s", "x1_true_m", "u_v", "hold_open", "safe_state", "commands"):
         need(tel, c, "plant telemetry")
     return tel
 
@@ -246,11 +246,11 @@ def test_pressd_over_can_comes_up_disabled_enables_bumpless_moves_and_captures(v
     else:
         pytest.fail(f"in {ATTEMPTS} attempts pressd never reached HOLDING without a fault")
     x_hold = wait_until(lambda rig=rig, c0=c0: (p := rig.plant_status()).get("hold_open") and p, 30, "the holding valve open at the "
-                        "plant", procs=[rig.pressd, rig.plant])["x1_m"]
+                        "plant", procs=[rig.pressd, rig.plant])["x1_true_m"]
     time.sleep(0.5)
 
     # ---- 3. a 20 mm move, up (toward smaller x)
-    x_hold = rig.plant_status()["x1_m"]
+    x_hold = rig.plant_status()["x1_true_m"]
     target_mm = round(x_hold * 1e3 - MOVE_MM, 3)
     target_m = target_mm * 1e-3
     cfg, sp = load_daemon_config(rig.cfg)
@@ -259,7 +259,7 @@ def test_pressd_over_can_comes_up_disabled_enables_bumpless_moves_and_captures(v
     t_before = rig.plant_status()["t_s"]
     r = rig.pressctl("start", "--to", f"{target_mm}", "--speed", f"{MOVE_SPEED_MMPS}")
     assert r.returncode == 0, f"pressctl start: {r.stdout}{r.stderr}\n{rig.describe()}"
-    wait_until(lambda: abs(rig.plant_status().get("x1_m", 1.0) - target_m) < REACH_TOL_M
+    wait_until(lambda: abs(rig.plant_status().get("x1_true_m", 1.0) - target_m) < REACH_TOL_M
                and rig.status().get("state") == "HOLDING", 120, f"the ram at {target_mm} mm and HOLDING",
                procs=[rig.pressd, rig.plant], poll=0.05)
     # hold for more plant (= loop) time than the capture spans, so that it shows the ram at rest at the target
@@ -290,7 +290,7 @@ def test_pressd_over_can_comes_up_disabled_enables_bumpless_moves_and_captures(v
 
     # ---- the plant's per-step record (complete once the plant has stopped): the enable and the move
     tel = telemetry(rig)
-    t, x, u, hold = tel["t_s"], tel["x1_m"], tel["u_v"], tel["hold_open"]
+    t, x, u, hold = tel["t_s"], tel["x1_true_m"], tel["u_v"], tel["hold_open"]
     i_en = int(np.argmax(hold > 0))
     assert hold[i_en] > 0 and i_en > 0, "the plant never saw the holding valve open"
     win = slice(i_en, min(i_en + 50, len(u)))
@@ -315,7 +315,7 @@ def test_pressd_over_can_comes_up_disabled_enables_bumpless_moves_and_captures(v
     assert i_reach < len(t), "the ram did not stay within tolerance of the target"
     elapsed = t[i_reach] - t[i0] + onset_lag
     overshoot = float(np.max(target_m - x[i0:])) if np.any(x[i0:] < target_m) else 0.0
-    v_peak = float(np.max(np.abs(tel["x2_mps"][i0:i_reach]))) if "x2_mps" in tel else float("nan")
+    v_peak = float(np.max(np.abs(tel["x2_true_mps"][i0:i_reach]))) if "x2_true_mps" in tel else float("nan")
     print(f"move {fmt_mm(x_hold)} -> {target_mm:.3f} mm at {MOVE_SPEED_MMPS} mm/s: S-curve {traj.duration_s:.3f} s; "
           f"true x1 within {REACH_TOL_M * 1e6:.0f} um for good {elapsed:.3f} s of plant time after the start "
           f"(bound {traj.duration_s + SETTLE_MARGIN_S:.3f} s), peak speed {v_peak * 1e3:.2f} mm/s, overshoot "
@@ -354,7 +354,7 @@ def test_sigkill_supervisor_while_holding_rt_child_goes_safe_and_exits(vcan_chan
     rc = stop_gently(rig.plant)
     assert rc == 0, rig.plant.describe()
     tel = telemetry(rig)
-    t, x, u, hold, safe, cmds = (tel[c] for c in ("t_s", "x1_m", "u_v", "hold_open", "safe_state", "commands"))
+    t, x, u, hold, safe, cmds = (tel[c] for c in ("t_s", "x1_true_m", "u_v", "hold_open", "safe_state", "commands"))
     i_last = int(np.argmax(cmds == cmds[-1]))    # the step run on the last command
     t_end = t[i_last] + OBSERVE_S
     # the last commands: valve null, holding valve closed, applied as COMMANDS (the node not yet in its own safe state)

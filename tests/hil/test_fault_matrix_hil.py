@@ -145,7 +145,7 @@ def _judge(case: Case, what: str, detect: np.ndarray, fault_col: str, plant_dete
     i_latch = int(latched[0])
     # the plant: the first step with the holding valve closed after it had been open, then OBSERVE_S
     tel = case.tel
-    t, x, th = tel["t_s"], tel["x1_m"], tel["hold_open"]
+    t, x, th = tel["t_s"], tel["x1_true_m"], tel["hold_open"]
     opened = np.flatnonzero(th > 0)
     assert opened.size, f"{what}: the plant never saw the holding valve open"
     after = np.flatnonzero(th[opened[0]:] == 0)
@@ -154,7 +154,7 @@ def _judge(case: Case, what: str, detect: np.ndarray, fault_col: str, plant_dete
     j1 = int(np.searchsorted(t, t[j0] + OBSERVE_S))
     assert j1 < len(t), f"{what}: plant telemetry ends {t[-1] - t[j0]:.2f} s after the safe step"
     drift = float(np.max(np.abs(x[j0:j1 + 1] - x[j0])))
-    v = float(tel["x2_mps"][j0]) if "x2_mps" in tel else float("nan")
+    v = float(tel["x2_true_mps"][j0]) if "x2_true_mps" in tel else float("nan")
     n_safe = i_safe - i_det
     print(f"\nMATRIX | {what} | detectable at cycle {i_det} (t {c['t_s'][i_det]:.3f} s), {fault_col[6:].upper()} "
           f"latched at {i_latch}, outputs safe at {i_safe}: {n_safe} cycles to safe (limit {SAFE_MAX_CYCLES}) | "

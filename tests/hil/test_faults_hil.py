@@ -87,7 +87,7 @@ def _under_control(status_path, x_start, moved_m):
             return None
         if s.get("timeouts", 0) > 0:
             return "spoiled"
-        if s.get("commands", 0) > 0 and not s.get("safe_state") and abs(s["x1_m"] - x_start) > moved_m:
+        if s.get("commands", 0) > 0 and not s.get("safe_state") and abs(s["x1_true_m"] - x_start) > moved_m:
             return s
         return None
     return check
@@ -106,7 +106,7 @@ def test_sigkill_controller_plant_goes_safe_within_its_timeout_and_ram_holds(vca
         telemetry = tmp_path / f"plant-telemetry-{attempt}.csv"
         plant = _start_plant(start_process, vcan_channel, status_path, "wallclock", "--telemetry", telemetry,
                              name=f"plant-{attempt}")
-        x_start = read_json(status_path)["x1_m"]
+        x_start = read_json(status_path)["x1_true_m"]
         ctl = _start_controller(start_process, vcan_channel, tmp_path / f"ctl-{attempt}.csv", 6.0, "bus", cfg,
                                 name=f"controller-{attempt}")
         # kill it in mid-stroke, once the ram moves at several mm/s (trajectory II: 3 mm is ~0.8 s in)
@@ -135,7 +135,7 @@ def test_sigkill_controller_plant_goes_safe_within_its_timeout_and_ram_holds(vca
 
     tel = load_cycles(telemetry)
     t = need(tel, "t_s", "plant telemetry")
-    x1 = need(tel, "x1_m", "plant telemetry")
+    x1 = need(tel, "x1_true_m", "plant telemetry")
     cmds = need(tel, "commands", "plant telemetry")
     safe_col = need(tel, "safe_state", "plant telemetry")
     u = need(tel, "u_v", "plant telemetry")
@@ -149,14 +149,14 @@ def test_sigkill_controller_plant_goes_safe_within_its_timeout_and_ram_holds(vca
     i_safe = i_last + int(after[0])
     held = i_safe - i_last - 1                         # further steps that still applied the last command
     ms = (t[i_safe] - t[i_last]) * 1e3
-    v_kill = float(tel["x2_mps"][i_last]) if "x2_mps" in tel else float("nan")
+    v_kill = float(tel["x2_true_mps"][i_last]) if "x2_true_mps" in tel else float("nan")
     moved_in_timeout = abs(x1[i_safe] - x1[i_last])
     i_end = int(np.searchsorted(t, t[i_safe] + OBSERVE_S))
     assert i_end < len(t), f"telemetry ends {t[-1] - t[i_safe]:.3f} s after the safe state, wanted {OBSERVE_S} s"
     window = slice(i_safe, i_end + 1)
     drift = abs(x1[i_end] - x1[i_safe])
     excursion = float(np.max(np.abs(x1[window] - x1[i_safe])))
-    print(f"\nattempt {attempt}: SIGKILL controller at x1 = {fmt_mm(before['x1_m'])} (moved {fmt_mm(abs(before['x1_m'] - x_start))}), "
+    print(f"\nattempt {attempt}: SIGKILL controller at x1 = {fmt_mm(before['x1_true_m'])} (moved {fmt_mm(abs(before['x1_true_m'] - x_start))}), "
           f"ram speed {v_kill * 1e3:.1f} mm/s at the last command; the plant held that command {held} "
           f"more steps (timeout {COMMAND_TIMEOUT_CYCLES} cycles) and was safe from the next, {ms:.1f} ms of plant "
           f"time after the last command's step; the ram moved "
@@ -189,7 +189,7 @@ def test_silent_plant_is_detected_by_the_controller_within_5_cycles(vcan_channel
         # can make it miss a cycle (it would free-run only after 30 s without commands)
         plant = _start_plant(start_process, vcan_channel, status_path, "lockstep", "--lockstep-idle-s", "30",
                              name=f"plant-{attempt}")
-        x_start = read_json(status_path)["x1_m"]
+        x_start = read_json(status_path)["x1_true_m"]
         ctl = _start_controller(start_process, vcan_channel, out, 6.0, "timer", cfg, name=f"controller-{attempt}")
         moved = wait_until(lambda ctl=ctl, status_path=status_path, x_start=x_start: ("spoiled" if ctl.proc.poll() is not None else None)
                            or _under_control(status_path, x_start, 1e-3)(), 60,

@@ -45,12 +45,12 @@ def test_workpiece_hold_without_limit_cycle_or_relief():
     xd, vd = res.column("x1d_m"), res.column("v1d_mps")
     hold = (np.abs(xd - 0.1225) < 1e-9) & (vd == 0.0)
     assert hold.sum() >= 1900
-    e = res.column("x1_m") - xd
+    e = res.column("x1_true_m") - xd
     assert np.max(np.abs(e[hold])) < 50 * UM
     du = np.diff(res.column("u_v"))
     both = hold[1:] & hold[:-1]
     assert np.sqrt(np.mean(du[both] ** 2)) < 0.020
-    assert res.column("p1_pa").max() < loaded.scenario.plant.relief.pressure_pa
+    assert res.column("p1_true_pa").max() < loaded.scenario.plant.relief.pressure_pa
     assert np.mean(res.column("d_hat_n")[hold]) > 4.5e4  # the load is inside the projection
 
 

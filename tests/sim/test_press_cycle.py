@@ -42,11 +42,11 @@ def test_the_issue_figures(cycle):
     assert 4.9e4 < c["peak_force_n"] < 5.1e4
     # the return starts only after the force is below 2 kN, on the true force
     t = res.column("t_s")
-    F = ld.config.press.area_cap_m2 * res.column("p1_pa") - ld.config.press.area_rod_m2 * res.column("p2_pa")
+    F = ld.config.press.area_cap_m2 * res.column("p1_true_pa") - ld.config.press.area_rod_m2 * res.column("p2_true_pa")
     t_ret = c["steps"][-1]["t_start_s"]
     assert np.all(F[t >= t_ret - 1e-9][:500] < 2000.0)
     # the ram is back and at rest
-    assert abs(res.column("x1_m")[-1] - 0.02) < 5e-4
+    assert abs(res.column("x1_true_m")[-1] - 0.02) < 5e-4
 
 
 def test_no_command_step_at_any_transition(cycle):
@@ -88,9 +88,9 @@ def test_no_part_ends_at_the_position_limit_nok_and_safe(tmp_path):
     ld, pipe, res = _run(None, loaded=ld, duration=9.0)
     seq = pipe.seq
     assert seq.done and "position limit" in seq.nok_reason
-    x = res.column("x1_m")
+    x = res.column("x1_true_m")
     assert x.max() <= 0.128 + 3e-4                        # the position limit held
-    v = res.column("x2_mps")
+    v = res.column("x2_true_mps")
     t = res.column("t_s")
     press = next(s for s in seq.step_times() if s["name"] == "press")
     m = (t >= press["t_start_s"]) & (t < press["t_end_s"])
@@ -184,7 +184,7 @@ def test_a_part_higher_than_expected_is_found_by_contact_during_the_approach():
     m = t < c["steps"][0]["t_end_s"]
     assert res.column("force_n")[m].max() < 1.35e4
     assert c["result"] == "nok" and c["nok_reason"].startswith("window contact")
-    assert c["steps"][-1]["name"] == "return" and abs(res.column("x1_m")[-1] - 0.02) < 5e-4
+    assert c["steps"][-1]["name"] == "return" and abs(res.column("x1_true_m")[-1] - 0.02) < 5e-4
 
 
 def test_the_sequencer_does_not_allocate_per_cycle():
@@ -249,16 +249,16 @@ def test_press_to_a_position_with_a_force_limit(tmp_path, to_m, limit, ok):
 
     ld, pipe, res = _run(_recipe_variant(tmp_path, edit))
     c = sim_cycle_report(res, pipe.seq, ld)
-    F = ld.config.press.area_cap_m2 * res.column("p1_pa") - ld.config.press.area_rod_m2 * res.column("p2_pa")
+    F = ld.config.press.area_cap_m2 * res.column("p1_true_pa") - ld.config.press.area_rod_m2 * res.column("p2_true_pa")
     assert F.max() <= limit * 1.02
-    assert abs(res.column("x1_m")[-1] - 0.02) < 5e-4
+    assert abs(res.column("x1_true_m")[-1] - 0.02) < 5e-4
     if ok:
         assert c["result"] == "ok", c["nok_reason"]
         assert abs(pipe.seq.key_values()["peak_position_m"] - to_m) < 3e-4
     else:
         assert c["result"] == "nok" and c["nok_reason"].startswith("force limit 30000 N held the ram")
         assert [s["name"] for s in c["steps"]][-2:] == ["decompress", "return"]
-        e = res.column("x1_m") - res.column("x1d_m")
+        e = res.column("x1_true_m") - res.column("x1d_m")
         assert np.abs(e).max() < 2e-3  # the reference never ran away from the ram (following-error monitor)
 
 
@@ -294,8 +294,8 @@ def test_breakthrough_in_force_mode_is_caught_by_the_speed_and_position_limits()
     seq = pipe.seq
     assert "position limit 0.128 m reached" in seq.nok_reason
     t = res.column("t_s")
-    x = res.column("x1_m")
-    v = res.column("x2_mps")
+    x = res.column("x1_true_m")
+    v = res.column("x2_true_mps")
     press = next(s for s in seq.step_times() if s["name"] == "press")
     m = (t >= press["t_start_s"]) & (t < press["t_end_s"])
     k = int(np.argmax(v * m))                             # the break: the oil's decompression

@@ -51,7 +51,7 @@ def test_a_force_never_reached_ends_nok_decompressed_and_home(tmp_path, capsys, 
     assert [s["name"] for s in c["steps"]][-2:] == ["decompress", "return"]
     assert c["force_at_return_start_n"] < RETURN_FORCE_MAX_N
     data = np.genfromtxt(tmp_path / "o.csv", delimiter=",", names=True)
-    assert abs(data["x1_m"][-1] - 0.02) < 5e-4 and abs(data["u_v"][-1]) < 0.05   # home, the valve near null
+    assert abs(data["x1_true_m"][-1] - 0.02) < 5e-4 and abs(data["u_v"][-1]) < 0.05   # home, the valve near null
     with ResultStore(db, readonly=True) as st:
         (part,) = st.parts()
     assert part["result"] == "nok" and why in part["nok_reason"] and part["source"].startswith("sim:")

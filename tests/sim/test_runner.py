@@ -36,7 +36,7 @@ def test_columns_rows_and_true_state(p_run):
     t = r.column("t_s")
     assert t[0] == 0.0 and np.allclose(np.diff(t), 1e-3)
     # measured minus true is the sensor error: small, and not identical (noise)
-    dx = r.column("x1_meas_m") - r.column("x1_m")
+    dx = r.column("x1_m") - r.column("x1_true_m")
     assert np.abs(dx).max() < 5e-6 and np.abs(dx).max() > 0
     assert np.isfinite(r.data).all()
 
@@ -44,7 +44,7 @@ def test_columns_rows_and_true_state(p_run):
 def test_summary_matches_the_data(p_run):
     s = p_run.summary()
     t = p_run.column("t_s")
-    e = p_run.column("x1_m") - p_run.column("x1d_m")
+    e = p_run.column("x1_true_m") - p_run.column("x1d_m")
     m = t >= 0.5
     assert s["max_abs_error_m"] == pytest.approx(np.abs(e[m]).max())
     assert s["rms_error_m"] == pytest.approx(np.sqrt(np.mean(e[m] ** 2)))
@@ -63,7 +63,7 @@ def test_outside_steps_excludes_the_window():
     assert r.step_edges == (2.0,)
     s = r.summary()
     t = r.column("t_s")
-    e = np.abs(r.column("x1_m") - r.column("x1d_m"))
+    e = np.abs(r.column("x1_true_m") - r.column("x1d_m"))
     keep = (t >= 0.5) & ~((t >= 2.0) & (t < 2.3))
     assert s["max_abs_error_outside_steps_m"] == pytest.approx(e[keep].max())
     assert r.column("load_n")[t > 2.01].min() > 4000.0
@@ -136,7 +136,7 @@ def test_pressctl_sim_writes_csv_and_json(tmp_path, capsys):
         assert k in s
     assert s["scenario"] == "paper-II"
     cols, data = read_csv(out)
-    assert cols[:6] == ("t_s", "x1_m", "x2_mps", "p1_pa", "p2_pa", "u_v") and data.shape[0] == 1000
+    assert cols[:6] == ("t_s", "x1_true_m", "x2_true_mps", "p1_true_pa", "p2_true_pa", "u_v") and data.shape[0] == 1000
     rc = main(["sim", "--scenario", str(SCN / "paper-II.yaml"), "--controller", "p", "--duration", "0.8",
                "--out", str(out)])
     text = capsys.readouterr().out

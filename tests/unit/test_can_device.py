@@ -407,7 +407,7 @@ def test_wallclock_with_timer_paced_canio_and_real_plant_then_controller_dies():
         io.bus.shutdown()
     final = result["final"]
     assert final["timeouts"] >= 1 and final["safe_state"] and not final["hold_open"]
-    assert abs(final["x1_m"] - x_kill) < 1e-3
+    assert abs(final["x1_true_m"] - x_kill) < 1e-3
     assert statuses and all(isinstance(s["t_s"], float) for s in statuses)
     json.dumps(final)
 
@@ -443,7 +443,7 @@ def test_pressctl_plant_runs_on_a_virtual_bus_and_writes_its_status(tmp_path, ca
     assert st["nmt_state"] == F.STATE_PRE_OPERATIONAL and st["safe_state"] and st["u_v"] == 0.0
     assert st["frames"] == {"received": 0, "lost": 0}
     lines = tel.read_text().splitlines()
-    assert lines[0].startswith("t_s,x1_m,x2_mps") and len(lines) > 5
+    assert lines[0].startswith("t_s,x1_true_m,x2_true_mps") and len(lines) > 5
 
 
 # ------------------------------------------------------------------------------------------------ node events

@@ -145,7 +145,7 @@ def test_sim_runs_the_stroke_inside_the_window(tmp_path, config):
     from presscontrol.sim import runner
 
     res = runner.simulate(loaded, StrokeGenerator(stroke), duration_s=6.0)
-    x = res.column("x1_m")
+    x = res.column("x1_true_m")
     assert stroke.centre_m - stroke.window_m < x.min() and x.max() < stroke.centre_m + stroke.window_m
     assert abs(res.column("u_v")).max() <= stroke.max_command_v + 1e-12
 
@@ -156,6 +156,6 @@ def test_pressctl_sim_runs_the_stroke_of_the_scenario(tmp_path, capsys):
     assert main(["sim", "--scenario", scn, "--duration", "1", "--out", str(out)]) == 0
     assert "controller identify" in capsys.readouterr().out
     header = out.read_text().splitlines()[0].split(",")
-    assert {"x1_meas_m", "u_v", "u_exc_v", "ident_active", "ident_guard"} <= set(header)
+    assert {"x1_m", "x1_true_m", "u_v", "u_exc_v", "ident_active", "ident_guard"} <= set(header)
     assert main(["sim", "--scenario", scn, "--controller", "p", "--duration", "1", "--out", str(out)]) == 2
     assert "identification stroke" in capsys.readouterr().err

@@ -90,8 +90,8 @@ def test_compare_plots_keep_edo_paper_from_hiding_the_others(tmp_path, monkeypat
     t = np.arange(0, 2, 0.005)
     runs = []
     for name, amp in (("edo", 0.5), ("arc", 0.6), ("edo_paper", 9.0)):
-        d = {"t_s": t, "x1_m": t * 0, "x1d_m": t * 0, "e_m": amp * 1e-6 * np.sin(50 * t),
-             "u_v": amp * np.sign(np.sin(300 * t)), "p1_pa": t * 0 + 8e6, "p2_pa": t * 0 + 15e6,
+        d = {"t_s": t, "x1_true_m": t * 0, "x1d_m": t * 0, "e_true_m": amp * 1e-6 * np.sin(50 * t),
+             "u_v": amp * np.sign(np.sin(300 * t)), "p1_true_pa": t * 0 + 8e6, "p2_true_pa": t * 0 + 15e6,
              "b_hat_nspm": t * 0 + 1e3, "d_hat_n": t * 0, "step_edges": (), "metric_start_s": 0.5}
         runs.append(({"scenario": "s", "controller": name}, d))
     CMP.write_plots(Path(tmp_path), runs)

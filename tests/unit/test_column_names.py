@@ -1,0 +1,53 @@
+"""One name, one meaning (issue 8 item 6): ``x1_m``, ``p1_pa``, ``p2_pa`` are the MEASUREMENT in every per-cycle
+file (``pressctl sim``, ``pressctl run``, captures); a simulator's truth is ``x1_true_m``, ``x2_true_mps``,
+``p1_true_pa``, ``p2_true_pa`` everywhere; a file of an older ``pressctl sim`` (whose ``x1_m`` was the truth) is
+refused by the readers, naming its column."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from presscontrol.cli import main
+from presscontrol.record import write_csv
+
+TRUTH = ("x1_true_m", "x2_true_mps", "p1_true_pa", "p2_true_pa")
+MEASURED = ("x1_m", "p1_pa", "p2_pa")
+
+
+def test_the_simulators_truth_has_one_name_in_sim_files_rt_files_and_the_can_plant():
+    from presscontrol.sim.can_device import TELEMETRY_COLUMNS
+    from presscontrol.sim.inprocess import InProcessIO
+    from presscontrol.sim.runner import BASE_COLUMNS
+
+    assert set(TRUTH) <= set(BASE_COLUMNS) and set(MEASURED) <= set(BASE_COLUMNS)
+    assert set(TRUTH) <= set(TELEMETRY_COLUMNS) and not set(MEASURED) & set(TELEMETRY_COLUMNS)
+    assert set(InProcessIO.extra_columns) <= set(BASE_COLUMNS)   # the same names as pressctl sim's
+    assert not {"x2_mps", "x1_meas_m", "p1_meas_pa", "p2_meas_pa"} & set(BASE_COLUMNS)
+
+
+def _old_sim_file(path, n=2500):
+    t = np.arange(n) * 1e-3
+    cols = ("t_s", "x1_m", "x2_mps", "p1_pa", "p2_pa", "u_v", "x1_meas_m", "p1_meas_pa", "p2_meas_pa")
+    x = 0.1 + 0.001 * np.sin(t)
+    data = np.column_stack([t, x, 0 * t, 0 * t + 8e6, 0 * t + 12e6, 0 * t, x, 0 * t + 8e6, 0 * t + 12e6])
+    write_csv(path, cols, data)
+    return path
+
+
+@pytest.mark.parametrize("argv", [
+    ["plot", "{f}", "--out", "{d}/o.png"],
+    ["identify", "--csv", "{f}", "--out", "{d}/ident.yaml"],
+    ["sim", "--scenario", "{root}/config/scenarios/paper-II.yaml", "--valve-file", "{f}", "--out", "{d}/o.csv"],
+])
+def test_a_file_of_an_older_pressctl_sim_is_refused_naming_the_column(tmp_path, capsys, argv):
+    from pathlib import Path
+
+    pytest.importorskip("matplotlib") if argv[0] == "plot" else None
+    root = Path(__file__).resolve().parents[2]
+    f = _old_sim_file(tmp_path / "old.csv")
+    rc = main([a.format(f=f, d=tmp_path, root=root) for a in argv])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "x1_meas_m" in err and "x1_true_m" in err, err
+    assert not (tmp_path / "o.png").exists() and not (tmp_path / "o.csv").exists()
