@@ -10,6 +10,9 @@ is also limited to +-``integral_limit_v``. Bumpless enable and switch: the integ
 first command equals the command in force (0 V at enable at rest; the previous controller's command at a switch
 in motion, feed-forward included).
 
+The law's e is the paper's x1d - x1; the diagnostic recorded as ``e_m`` is x1 - x1d, the sign ``e_m`` has in
+every file and in the pipeline's own column (docs/signals.md).
+
 Kv is the steady velocity per volt of the valve plus cylinder, Kv = kqv sqrt(dp)/A per direction, computed by
 default from the nominal model (:func:`model_velocity_gains`): about 0.028 m/s/V extending (+x, cap side fed)
 and 0.021 m/s/V retracting, where pressure intensification leaves only ps - p2 ~ 3 MPa across the P-B edge.
@@ -123,7 +126,7 @@ class PidController(Controller):
             lim = self.ilim
             self.ui = lim if ui > lim else (-lim if ui < -lim else ui)
         d = self.diag
-        d[0] = e
+        d[0] = -e  # recorded as e_m = x1 - x1d, the sign of every other e_m (the law's e is x1d - x1)
         d[1] = self.ui
         d[2] = uff
 
@@ -147,7 +150,7 @@ class PidController(Controller):
             ui = lim if ui > lim else (-lim if ui < -lim else ui)
             self.ui = ui
         d = self.diag
-        d[0] = e
+        d[0] = -e  # recorded as e_m = x1 - x1d, the sign of every other e_m (the law's e is x1d - x1)
         d[1] = ui
         d[2] = uff
         return up + ui
