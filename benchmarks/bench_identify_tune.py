@@ -146,9 +146,9 @@ def main(argv=None) -> int:
             r = res[label]
             name = {"untuned": "press.yaml (untuned)", "true": "tuned on true press",
                     "identified": "tuned on identified"}[label]
-            print(f"{c:<10} {name:<22} {r['max_abs_error_m'] * 1e6:>10.2f} {r['rms_error_m'] * 1e6:>9.2f} {r['rms_du_v'] * 1e3:>10.2f}")
-        rmax = res["identified"]["max_abs_error_m"] / res["true"]["max_abs_error_m"]
-        rrms = res["identified"]["rms_error_m"] / res["true"]["rms_error_m"]
+            print(f"{c:<10} {name:<22} {r['max_abs_error_true_m'] * 1e6:>10.2f} {r['rms_error_true_m'] * 1e6:>9.2f} {r['rms_du_v'] * 1e3:>10.2f}")
+        rmax = res["identified"]["max_abs_error_true_m"] / res["true"]["max_abs_error_true_m"]
+        rrms = res["identified"]["rms_error_true_m"] / res["true"]["rms_error_true_m"]
         ok = ok and rmax <= 1.5 and rrms <= 1.5
         print(f"{c:<10} ratio identified/true: max|e| {rmax:.3f}, RMS {rrms:.3f} "
               f"({'within' if rmax <= 1.5 and rrms <= 1.5 else 'NOT within'} 1.5x)")

@@ -54,7 +54,7 @@ def main() -> int:
     res = runner.simulate(ls, pipe, duration_s=T, controller=name)
     s = res.summary()
     print(f"closed loop, plant + {kind} + recording: {s['wall_s']:.2f} s wall for {s['duration_s']:g} s, "
-          f"real-time factor {s['realtime_factor']:.1f}x  (max|e| {s['max_abs_error_m'] * 1e6:.2f} um)")
+          f"real-time factor {s['realtime_factor']:.1f}x  (max|e| {s['max_abs_error_true_m'] * 1e6:.2f} um)")
 
     u_seq = res.column("u_v").tolist()
     plant = Plant.from_scenario(ls)

@@ -31,12 +31,12 @@ from presscontrol.commands.compare import DEFAULT_CONTROLLERS, format_table, run
 SCENARIOS = tuple(p.stem for p in sorted((ROOT / "config" / "scenarios").glob("*.yaml")))
 # (scenario, metric key, bound [m], text)
 FLOORS = (
-    ("paper-I", "max_abs_error_m", 2e-6, "EDO max|e|, trajectory I nominal"),
-    ("paper-II", "max_abs_error_m", 2e-6, "EDO max|e|, trajectory II nominal"),
-    ("mismatch-I", "max_abs_error_outside_steps_m", 3e-6, "EDO max|e| outside steps, trajectory I mismatch"),
-    ("mismatch-II", "max_abs_error_outside_steps_m", 3e-6, "EDO max|e| outside steps, trajectory II mismatch"),
-    ("hardware-I", "max_abs_error_m", 20e-6, "EDO max|e|, trajectory I hardware-like"),
-    ("moves", "max_abs_error_m", 40e-6, "EDO max|e|, fast moves"),
+    ("paper-I", "max_abs_error_true_m", 2e-6, "EDO max|e|, trajectory I nominal"),
+    ("paper-II", "max_abs_error_true_m", 2e-6, "EDO max|e|, trajectory II nominal"),
+    ("mismatch-I", "max_abs_error_outside_steps_true_m", 3e-6, "EDO max|e| outside steps, trajectory I mismatch"),
+    ("mismatch-II", "max_abs_error_outside_steps_true_m", 3e-6, "EDO max|e| outside steps, trajectory II mismatch"),
+    ("hardware-I", "max_abs_error_true_m", 20e-6, "EDO max|e|, trajectory I hardware-like"),
+    ("moves", "max_abs_error_true_m", 40e-6, "EDO max|e|, fast moves"),
 )
 
 

@@ -5,8 +5,8 @@
 For every scenario x controller: max |e| after the scenario's metric_start_s, max |e| outside the
 step_window_s after each load step, RMS e, peak |u| and rms(du) per sample (e = true position - reference, at
 the sample instants). Default controllers: edo arc pid pid_ff edo_paper. Runs use both CPU cores (``--jobs``).
-``--json FILE`` writes {"results": [{"scenario": stem, "controller": name, "max_abs_error_m": ...,
-"max_abs_error_outside_steps_m": ..., "rms_error_m": ..., "peak_abs_u_v": ..., "rms_du_v": ... (rms of the
+``--json FILE`` writes {"results": [{"scenario": stem, "controller": name, "max_abs_error_true_m": ...,
+"max_abs_error_outside_steps_true_m": ..., "rms_error_true_m": ..., "peak_abs_u_v": ..., "rms_du_v": ... (rms of the
 per-cycle command change, V), ...}, ...]}. ``--plots DIR``
 writes per scenario the PNGs of the paper's figures 4-11: tracking errors of all controllers on one axis,
 valve commands, chamber pressures, the EDO's parameter estimates. Exit 0, 1 if a run produced a non-finite
@@ -122,8 +122,8 @@ def format_table(summaries) -> str:
         for s in rows:
             du = s.get("rms_du_v")
             flag = "" if s.get("finite", True) and not s.get("bad_commands") else "  NON-FINITE/BAD COMMAND"
-            lines.append(f"{s['controller']:<11}{_um(s.get('max_abs_error_m'))} {_um(s.get('max_abs_error_outside_steps_m'))}"
-                         f"{_um(s.get('rms_error_m'))}{s.get('peak_abs_u_v', math.nan):10.2f}"
+            lines.append(f"{s['controller']:<11}{_um(s.get('max_abs_error_true_m'))} {_um(s.get('max_abs_error_outside_steps_true_m'))}"
+                         f"{_um(s.get('rms_error_true_m'))}{s.get('peak_abs_u_v', math.nan):10.2f}"
                          f"{(du * 1e3 if du is not None else math.nan):10.1f}{flag}")
         lines.append("")
     return "\n".join(lines).rstrip() + "\n"
@@ -268,7 +268,7 @@ def run(args) -> int:
     summaries = [s for s, _ in results]
     print(format_table(summaries), end="")
     if args.json:
-        keys = ("scenario", "controller", "max_abs_error_m", "max_abs_error_outside_steps_m", "rms_error_m",
+        keys = ("scenario", "controller", "max_abs_error_true_m", "max_abs_error_outside_steps_true_m", "rms_error_true_m",
                 "peak_abs_u_v", "rms_du_v", "duration_s", "metric_start_s", "finite", "bad_commands",
                 "sat_samples", "input_fault_samples", "wall_s")
         out = {"results": [{k: s.get(k) for k in keys} for s in summaries]}

@@ -46,14 +46,14 @@ def add_parser(sub) -> None:
 
 def summarise(runs) -> dict:
     """Median and worst max|e| [m] (inf for a non-finite run), divergences, index of the worst plant."""
-    errs = [r["max_abs_error_m"] if r["finite"] and r["max_abs_error_m"] is not None else math.inf for r in runs]
+    errs = [r["max_abs_error_true_m"] if r["finite"] and r["max_abs_error_true_m"] is not None else math.inf for r in runs]
     srt = sorted(errs)
     n = len(srt)
     med = (srt[(n - 1) // 2] + srt[n // 2]) / 2.0 if n else math.nan
     worst_i = max(range(n), key=lambda i: errs[i]) if n else None
-    return {"median_max_abs_error_m": med, "worst_max_abs_error_m": srt[-1] if n else math.nan,
+    return {"median_max_abs_error_true_m": med, "worst_max_abs_error_true_m": srt[-1] if n else math.nan,
             "divergences": sum(1 for r in runs if r["diverged"]), "worst_plant": worst_i,
-            "max_abs_error_m": errs, "rms_du_v": [r["rms_du_v"] for r in runs]}
+            "max_abs_error_true_m": errs, "rms_du_v": [r["rms_du_v"] for r in runs]}
 
 
 def _um(v) -> str:
@@ -65,7 +65,7 @@ def format_table(names, stats, plants) -> str:
     for n in names:
         st = stats[n]
         w = st["worst_plant"]
-        lines.append(f"{n:<11}{_um(st['median_max_abs_error_m']):>17}{_um(st['worst_max_abs_error_m']):>10}"
+        lines.append(f"{n:<11}{_um(st['median_max_abs_error_true_m']):>17}{_um(st['worst_max_abs_error_true_m']):>10}"
                      f"{st['divergences']:>6}/{len(plants):<3}  #{w}: {plants[w].describe() if w is not None else '-'}")
     return "\n".join(lines) + "\n"
 

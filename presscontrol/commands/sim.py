@@ -128,8 +128,11 @@ def _kn(v) -> str:
 def format_summary(s: dict) -> str:
     lines = [f"scenario {s['scenario']} ({s.get('description') or ''}), controller {s['controller']}"]
     ref = "recorded x1" if s.get("open_loop_file") else "x1d"
-    lines.append(f"  error vs {ref}, t >= {s['metric_start_s']:g} s:  max |e| {_um(s['max_abs_error_m'])}   "
-                 f"RMS e {_um(s['rms_error_m'])}   max |e| outside load steps {_um(s['max_abs_error_outside_steps_m'])}")
+    lines.append(f"  true error vs {ref}, t >= {s['metric_start_s']:g} s:  max |e| {_um(s['max_abs_error_true_m'])}   "
+                 f"RMS e {_um(s['rms_error_true_m'])}   "
+                 f"max |e| outside load steps {_um(s['max_abs_error_outside_steps_true_m'])}")
+    lines.append(f"  measured error e_m (x1_m - {ref}):  max |e| {_um(s.get('max_abs_error_m'))}   "
+                 f"RMS e {_um(s.get('rms_error_m'))}")
     if s.get("cycle"):
         lines.append("    (a press cycle: in force mode the reference leads the ram by up to 0.5 mm; not a tracking figure)")
     lines.append(f"  valve: peak |u| {s['peak_abs_u_v']:.3f} V   RMS du {s['rms_du_v'] * 1e3:.2f} mV per cycle")

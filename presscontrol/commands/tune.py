@@ -172,8 +172,8 @@ def _report(name, start, best, held) -> str:
 
 
 def _um(r) -> str:
-    e = r.get("max_abs_error_outside_steps_m")
-    e = r.get("max_abs_error_m") if e is None else e
+    e = r.get("max_abs_error_outside_steps_true_m")
+    e = r.get("max_abs_error_true_m") if e is None else e
     return "inf" if e is None or not math.isfinite(e) else f"{e * 1e6:.1f}"
 
 

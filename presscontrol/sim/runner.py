@@ -167,7 +167,8 @@ class SimResult:
         _write_csv(path, self.columns, self.data)
 
     def error(self) -> np.ndarray | None:
-        """TRUE x1 minus the reference (or, open loop, minus the recorded position) at the sample instants."""
+        """``e_true_m``: TRUE x1 minus the reference (or, open loop, minus the recorded position) at the sample
+        instants; the summary's ``*_error_true_m`` (``*_error_m`` are of the measured ``e_m``)."""
         if self.reference_column not in self.columns:
             return None
         return self.column("x1_true_m") - self.column(self.reference_column)
@@ -183,14 +184,21 @@ class SimResult:
         e = self.error()
         if e is not None and mask.any():
             em = e[mask]
-            out["max_abs_error_m"] = float(np.max(np.abs(em)))
-            out["rms_error_m"] = float(np.sqrt(np.mean(em * em)))
+            out["max_abs_error_true_m"] = float(np.max(np.abs(em)))
+            out["rms_error_true_m"] = float(np.sqrt(np.mean(em * em)))
             keep = mask.copy()
             for edge in self.step_edges:
                 keep &= ~((t >= edge - 1e-9) & (t < edge + self.step_window_s - 1e-9))
-            out["max_abs_error_outside_steps_m"] = float(np.max(np.abs(e[keep]))) if keep.any() else None
+            out["max_abs_error_outside_steps_true_m"] = float(np.max(np.abs(e[keep]))) if keep.any() else None
         else:
-            out["max_abs_error_m"] = out["rms_error_m"] = out["max_abs_error_outside_steps_m"] = None
+            out["max_abs_error_true_m"] = out["rms_error_true_m"] = out["max_abs_error_outside_steps_true_m"] = None
+        # the measured error e_m (x1_m, the reading, minus the reference), as pressctl run reports it
+        if self.reference_column in self.columns and mask.any():
+            em = (self.column("x1_m") - self.column(self.reference_column))[mask]
+            out["max_abs_error_m"] = float(np.max(np.abs(em)))
+            out["rms_error_m"] = float(np.sqrt(np.mean(em * em)))
+        else:
+            out["max_abs_error_m"] = out["rms_error_m"] = None
         out["peak_abs_u_v"] = float(np.max(np.abs(u[mask]))) if mask.any() else (float(np.max(np.abs(u))) if n else 0.0)
         du = np.diff(u[mask]) if mask.sum() > 1 else np.zeros(1)
         out["rms_du_v"] = float(np.sqrt(np.mean(du * du)))

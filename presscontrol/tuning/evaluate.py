@@ -6,7 +6,7 @@ and a duration. :func:`run_case` builds the pipeline from the UNPERTURBED config
 the nominal model and gets only the gain overrides) and the plant from the perturbed scenario, runs it with
 :func:`presscontrol.sim.runner.simulate` and returns the figures every tool here uses:
 
-* ``max_abs_error_m``, ``max_abs_error_outside_steps_m``, ``rms_error_m`` (true position minus reference
+* ``max_abs_error_true_m``, ``max_abs_error_outside_steps_true_m``, ``rms_error_true_m`` (true position minus reference
   after the scenario's ``metric_start_s``), ``peak_abs_u_v``, ``rms_du_v`` (rms of the per-cycle command
   change), as in ``pressctl compare``;
 * ``finite`` (position and command stayed finite, the plant never got a non-finite command) and
@@ -83,13 +83,13 @@ def run_case(case: Case) -> dict:
     s = res.summary()
     cols = [res.columns.index(c) for c in ("x1_true_m", "u_v")]
     finite = bool(np.isfinite(res.data[:, cols]).all()) and not plant.bad_commands
-    out = {k: s.get(k) for k in ("max_abs_error_m", "max_abs_error_outside_steps_m", "rms_error_m", "peak_abs_u_v",
+    out = {k: s.get(k) for k in ("max_abs_error_true_m", "max_abs_error_outside_steps_true_m", "rms_error_true_m", "peak_abs_u_v",
                                  "rms_du_v", "duration_s", "wall_s")}
     for k, v in list(out.items()):
         if isinstance(v, float) and not math.isfinite(v):
             out[k] = math.inf
             finite = False
-    emax = out["max_abs_error_m"]
+    emax = out["max_abs_error_true_m"]
     out["finite"] = finite
     out["diverged"] = (not finite) or emax is None or emax > DIVERGED_M
     out["scenario"] = base.name

@@ -74,9 +74,9 @@ class Evaluation:
 
 
 def _err(r) -> float:
-    e = r.get("max_abs_error_outside_steps_m")
+    e = r.get("max_abs_error_outside_steps_true_m")
     if e is None:
-        e = r.get("max_abs_error_m")
+        e = r.get("max_abs_error_true_m")
     if e is None or not math.isfinite(e):
         return DIVERGED_M
     return min(e, DIVERGED_M)

@@ -8,7 +8,7 @@ pacing: a cycle starts on the sensor frame; ``loop.bus_timeout_s`` raised to 0.5
 * tracking, from the scenario's ``metric_start_s`` on: max |e| within 2x of ``pressctl sim`` (the offline
   in-process reference, same scenario and controller), both as the controller measured it (x1 reading - x1d,
   against the offline run's readings) and for the TRUE position (the plant's per-step telemetry, aligned to
-  the cycles and checked, against the offline summary's ``max_abs_error_m``);
+  the cycles and checked, against the offline summary's ``max_abs_error_true_m``);
 * no frame lost: a passive monitor socket in the test sees every command answered by a sensor frame (lock-step,
   no alive-counter gap); the plant received every command, fresh, none lost, one step each, no timeout; the
   controller had a fresh sample in every closed-loop cycle, no bus timeout, no fault, no failed send.
@@ -47,8 +47,8 @@ def _offline_reference(start_process, tmp_path):
     assert rc == 0, sim.describe()
     summary = last_json_object(sim.stdout())
     assert summary is not None, f"pressctl sim --json printed no JSON object:\n{sim.describe()}"
-    assert summary.get("max_abs_error_m") is not None, f"no max_abs_error_m in the sim summary: {summary}"
-    return float(summary["max_abs_error_m"]), float(summary.get("metric_start_s", 0.0)), load_cycles(out)
+    assert summary.get("max_abs_error_true_m") is not None, f"no max_abs_error_true_m in the sim summary: {summary}"
+    return float(summary["max_abs_error_true_m"]), float(summary.get("metric_start_s", 0.0)), load_cycles(out)
 
 
 def _frame_ids() -> tuple[int, int]:
@@ -108,10 +108,10 @@ def test_trajectory_II_lockstep_over_vcan_tracks_like_offline_and_loses_no_frame
     hil_max_e = float(np.max(np.abs(e[m])))
     if summary.get("max_abs_error_m") is not None:  # the summary and the file agree
         assert summary["max_abs_error_m"] == pytest.approx(hil_max_e, rel=1e-6, abs=1e-9), summary
-    # like for like: the offline run's MEASURED error (x1_meas_m - x1d_m) over the same window
+    # like for like: the offline run's MEASURED error (x1_m - x1d_m) over the same window
     to = need(offline, "t_s", "offline per-cycle file")
     mo = to >= metric_start_s - 1e-9
-    off_meas_max_e = float(np.max(np.abs(need(offline, "x1_meas_m", "offline per-cycle file")[mo]
+    off_meas_max_e = float(np.max(np.abs(need(offline, "x1_m", "offline per-cycle file")[mo]
                                          - need(offline, "x1d_m", "offline per-cycle file")[mo])))
     ratio = hil_max_e / off_meas_max_e
     print(f"trajectory II, {CONTROLLER}, t >= {metric_start_s} s: max|e| (measured x1 - x1d) HIL "

@@ -47,10 +47,10 @@ CASES = [
                          ids=[f"{c[0]}-{c[1]}" for c in CASES])
 def test_baseline_meets_its_bound(scenario, controller, bound, bound_outside, bound_rms):
     s, _ = run(scenario, controller)
-    assert s["max_abs_error_m"] <= bound * UM, s
-    assert s["rms_error_m"] <= bound_rms * UM, s
+    assert s["max_abs_error_true_m"] <= bound * UM, s
+    assert s["rms_error_true_m"] <= bound_rms * UM, s
     if bound_outside is not None:
-        assert s["max_abs_error_outside_steps_m"] <= bound_outside * UM, s
+        assert s["max_abs_error_outside_steps_true_m"] <= bound_outside * UM, s
     assert s["peak_abs_u_v"] < 10.0, s  # the valve is ~7x oversized for this reference: never saturated
     assert s.get("bad_commands", 0) == 0
 
@@ -60,7 +60,7 @@ def test_pid39_lands_at_its_following_error(scenario):
     """Without feed-forward PID (39) lags by about v/(Kp Kv) = 31 mm/s / (2300 V/m * 0.021 m/s/V) ~ 0.6 mm on the
     upstroke: the paper's *experimental* +-0.6 mm (its simulated +-0.2 mm does not follow from its gains)."""
     s, _ = run(scenario, "pid")
-    assert 400 * UM <= s["max_abs_error_m"] <= 800 * UM, s
+    assert 400 * UM <= s["max_abs_error_true_m"] <= 800 * UM, s
     assert s["peak_abs_u_v"] < 10.0
 
 
@@ -68,7 +68,7 @@ def test_pid40_lags_more_than_pid39():
     """(40) has the lower Kp (1800 V/m): a proportionally larger following error."""
     s39, _ = run("paper-II", "pid")
     s40, _ = run("paper-II", "pid_e")
-    ratio = s40["max_abs_error_m"] / s39["max_abs_error_m"]
+    ratio = s40["max_abs_error_true_m"] / s39["max_abs_error_true_m"]
     assert 1.0 < ratio < 2300.0 / 1800.0 + 0.1, (s39, s40)
 
 
@@ -76,7 +76,7 @@ def test_ordering_on_the_nominal_press():
     """With the equal-effort tuned gains (docs/tuning.md) PID + feed-forward < ARC < PID on the nominal press:
     the tuned ARC trades nominal accuracy for its margin on the perturbed plants (it diverged on one of the
     tuner's plants with the hand-picked set); the feed-forward alone removes >20x."""
-    e = {c: run("paper-II", c)[0]["max_abs_error_m"] for c in ("arc", "pid_ff", "pid")}
+    e = {c: run("paper-II", c)[0]["max_abs_error_true_m"] for c in ("arc", "pid_ff", "pid")}
     assert e["pid_ff"] < e["arc"] < e["pid"], e
     assert e["pid"] > 20 * e["pid_ff"], e
 
@@ -113,5 +113,5 @@ def test_soft_arc_survives_a_25_hz_valve():
             scn.plant, valve=dataclasses.replace(scn.plant.valve, bandwidth_hz=25.0)))
 
     s, _ = run("mismatch-II", "arc_soft", scenario_change=slow_valve)
-    assert s["max_abs_error_outside_steps_m"] <= 60 * UM, s
+    assert s["max_abs_error_outside_steps_true_m"] <= 60 * UM, s
     assert s["peak_abs_u_v"] < 10.0, s

@@ -42,9 +42,9 @@ CASES = [
                          ids=[f"{c[0]}-{c[1]}" for c in CASES])
 def test_tracking_bound(scenario, controller, duration, bound, bound_outside):
     s = run(scenario, controller, duration)
-    assert s["max_abs_error_m"] <= bound * UM, s
+    assert s["max_abs_error_true_m"] <= bound * UM, s
     if bound_outside is not None:
-        assert s["max_abs_error_outside_steps_m"] <= bound_outside * UM, s
+        assert s["max_abs_error_outside_steps_true_m"] <= bound_outside * UM, s
     assert s["peak_abs_u_v"] < 10.0  # never saturates on these references
     assert s.get("bad_commands", 0) == 0
 
@@ -53,16 +53,16 @@ def test_tracking_bound(scenario, controller, duration, bound, bound_outside):
 def test_pid_following_error_is_the_papers_experiment(controller, lo, hi):
     """PID without feed-forward lags by v/(Kp Kv): ~0.6 mm at 31 mm/s, the paper's experimental +-0.6 mm."""
     s = run("paper-II", controller)
-    assert lo * UM <= s["max_abs_error_m"] <= hi * UM, s
+    assert lo * UM <= s["max_abs_error_true_m"] <= hi * UM, s
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario,bound,bound_outside", [("mismatch-I", 300.0, 10.0), ("hardware-I", 60.0, None)])
 def test_edo_on_trajectory_I_with_mismatch(scenario, bound, bound_outside):
     s = run(scenario, "edo", 24.0)  # includes the 5 kN step on at 9 s, off at 15 s; two velocity reversals
-    assert s["max_abs_error_m"] <= bound * UM, s
+    assert s["max_abs_error_true_m"] <= bound * UM, s
     if bound_outside is not None:
-        assert s["max_abs_error_outside_steps_m"] <= bound_outside * UM, s
+        assert s["max_abs_error_outside_steps_true_m"] <= bound_outside * UM, s
 
 
 def _loop(loaded, pipe, seconds, dt=1e-3, events=None):

@@ -18,11 +18,11 @@ def test_compare_writes_json_and_plots(tmp_path, capsys):
     res = json.loads(out.read_text())["results"]
     assert [(r["scenario"], r["controller"]) for r in res] == [("paper-II", "edo"), ("paper-II", "pid")]
     for r in res:
-        for k in ("max_abs_error_m", "max_abs_error_outside_steps_m", "rms_error_m", "peak_abs_u_v", "rms_du_v"):
+        for k in ("max_abs_error_true_m", "max_abs_error_outside_steps_true_m", "rms_error_true_m", "peak_abs_u_v", "rms_du_v"):
             assert isinstance(r[k], float)
         assert 0.0 < r["rms_du_v"] < r["peak_abs_u_v"]  # V per cycle: the valve activity
     edo, pid = res
-    assert edo["max_abs_error_m"] < 5e-6 < pid["max_abs_error_m"]
+    assert edo["max_abs_error_true_m"] < 5e-6 < pid["max_abs_error_true_m"]
     names = sorted(p.name for p in (tmp_path / "plots").iterdir())
     assert names == ["paper-II-command.png", "paper-II-error.png", "paper-II-estimates.png", "paper-II-pressures.png"]
 

@@ -30,7 +30,7 @@ def test_a_valve_off_its_data_sheet_is_learnt_and_tracked(name, ka, kb):
     flow estimate learns each edge pair's gain from the pressure equations within the first stroke."""
     loaded, res = sim(name, duration=12.0)
     s = res.summary()
-    assert s["max_abs_error_m"] < 5 * UM, s
+    assert s["max_abs_error_true_m"] < 5 * UM, s
     t = res.column("t_s")
     late = t > 6.0
     assert np.median(res.column("kq_a_hat")[late]) == pytest.approx(ka, abs=0.06)
@@ -76,5 +76,5 @@ def test_overlap_declared_removes_the_reversal_stall_on_hardware_I():
         loaded.config, press=dataclasses.replace(loaded.config.press, valve_overlap_v=0.0)))
     pipe = make_pipeline(zero.config, "edo", zero.scenario.trajectory)
     res0 = simulate(zero, pipe, duration_s=13.0, controller="edo")
-    assert res.summary()["max_abs_error_m"] < 20 * UM
-    assert res.summary()["max_abs_error_m"] < 0.7 * res0.summary()["max_abs_error_m"]
+    assert res.summary()["max_abs_error_true_m"] < 20 * UM
+    assert res.summary()["max_abs_error_true_m"] < 0.7 * res0.summary()["max_abs_error_true_m"]

@@ -38,8 +38,8 @@ CASES = [
 @pytest.mark.parametrize("controller,gains,bound,bound_rms", CASES, ids=["edo", "edo-velocity-observer", "arc"])
 def test_moves_tracking_bound(controller, gains, bound, bound_rms):
     s = run(controller, **gains)
-    assert s["max_abs_error_m"] <= bound * UM, s
-    assert s["rms_error_m"] <= bound_rms * UM, s
+    assert s["max_abs_error_true_m"] <= bound * UM, s
+    assert s["rms_error_true_m"] <= bound_rms * UM, s
     assert s["peak_abs_u_v"] < 10.0, s  # 0.2 m/s needs about 8 V: no saturation
     assert s.get("bad_commands", 0) == 0
 
@@ -47,6 +47,6 @@ def test_moves_tracking_bound(controller, gains, bound, bound_rms):
 def test_lag_corrections_remove_most_of_the_edo_error_on_moves():
     """The velocity-lag correction (the estimator's own group delay) and the valve lead (the data sheet's lag)
     more than halve the EDO's error on fast moves; the paper's law without them lags in every jerk phase."""
-    base = run("edo")["max_abs_error_m"]
-    plain = run("edo", control=dict(velocity_lag_correction=False, valve_lead=False))["max_abs_error_m"]
+    base = run("edo")["max_abs_error_true_m"]
+    plain = run("edo", control=dict(velocity_lag_correction=False, valve_lead=False))["max_abs_error_true_m"]
     assert base < 0.5 * plain

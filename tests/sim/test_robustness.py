@@ -20,11 +20,11 @@ def test_a_perturbed_plant_changes_the_run_not_the_controller():
     # the valve 1.5x stronger: the same PID+FF (nominal Kv in its feed-forward) now overshoots its reference
     ps = spread.PlantSample(flow_gain_a=1.5, flow_gain_b=1.5)
     strong = run_case(Case(str(SCN / "paper-I.yaml"), "pid_ff", plant=ps, duration_s=1.0))
-    assert strong["max_abs_error_m"] > 1.2 * nominal["max_abs_error_m"]
+    assert strong["max_abs_error_true_m"] > 1.2 * nominal["max_abs_error_true_m"]
     assert nominal["finite"] and not nominal["diverged"]
     # gains reach the controller: a 10x weaker P gain is worse on the same plant
     soft = run_case(Case(str(SCN / "paper-I.yaml"), "pid_ff", gains=(("kp_v_per_m", 230.0),), duration_s=1.0))
-    assert soft["max_abs_error_m"] > nominal["max_abs_error_m"]
+    assert soft["max_abs_error_true_m"] > nominal["max_abs_error_true_m"]
 
 
 def test_runner_two_processes_gives_the_same_figures_in_order():
@@ -34,7 +34,7 @@ def test_runner_two_processes_gives_the_same_figures_in_order():
     ser = [run_case(c) for c in cases]
     assert [p["tag"] for p in par] == ["pid", "pid_ff", "edo"]
     for a, b in zip(par, ser):
-        assert a["max_abs_error_m"] == b["max_abs_error_m"] and a["rms_du_v"] == b["rms_du_v"]
+        assert a["max_abs_error_true_m"] == b["max_abs_error_true_m"] and a["rms_du_v"] == b["rms_du_v"]
 
 
 def test_robustness_table_and_json(tmp_path, capsys):
@@ -50,20 +50,20 @@ def test_robustness_table_and_json(tmp_path, capsys):
     assert {r["name"] for r in d["spread"]} >= {"flow_gain_a", "valve_bandwidth_hz", "delay_samples"}
     for name in ("edo", "pid_ff"):
         r = d["results"][name]
-        assert len(r["max_abs_error_m"]) == 2 and r["divergences"] in (0, 1, 2)
-        assert r["worst_max_abs_error_m"] == max(r["max_abs_error_m"])
-        assert min(r["max_abs_error_m"]) <= r["median_max_abs_error_m"] <= r["worst_max_abs_error_m"]
+        assert len(r["max_abs_error_true_m"]) == 2 and r["divergences"] in (0, 1, 2)
+        assert r["worst_max_abs_error_true_m"] == max(r["max_abs_error_true_m"])
+        assert min(r["max_abs_error_true_m"]) <= r["median_max_abs_error_true_m"] <= r["worst_max_abs_error_true_m"]
 
 
 def test_robustness_counts_a_divergence():
     from presscontrol.commands.robustness import summarise
 
-    runs = [{"max_abs_error_m": 2e-5, "finite": True, "diverged": False, "rms_du_v": 1e-3},
-            {"max_abs_error_m": 3e-3, "finite": True, "diverged": True, "rms_du_v": 1e-3},
-            {"max_abs_error_m": math.nan, "finite": False, "diverged": True, "rms_du_v": math.nan}]
+    runs = [{"max_abs_error_true_m": 2e-5, "finite": True, "diverged": False, "rms_du_v": 1e-3},
+            {"max_abs_error_true_m": 3e-3, "finite": True, "diverged": True, "rms_du_v": 1e-3},
+            {"max_abs_error_true_m": math.nan, "finite": False, "diverged": True, "rms_du_v": math.nan}]
     s = summarise(runs)
-    assert s["divergences"] == 2 and s["worst_plant"] == 2 and s["worst_max_abs_error_m"] == math.inf
-    assert s["median_max_abs_error_m"] == 3e-3
+    assert s["divergences"] == 2 and s["worst_plant"] == 2 and s["worst_max_abs_error_true_m"] == math.inf
+    assert s["median_max_abs_error_true_m"] == 3e-3
 
 
 @pytest.mark.parametrize("argv, word", [

@@ -46,15 +46,15 @@ def test_summary_matches_the_data(p_run):
     t = p_run.column("t_s")
     e = p_run.column("x1_true_m") - p_run.column("x1d_m")
     m = t >= 0.5
-    assert s["max_abs_error_m"] == pytest.approx(np.abs(e[m]).max())
-    assert s["rms_error_m"] == pytest.approx(np.sqrt(np.mean(e[m] ** 2)))
+    assert s["max_abs_error_true_m"] == pytest.approx(np.abs(e[m]).max())
+    assert s["rms_error_true_m"] == pytest.approx(np.sqrt(np.mean(e[m] ** 2)))
     assert s["peak_abs_u_v"] == pytest.approx(np.abs(p_run.column("u_v")[m]).max())
     assert s["duration_s"] == pytest.approx(2.0)
-    assert s["max_abs_error_outside_steps_m"] == s["max_abs_error_m"]  # no load steps here
+    assert s["max_abs_error_outside_steps_true_m"] == s["max_abs_error_true_m"]  # no load steps here
     for k in ("rms_du_v", "wall_s", "realtime_factor"):
         assert s[k] is not None and s[k] >= 0
     # a P controller's following error on this trajectory: about 1 mm, and it tracks (not diverging)
-    assert 2e-4 < s["max_abs_error_m"] < 3e-3
+    assert 2e-4 < s["max_abs_error_true_m"] < 3e-3
 
 
 def test_outside_steps_excludes_the_window():
@@ -65,7 +65,7 @@ def test_outside_steps_excludes_the_window():
     t = r.column("t_s")
     e = np.abs(r.column("x1_true_m") - r.column("x1d_m"))
     keep = (t >= 0.5) & ~((t >= 2.0) & (t < 2.3))
-    assert s["max_abs_error_outside_steps_m"] == pytest.approx(e[keep].max())
+    assert s["max_abs_error_outside_steps_true_m"] == pytest.approx(e[keep].max())
     assert r.column("load_n")[t > 2.01].min() > 4000.0
 
 
@@ -85,7 +85,7 @@ def test_open_loop_replays_a_recorded_run(p_run, paper2, tmp_path):
     s = r.summary()
     assert r.data.shape[0] == 2000
     assert "x1_rec_m" in r.columns
-    assert s["max_abs_error_m"] < 2e-6  # only the rounding of the recorded file's start state and command
+    assert s["max_abs_error_true_m"] < 2e-6  # only the rounding of the recorded file's start state and command
 
 
 def test_open_loop_plain_command_file(paper2, tmp_path):
@@ -95,7 +95,7 @@ def test_open_loop_plain_command_file(paper2, tmp_path):
     assert r.data.shape[0] == 201
     u = r.column("u_v")
     assert u[0] == 0.5 and u[100] == -0.5 and u[150] == -0.5 and u[200] == 0.0
-    assert r.summary()["max_abs_error_m"] is None
+    assert r.summary()["max_abs_error_true_m"] is None
 
 
 @pytest.mark.parametrize("text,where", [
@@ -131,7 +131,7 @@ def test_pressctl_sim_writes_csv_and_json(tmp_path, capsys):
                "--out", str(out), "--json"])
     assert rc == 0
     s = json.loads(capsys.readouterr().out)
-    for k in ("max_abs_error_m", "rms_error_m", "peak_abs_u_v", "max_abs_error_outside_steps_m", "rms_du_v",
+    for k in ("max_abs_error_true_m", "rms_error_true_m", "peak_abs_u_v", "max_abs_error_outside_steps_true_m", "rms_du_v",
               "duration_s", "wall_s", "realtime_factor"):
         assert k in s
     assert s["scenario"] == "paper-II"
@@ -154,7 +154,7 @@ def test_pressctl_sim_open_loop(p_run, tmp_path, capsys):
     p_run.write_csv(rec)
     rc = main(["sim", "--scenario", str(SCN / "paper-II.yaml"), "--valve-file", str(rec), "--out", str(tmp_path / "o.csv"), "--json"])
     assert rc == 0
-    assert json.loads(capsys.readouterr().out)["max_abs_error_m"] < 2e-6
+    assert json.loads(capsys.readouterr().out)["max_abs_error_true_m"] < 2e-6
 
 
 @pytest.mark.parametrize("args,needle", [

@@ -96,7 +96,7 @@ def test_knob_log_scale_roundtrip_and_clipping():
 
 
 def _run(e, du=1e-3, diverged=False):
-    return {"max_abs_error_m": e, "max_abs_error_outside_steps_m": e, "rms_du_v": du, "diverged": diverged,
+    return {"max_abs_error_true_m": e, "max_abs_error_outside_steps_true_m": e, "rms_du_v": du, "diverged": diverged,
             "finite": math.isfinite(e)}
 
 
