@@ -29,6 +29,13 @@ _sqrt = math.sqrt
 _tanh = math.tanh
 
 
+def hydraulic_force_n(p1_pa, p2_pa, area_cap_m2, area_rod_m2):
+    """F = A1 p1 - A2 p2 [N]: the force of the oil on the piston, + pressing (+x, downwards); the paper's pL.
+    Floats or numpy arrays. The one place the formula is written for the signal ``force_n`` (the pipeline's
+    recorded column, the status, ``pressctl watch``/``plot``/``compare``, the metrics, the press cycle)."""
+    return area_cap_m2 * p1_pa - area_rod_m2 * p2_pa
+
+
 def orifice(dp: float, dp_lin: float, inv_sqrt_lin: float) -> float:
     """R(dp): signed square root with a laminar region for |dp| < dp_lin. ``inv_sqrt_lin`` = 1/sqrt(dp_lin)."""
     if dp >= dp_lin:
@@ -102,9 +109,10 @@ class HydraulicModel:
         """Fc tanh(x2/v_s) [N], the nominal friction law (opposes motion)."""
         return self.Fc * _tanh(x2 / self.vs)
 
-    def load_force(self, p1: float, p2: float) -> float:
-        """pL = A1 p1 - A2 p2 [N], the hydraulic force (the paper's virtual control)."""
-        return self.A1 * p1 - self.A2 * p2
+    def hydraulic_force_n(self, p1: float, p2: float) -> float:
+        """pL = A1 p1 - A2 p2 [N], the hydraulic force (the paper's virtual control): :func:`hydraulic_force_n`
+        with this press's areas."""
+        return hydraulic_force_n(p1, p2, self.A1, self.A2)
 
     # ---- eq (6): the state derivative
     def derivative(self, x1: float, x2: float, p1: float, p2: float, u: float, d: float,

@@ -24,6 +24,7 @@ import time
 from http.server import BaseHTTPRequestHandler
 
 from presscontrol import __version__
+from presscontrol.hydraulics import hydraulic_force_n
 
 #: bucket upper bounds [s] of the loop-timing histograms
 PERIOD_BUCKETS = (0.0005, 0.0009, 0.00095, 0.001, 0.00105, 0.0011, 0.0015, 0.002, 0.005, 0.01, 0.05)
@@ -189,7 +190,7 @@ class PressMetrics:
         if age is not None:
             st["status_age_s"] = age
         if self.areas and st.get("p1_pa") is not None and st.get("p2_pa") is not None:
-            st["force_n"] = self.areas[0] * st["p1_pa"] - self.areas[1] * st["p2_pa"]
+            st["force_n"] = hydraulic_force_n(st["p1_pa"], st["p2_pa"], self.areas[0], self.areas[1])
         for key, name, doc in (("cycle", "presscontrol_loop_cycles", "cycles run by the RT loop"),
                                ("overruns", "presscontrol_loop_overruns", "cycles that overran their period"),
                                ("missed_slots", "presscontrol_loop_missed_slots", "cycle slots skipped")):

@@ -42,11 +42,6 @@ def label(column: str) -> str:
     return f"{column} [{unit}]" if unit else f"{column} [-]"
 
 
-def hydraulic_force_n(p1_pa: float, p2_pa: float, area_cap_m2: float, area_rod_m2: float) -> float:
-    """A1 p1 - A2 p2 [N]: the force of the oil on the piston (+ = down, toward larger x)."""
-    return area_cap_m2 * p1_pa - area_rod_m2 * p2_pa
-
-
 def press_areas(config_path=None) -> tuple[float, float]:
     """(A1, A2) [m^2] of the press configuration (default: the shipped config/press.yaml)."""
     from presscontrol.config import load_press_config

@@ -59,7 +59,7 @@ def load(path: str):
 
 def series(cols, data, name: str, areas=None):
     """One column by name, or a derived one: ``force_n`` (A1 p1 - A2 p2), ``e_m`` (x1 - x1d)."""
-    from presscontrol.viz import hydraulic_force_n
+    from presscontrol.hydraulics import hydraulic_force_n
 
     if name in cols:
         return data[:, cols.index(name)]

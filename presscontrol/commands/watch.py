@@ -49,7 +49,9 @@ def column(cols, rows: np.ndarray, name: str, areas=None):
     if name == "e_m" and "x1_m" in idx and "x1d_m" in idx:
         return rows[:, idx["x1_m"]] - rows[:, idx["x1d_m"]]
     if name == "force_n" and areas and "p1_pa" in idx and "p2_pa" in idx:
-        return areas[0] * rows[:, idx["p1_pa"]] - areas[1] * rows[:, idx["p2_pa"]]
+        from presscontrol.hydraulics import hydraulic_force_n
+
+        return hydraulic_force_n(rows[:, idx["p1_pa"]], rows[:, idx["p2_pa"]], areas[0], areas[1])
     return None
 
 

@@ -2,7 +2,7 @@
 during force mode, all by min/max selection of valve commands (bumpless by construction).
 
 The force is the hydraulic force F = A1 p1 - A2 p2 from the pressure transducers
-(:meth:`~presscontrol.hydraulics.HydraulicModel.load_force`, the one formula); +F presses (+x, downwards).
+(:meth:`~presscontrol.hydraulics.HydraulicModel.hydraulic_force_n`, the one formula); +F presses (+x, downwards).
 
 Every force-capable controller is a subclass of a position controller (it keeps that controller's law, states
 and gains untouched) with one narrow entry, set by the caller before ``update`` (plain floats, no allocation):
@@ -93,7 +93,7 @@ class _ForceSelect:
         self.plim = bool(active)
 
     def _select(self, u_pos, x1, x2, p1, p2, dt):
-        F = self.model.load_force(p1, p2)
+        F = self.model.hydraulic_force_n(p1, p2)
         self.fmeas = F
         if self.fmode == MODE_FORCE:
             fd = self.fd

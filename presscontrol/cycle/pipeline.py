@@ -63,7 +63,7 @@ class CyclePipeline(Pipeline):
         self.controller.set_limits(False)
         super().reset(t_s, x1_m, p1_pa, p2_pa)
         if self.auto_start and self.seq is not None:
-            self.seq.start(t_s, x1_m, 0.0, self.model.load_force(p1_pa, p2_pa))
+            self.seq.start(t_s, x1_m, 0.0, self.model.hydraulic_force_n(p1_pa, p2_pa))
             self.reference(t_s)
 
     def start_cycle(self, t_s: float) -> None:
@@ -71,7 +71,7 @@ class CyclePipeline(Pipeline):
         the caller runs it between the estimate and the reference stage: the sequencer acts in this cycle)."""
         if self.seq is None:
             raise RuntimeError("no recipe loaded")
-        self.seq.start(t_s, self.x1, self.x2, self.model.load_force(self.p1, self.p2))
+        self.seq.start(t_s, self.x1, self.x2, self.model.hydraulic_force_n(self.p1, self.p2))
 
     @property
     def cycle_running(self) -> bool:
@@ -96,7 +96,7 @@ class CyclePipeline(Pipeline):
         seq = self.seq
         if seq is None:
             return Pipeline.reference(self, t_s)
-        seq.update(t_s, self.x1, self.x2, self.model.load_force(self.p1, self.p2))
+        seq.update(t_s, self.x1, self.x2, self.model.hydraulic_force_n(self.p1, self.p2))
         x = Pipeline.reference(self, t_s)
         if seq.handback:
             # force -> position: the position law starts from the measurement and the new reference, with the
@@ -114,7 +114,7 @@ class CyclePipeline(Pipeline):
         """The operator's stop during a cycle: decompress, then hold the position."""
         if self.seq is None:
             return
-        self.seq.stop(self._t_last, self.x1, self.x2, self.model.load_force(self.p1, self.p2))
+        self.seq.stop(self._t_last, self.x1, self.x2, self.model.hydraulic_force_n(self.p1, self.p2))
 
     def publish(self, u_ctrl_v: float, u_v: float) -> None:
         Pipeline.publish(self, u_ctrl_v, u_v)

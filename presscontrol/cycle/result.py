@@ -7,6 +7,7 @@ import numpy as np
 
 from presscontrol.cycle.evaluate import evaluate
 from presscontrol.cycle.recipe import HoldStep, PressStep, ReturnStep
+from presscontrol.hydraulics import hydraulic_force_n
 
 
 def part_result(seq) -> dict:
@@ -48,7 +49,7 @@ def sim_cycle_report(result, seq, loaded) -> dict:
     t = result.column("t_s")
     p1 = result.column("p1_true_pa")
     p2 = result.column("p2_true_pa")
-    F = press.area_cap_m2 * p1 - press.area_rod_m2 * p2
+    F = hydraulic_force_n(p1, p2, press.area_cap_m2, press.area_rod_m2)
     u = result.column("u_v")
     dt = float(t[1] - t[0]) if len(t) > 1 else 1e-3
     part = part_result(seq)

@@ -57,6 +57,11 @@ started; the pipeline's reference starts at the ``t_s`` given to ``reset`` (the 
 
 A backend may offer extra recorded signals (``extra_columns`` and an in-place ``extra_values`` list), e.g.
 the in-process simulator's true state.
+
+The loop's own leading columns are this cycle's readings ``x1_m``, ``p1_pa``, ``p2_pa``, the command
+``u_v`` and ``force_n`` = A1 p1 - A2 p2 of these readings (:func:`presscontrol.hydraulics.hydraulic_force_n`
+with the areas of the pipeline's ``model``; NaN for a pipeline without one), recorded every cycle, enabled
+or not (docs/signals.md).
 """
 
 from __future__ import annotations
@@ -67,6 +72,7 @@ import signal
 import traceback
 from typing import Callable, Sequence
 
+from presscontrol.hydraulics import hydraulic_force_n
 from presscontrol.io.base import (
     ST_CLOSED,
     ST_DEVICE_FAULT,
@@ -137,7 +143,7 @@ def fault_names(bits: int) -> list[str]:
 
 
 # the loop's own leading columns, and the diagnostics after the pipeline's columns
-LEAD_COLUMNS = ("t_s", "x1_m", "p1_pa", "p2_pa", "u_v")
+LEAD_COLUMNS = ("t_s", "x1_m", "p1_pa", "p2_pa", "u_v", "force_n")
 STAGE_COLUMNS = tuple(f"t_{s}_us" for s in STAGES)
 DIAG_COLUMNS = (
     ("period_us", "lateness_us", "compute_us")
@@ -211,6 +217,9 @@ class RtLoop:
         self.startup_timeout_s = float(p.startup_timeout_s)
         self.x1_lo, self.x1_hi = float(x1_range_m[0]), float(x1_range_m[1])
         self.p_lo, self.p_hi = float(p_range_pa[0]), float(p_range_pa[1])
+        model = getattr(pipeline, "model", None)
+        self._a1 = float(getattr(model, "A1", math.nan))   # piston areas of the recorded force_n
+        self._a2 = float(getattr(model, "A2", math.nan))
 
         # columns: ours, the pipeline's (ours win a name clash), the backend's extras, diagnostics, io health
         taken = set(LEAD_COLUMNS) | set(DIAG_COLUMNS) | set(FAULT_COLUMNS) | set(self._mon_cols) | set(IO_COLUMNS)
@@ -584,6 +593,7 @@ class RtLoop:
         row[2] = p1
         row[3] = p2
         row[4] = u
+        row[5] = hydraulic_force_n(p1, p2, self._a1, self._a2)
         i = self._i_pipe
         if self._pipe_cols:
             vals = pipe.values

@@ -539,7 +539,7 @@ class RtService:
         v[32] = h.error_passive
         v[33] = h.device_state
         v[34] = h.emcy_code
-        v[35] = pipe.model.load_force(fb.p1_pa, fb.p2_pa)
+        v[35] = pipe.model.hydraulic_force_n(fb.p1_pa, fb.p2_pa)
         if self.mode == M_CYCLE:
             seq = pipe.seq
             v[36] = seq.k

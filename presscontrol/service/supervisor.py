@@ -68,6 +68,7 @@ from pathlib import Path
 
 import structlog
 
+from presscontrol.hydraulics import hydraulic_force_n
 from presscontrol.journal import JournalLoggerFactory
 from presscontrol.rt.loop import fault_names
 from presscontrol.service import capture as CAP
@@ -201,7 +202,8 @@ def _status_extras(rep: dict, cfg, ring) -> None:
     velocity estimate of the newest cycle [m/s] and the per-cycle ring (name, columns, rate) that
     ``pressctl watch`` maps read-only."""
     p1, p2 = rep.get("p1_pa"), rep.get("p2_pa")
-    rep["force_n"] = None if p1 is None or p2 is None else cfg.press.area_cap_m2 * p1 - cfg.press.area_rod_m2 * p2
+    rep["force_n"] = None if p1 is None or p2 is None else hydraulic_force_n(p1, p2, cfg.press.area_cap_m2,
+                                                                             cfg.press.area_rod_m2)
     rep["x2_mps"] = None
     if ring is not None:
         if "x2_est_mps" in ring.view.index:

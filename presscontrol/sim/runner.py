@@ -3,8 +3,8 @@
 ``simulate(loaded_scenario, pipeline)`` runs the 1 kHz cycle in simulated time, in this order each cycle:
 the sensors are read at t_k (``plant.measure()``), the pipeline computes the command from the readings, the
 row of signals at t_k is recorded (TRUE state ``x1_true_m, x2_true_mps, p1_true_pa, p2_true_pa``, command,
-readings ``x1_m, p1_pa, p2_pa`` -- the names the RT loop and the captures give the measurement --, load,
-spool, then the pipeline's columns),
+readings ``x1_m, p1_pa, p2_pa`` -- the names the RT loop and the captures give the measurement --, the
+hydraulic force ``force_n`` of the readings (the configured areas), load, spool, then the pipeline's columns),
 and the plant advances to t_k+1 with the command held.
 
 ``open_loop(loaded_scenario, valve_csv)`` drives the plant with a recorded ``t_s,u_v`` command sequence
@@ -31,11 +31,12 @@ from pathlib import Path
 import numpy as np
 
 from presscontrol.errors import ConfigError
+from presscontrol.hydraulics import hydraulic_force_n
 from presscontrol.record import legacy_problem, write_csv as _write_csv
 from presscontrol.sim.plant import Plant
 
 BASE_COLUMNS = ("t_s", "x1_true_m", "x2_true_mps", "p1_true_pa", "p2_true_pa", "u_v",
-                "x1_m", "p1_pa", "p2_pa", "load_n", "spool_v")
+                "x1_m", "p1_pa", "p2_pa", "force_n", "load_n", "spool_v")
 _CHUNK = 1000
 _STATE_MEASURED = ("x1_m", "p1_pa", "p2_pa")
 _STATE_TRUE = ("x1_true_m", "p1_true_pa", "p2_true_pa")
@@ -245,6 +246,7 @@ def simulate(loaded, pipeline, duration_s: float | None = None, dt_s: float = 1e
     else:
         pick = lambda v: ()  # noqa: E731
 
+    a1, a2 = loaded.config.press.area_cap_m2, loaded.config.press.area_rod_m2
     x, p1, p2 = plant.measure()
     pipeline.reset(plant.t_s, x, p1, p2)
     buf: list[float] = []
@@ -259,7 +261,8 @@ def simulate(loaded, pipeline, duration_s: float | None = None, dt_s: float = 1e
         t = k * dt_s
         x, p1, p2 = measure()
         u = pstep(t, dt_s, x, p1, p2)
-        ext((t, plant.x1_m, plant.x2_mps, plant.p1_pa, plant.p2_pa, u, x, p1, p2, plant.load_n, plant.spool_v))
+        ext((t, plant.x1_m, plant.x2_mps, plant.p1_pa, plant.p2_pa, u, x, p1, p2, hydraulic_force_n(p1, p2, a1, a2),
+             plant.load_n, plant.spool_v))
         ext(values if pick is None else pick(values))
         plstep(u)
         if len(buf) >= _CHUNK * ncol:
@@ -362,11 +365,13 @@ def open_loop(loaded, valve_csv_path, dt_s: float = 1e-3, duration_s: float | No
         x_rec = np.interp(ts, tr, rec[xc]).tolist()
     buf: list[float] = []
     ext = buf.extend
+    a1, a2 = press.area_cap_m2, press.area_rod_m2
     wall0 = time.perf_counter()
     for k in range(n):
         x, p1m, p2m = plant.measure()
         u = u_seq[k]
-        ext((ts[k], plant.x1_m, plant.x2_mps, plant.p1_pa, plant.p2_pa, u, x, p1m, p2m, plant.load_n, plant.spool_v))
+        ext((ts[k], plant.x1_m, plant.x2_mps, plant.p1_pa, plant.p2_pa, u, x, p1m, p2m, hydraulic_force_n(p1m, p2m, a1, a2),
+             plant.load_n, plant.spool_v))
         if has_x:
             buf.append(x_rec[k])
         plant.step(u)

@@ -37,7 +37,7 @@ def _run(name, moves, limit_n, seconds, scenario=WORKPIECE, start=0.115, setup=N
             setup(t, c)
         x, p1, p2 = plant.measure()
         u = pipe.step(t, 1e-3, x, p1, p2)
-        rows.append((t, plant.model.load_force(plant.p1_pa, plant.p2_pa), u, c.sel, plant.x1_m))
+        rows.append((t, plant.model.hydraulic_force_n(plant.p1_pa, plant.p2_pa), u, c.sel, plant.x1_m))
         plant.step(u)
     return rows
 

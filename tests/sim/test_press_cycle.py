@@ -119,7 +119,7 @@ def test_stop_during_the_hold_decompresses_then_holds():
         u = pipe.step(t, 1e-3, x, p1, p2)
         plant.step(u)
         xs.append(plant.x1_m)
-        fs.append(plant.model.load_force(plant.p1_pa, plant.p2_pa))
+        fs.append(plant.model.hydraulic_force_n(plant.p1_pa, plant.p2_pa))
     seq = pipe.seq
     assert stopped is not None and seq.done and seq.nok_reason == "stopped by the operator"
     names = [s["name"] for s in seq.step_times()]

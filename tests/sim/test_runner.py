@@ -28,7 +28,7 @@ def p_run(paper2):
 
 def test_columns_rows_and_true_state(p_run):
     r = p_run
-    assert r.columns[:11] == runner.BASE_COLUMNS
+    assert r.columns[:len(runner.BASE_COLUMNS)] == runner.BASE_COLUMNS
     assert len(set(r.columns)) == len(r.columns)
     for c in ("x1d_m", "v1d_mps", "x2_est_mps", "e_m"):
         assert c in r.columns

@@ -51,3 +51,25 @@ def test_a_file_of_an_older_pressctl_sim_is_refused_naming_the_column(tmp_path, 
     assert rc == 2, err
     assert "x1_meas_m" in err and "x1_true_m" in err, err
     assert not (tmp_path / "o.png").exists() and not (tmp_path / "o.csv").exists()
+
+
+def test_the_hydraulic_force_is_a_column_of_sim_and_run_files_from_the_measured_pressures(tmp_path, capsys):
+    from pathlib import Path
+
+    from presscontrol.config import load_press_config
+    from presscontrol.record import read_csv
+
+    root = Path(__file__).resolve().parents[2]
+    press = load_press_config(root / "config" / "press.yaml").press
+    scn = str(root / "config" / "scenarios" / "paper-II.yaml")
+    runs = {"sim": ["sim", "--scenario", scn, "--duration", "0.3", "--out", str(tmp_path / "sim.csv")],
+            "run": ["run", "--config", str(root / "config" / "press.yaml"), "--backend", "inprocess", "--scenario",
+                    scn, "--duration", "0.3", "--clock", "fake", "--out", str(tmp_path / "run.csv")]}
+    for name, argv in runs.items():
+        assert main(argv) == 0, capsys.readouterr()
+        cols, data = read_csv(tmp_path / f"{name}.csv")
+        assert cols.count("force_n") == 1, (name, cols)
+        f, p1, p2 = (data[:, cols.index(c)] for c in ("force_n", "p1_pa", "p2_pa"))
+        want = press.area_cap_m2 * p1 - press.area_rod_m2 * p2
+        assert np.allclose(f, want, rtol=1e-9, atol=1e-3), name
+        assert np.ptp(f) > 100.0, name   # a live signal, not a constant

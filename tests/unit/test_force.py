@@ -59,7 +59,7 @@ def test_the_edo_force_loop_is_its_inner_loop_with_alpha2_the_force_command():
     c.reset(x1, x2, p1, p2, x1, x2, 0.0, 0.0)
     c.set_force(MODE_FORCE, 4e4, 1e5)
     u = c.update(x1, x2, p1, p2, x1, x2, 0.0, 0.0, 1e-3)
-    F = MODEL.load_force(p1, p2)
+    F = MODEL.hydraulic_force_n(p1, p2)
     num = MODEL.f1(x1) * x2 + 1e5 - c.c3 * (F - 4e4)
     expect = num / (MODEL.kqv * MODEL.f2(x1, p1, p2, num >= 0.0, CP.dp_floor_pa))
     assert u == pytest.approx(min(expect, MODEL.u_max)) and c.sel == SEL_FORCE

@@ -133,7 +133,7 @@ def test_pressctl_run_inprocess_fake_clock_json(tmp_path, capsys):
     s = json.loads(text)
     assert s["faults"] == [] and s["max_abs_error_m"] is not None and s["max_abs_error_m"] < 50e-6
     header, data = read_csv(out)
-    assert header[:6] == ("t_s", "x1_m", "p1_pa", "p2_pa", "u_v", "x1d_m")
+    assert header[:7] == ("t_s", "x1_m", "p1_pa", "p2_pa", "u_v", "force_n", "x1d_m")
     t = data[:, 0]
     assert t[0] < 0 and abs(t[np.argmax(data[:, header.index("enabled")] > 0)]) < 1e-9  # t_s = 0 at the enable
     assert t[-1] == pytest.approx(0.999, abs=1e-6)

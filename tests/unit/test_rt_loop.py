@@ -87,7 +87,7 @@ def test_stages_run_in_the_fixed_order():
 def test_record_columns_and_values():
     loop, io, pipe = make()
     loop.run(max_cycles=5)
-    for name in ("t_s", "x1_m", "p1_pa", "p2_pa", "u_v", "x1d_m", "e_m", "period_us", "lateness_us", "compute_us",
+    for name in ("t_s", "x1_m", "p1_pa", "p2_pa", "u_v", "force_n", "x1d_m", "e_m", "period_us", "lateness_us", "compute_us",
                  "overruns", "fb_age_s", "fault_bits", "io_rx_frames", "fault_feedback_lost") + rtloop.STAGE_COLUMNS:
         assert name in loop.columns
     assert list(col(loop, "t_s")) == pytest.approx([0.0, 1e-3, 2e-3, 3e-3, 4e-3])
