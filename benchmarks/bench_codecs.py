@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     out = [0.0, 0.0, 0.0]
     buf = cmd.codec.new_buffer()
     vals = [3.21, True, 17]
-    cmd_dict = {"u_v": 3.21, "hold_open": 1, "alive": 17}
+    cmd_dict = {"u_v": 3.21, "holding_valve_open": 1, "alive": 17}
     n = 20000
     res = {
         "decode_us": per_call_us(lambda: sens.codec.decode_into(payload, out), n, args.repeat),

@@ -18,7 +18,7 @@ around one precompiled ``struct.Struct`` per byte order, with ``unpack_from`` on
 Encoding policy (documented here once, tested in ``tests/unit/test_frames.py``): a value is clamped to the
 signal's ``min``/``max`` (when given) and to what the wire type can represent, then rounded to the nearest raw
 step (ties to even); NaN encodes as physical 0 clamped into the range (for ``u_v`` that is valve null);
-``bool`` signals encode truthy values as 1 and NaN as 0 (for ``hold_open``: closed). Decoding never clamps:
+``bool`` signals encode truthy values as 1 and NaN as 0 (for ``holding_valve_open``: closed). Decoding never clamps:
 out-of-range readings are the plausibility monitors' business. A payload whose length differs from the
 frame's DLC is not decoded (``decode_into`` returns False; the backend counts it).
 
@@ -65,7 +65,9 @@ FRAME_KINDS = ("pdo", "nmt", "sync", "heartbeat", "emcy")
 
 #: the signals the controller needs, by direction (controller's point of view), and in which frame kind
 CONTROLLER_RX_SIGNALS = ("x1_m", "p1_pa", "p2_pa")
-CONTROLLER_TX_SIGNALS = ("u_v", "hold_open", "alive")
+CONTROLLER_TX_SIGNALS = ("u_v", "holding_valve_open", "alive")
+#: controller signals that had another name (old -> new): a frame map with the old name is told the new one
+RENAMED_SIGNALS = {"hold_open": "holding_valve_open"}
 #: kind -> (direction, the signals a frame of that kind must have); each kind must appear exactly once
 SERVICE_FRAMES = {
     "nmt": ("tx", ("nmt_command", "nmt_node")),
@@ -104,7 +106,7 @@ _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,31}$")
 class SignalParams:
     """One signal in a frame: where it sits, its wire type and its scaling to SI units."""
 
-    name: str = param("", "-", "signal name (a C identifier, unique in the map); the controller needs x1_m, p1_pa, p2_pa (rx) and u_v, hold_open, alive (tx)", required=True)
+    name: str = param("", "-", "signal name (a C identifier, unique in the map); the controller needs x1_m, p1_pa, p2_pa (rx) and u_v, holding_valve_open, alive (tx)", required=True)
     start_byte: int = param(0, "byte", "first payload byte of the signal (0 = first)", 0, 7)
     bit: int = param(0, "bit", "bool signals: bit within start_byte (0 = least significant); must be 0 for other types", 0, 7)
     type: str = param("uint8", "-", "wire type", choices=tuple(SIGNAL_TYPES), required=True)
@@ -230,7 +232,9 @@ def _check_map(m: FrameMapParams) -> list:
     for sig, want in [(s, "rx") for s in CONTROLLER_RX_SIGNALS] + [(s, "tx") for s in CONTROLLER_TX_SIGNALS]:
         fi = frame_of(sig)
         if fi is None:
-            out.append(("frames", sig, f"a signal named {sig!r} in a {want} frame: the controller needs {', '.join(CONTROLLER_RX_SIGNALS)} (rx) and {', '.join(CONTROLLER_TX_SIGNALS)} (tx); known signals: {', '.join(sig_where) or 'none'}"))
+            old = [o for o, new in RENAMED_SIGNALS.items() if new == sig and o in sig_where]
+            hint = f" (did you mean to rename {old[0]!r}? it is called {sig!r} now)" if old else ""
+            out.append(("frames", sig, f"a signal named {sig!r} in a {want} frame{hint}: the controller needs {', '.join(CONTROLLER_RX_SIGNALS)} (rx) and {', '.join(CONTROLLER_TX_SIGNALS)} (tx); known signals: {', '.join(sig_where) or 'none'}"))
             continue
         f = m.frames[fi]
         if f.direction != want or f.kind != "pdo":
@@ -241,7 +245,7 @@ def _check_map(m: FrameMapParams) -> list:
             out.append((f"frames[{fi}].period_s", None, f"a period for the sensor frame {f.name!r} (it carries {sig!r})"))
     cmd_frames = {frame_of(s) for s in CONTROLLER_TX_SIGNALS if frame_of(s) is not None}
     if len(cmd_frames) > 1:
-        out.append(("frames", sorted(m.frames[i].name for i in cmd_frames), "u_v, hold_open and alive in one frame (one send per cycle)"))
+        out.append(("frames", sorted(m.frames[i].name for i in cmd_frames), "u_v, holding_valve_open and alive in one frame (one send per cycle)"))
     for s in ("alive", DEVICE_ALIVE_SIGNAL):
         fi = frame_of(s)
         if fi is not None:
@@ -497,7 +501,7 @@ class Frame:
 class FrameMap:
     """A validated, compiled frame map. Look-ups: ``frames``, ``by_name``, ``by_id``, ``signal(name)``,
     ``service(kind)``; the controller's frames: ``sensor_frames`` (rx frames carrying x1_m/p1_pa/p2_pa) and
-    ``command_frame`` (the tx frame with u_v, hold_open, alive)."""
+    ``command_frame`` (the tx frame with u_v, holding_valve_open, alive)."""
 
     def __init__(self, spec: FrameMapParams, source: str | None = None):
         self.spec = spec

@@ -103,7 +103,7 @@ nodes:
         entries:
           - index: 0x6200
             subindex: 1
-            bits: [{bit: 0, signal: hold_open}]
+            bits: [{bit: 0, signal: holding_valve_open}]
     sdo_writes:
       - {index: 0x6206, subindex: 1, value: 0x01, doc: "output 1 (holding valve) takes its error value on a communication fault"}
       - {index: 0x6207, subindex: 1, value: 0x00, doc: "error value: holding valve closed"}

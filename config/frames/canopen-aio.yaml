@@ -69,7 +69,7 @@ frames:
     signals:
       - {name: u_v, start_byte: 0, type: int16, scale: 6.103515625e-4, unit: V, min: -10.0, max: 10.0,
          doc: "valve command, 10 V / 16384 per LSB"}
-      - {name: hold_open, start_byte: 2, bit: 0, type: bool, doc: holding (load-holding) valve open}
+      - {name: holding_valve_open, start_byte: 2, bit: 0, type: bool, doc: holding (load-holding) valve open}
       - {name: alive, start_byte: 3, type: uint8, doc: incremented by the controller with every command}
 
   - name: emcy

@@ -128,7 +128,7 @@ def cmd_status(args) -> int:
         f"velocity   {_fmt(rep.get('x2_mps'), 1e3, 2, ' mm/s')}   reference {_fmt(rep.get('v1d_mps'), 1e3, 2, ' mm/s')}",
         f"force      {_fmt(rep.get('force_n'), 1e-3, 2, ' kN')} (A1 p1 - A2 p2)",
         f"pressures  p1 {_fmt(rep['p1_pa'], 1e-5, 2, ' bar')}   p2 {_fmt(rep['p2_pa'], 1e-5, 2, ' bar')}",
-        f"command    {_fmt(rep['u_v'], 1.0, 4, ' V')}   holding valve {'open' if rep['hold_open'] else 'closed'}",
+        f"command    {_fmt(rep['u_v'], 1.0, 4, ' V')}   holding valve {'open' if rep['holding_valve_open'] else 'closed'}",
         f"soft lim   [{_fmt(rep['soft_min_m'], 1e3, 1)}, {_fmt(rep['soft_max_m'], 1e3, 1)}] mm",
         f"loop       cycle {rep['cycle']}  period {_fmt(rep['period_us'], 1, 0, ' us')} (max {_fmt(rep['period_max_us'], 1, 0, ' us')})  "
         f"lateness {_fmt(rep['lateness_us'], 1, 0, ' us')} (max {_fmt(rep['lateness_max_us'], 1, 0, ' us')})  overruns {rep['overruns']}  missed {rep['missed_slots']}",

@@ -70,7 +70,7 @@ def render_meter(cols, rows: np.ndarray, status: dict, areas=None) -> list[str]:
     alive = "" if status.get("rt_alive", True) else "   RT LOOP NOT REPORTING"
     t = column(cols, rows, "t_s")
     span = f"{(t[-1] - t[0]):.2f} s, {n} cycles" if n > 1 else f"{n} cycles"
-    out.append(f"pressd {state}{alive}   hold valve {'open' if status.get('hold_open') else 'closed'}   "
+    out.append(f"pressd {state}{alive}   hold valve {'open' if status.get('holding_valve_open') else 'closed'}   "
                f"node {nmt_name(status.get('io_device_state'))}   t {_num(t[-1] if n else None, 3)} s")
     latched = status.get("faults") or []
     fb = column(cols, rows, "fault_bits")

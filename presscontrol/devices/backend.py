@@ -63,7 +63,7 @@ class CanopenIO(PlantIO):
                 where[sig.name] = (self._tx[i][2], sig.index)
         # (value list, index) of each commanded signal; a dummy slot when the map does not carry it
         dummy = ([0.0], 0)
-        self._u, self._hold, self._alive_slot, self._cw = (where.get(n, dummy) for n in ("u_v", "hold_open", "alive", "valve_controlword"))
+        self._u, self._hold, self._alive_slot, self._cw = (where.get(n, dummy) for n in ("u_v", "holding_valve_open", "alive", "valve_controlword"))
         self._sync = can.Message(arbitration_id=0x080, data=b"", is_extended_id=False)
         self._hb = can.Message(arbitration_id=0x700 + cfg.params.master_node_id, data=bytearray([5]), is_extended_id=False)
         self._hb_every = max(1, int(round(cfg.params.master_heartbeat_s / cfg.params.sync_period_s)))
@@ -238,7 +238,7 @@ class CanopenIO(PlantIO):
             st |= ST_DEVICE_FAULT
         return st
 
-    def write(self, u_v: float, hold_open: bool) -> int:
+    def write(self, u_v: float, holding_valve_open: bool) -> int:
         h = self.health
         if not self._open:
             h.tx_fail += 1.0
@@ -252,7 +252,7 @@ class CanopenIO(PlantIO):
         vals, i = self._u
         vals[i] = 0.0 if safe else u_v
         vals, i = self._hold
-        vals[i] = False if safe else hold_open
+        vals[i] = False if safe else holding_valve_open
         vals, i = self._alive_slot
         vals[i] = self._alive
         vals, i = self._cw

@@ -121,7 +121,7 @@ class PlantIO(ABC):
         """Drain what arrived (never blocks) and fill ``fb`` with the newest sample. Returns OK or ST_* bits."""
 
     @abstractmethod
-    def write(self, u_v: float, hold_open: bool) -> int:
+    def write(self, u_v: float, holding_valve_open: bool) -> int:
         """Send the valve command [V] and the holding-valve state (True = open), one non-blocking send."""
 
     def wait_feedback(self, timeout_s: float) -> bool:

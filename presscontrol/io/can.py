@@ -32,7 +32,7 @@ What it speaks is the frame map (:mod:`presscontrol.frames`); what it reports is
     PDO's ``permissive`` signal (the node's e-stop chain input), where the map has it, goes to
     ``Health.permissive`` (the loop latches PERMISSIVE_LOST while it is 0).
 
-``write(u_v, hold_open)`` (1 kHz)
+``write(u_v, holding_valve_open)`` (1 kHz)
     Encodes into the preallocated command message with the next alive count and sends it once, without
     waiting; in timer pacing it then sends the preallocated SYNC. A failed send (``can.CanError``, e.g. "No
     buffer space available" when the queue is full or the bus is off) counts ``tx_fail`` and returns
@@ -225,7 +225,7 @@ class CanIO(PlantIO):
         self._cmd_encode = cmd.codec.encode_into
         self._cmd_vals = [0.0] * len(cmd.signals)
         self._i_u = cmd.by_name["u_v"].index
-        self._i_hold = cmd.by_name["hold_open"].index
+        self._i_hold = cmd.by_name["holding_valve_open"].index
         self._i_alive = cmd.by_name["alive"].index
         self._alive_mask = (1 << cmd.by_name["alive"].length_bits) - 1
         self._alive = 0
@@ -532,7 +532,7 @@ class CanIO(PlantIO):
             st |= ST_DEVICE_FAULT
         return st
 
-    def write(self, u_v: float, hold_open: bool) -> int:
+    def write(self, u_v: float, holding_valve_open: bool) -> int:
         h = self.health
         if not self._open or self.bus is None:
             h.tx_fail += 1.0
@@ -540,7 +540,7 @@ class CanIO(PlantIO):
         self._alive = a = (self._alive + 1) & self._alive_mask
         vals = self._cmd_vals
         vals[self._i_u] = u_v
-        vals[self._i_hold] = hold_open
+        vals[self._i_hold] = holding_valve_open
         vals[self._i_alive] = a
         st = OK
         msg = self._cmd_msg

@@ -74,7 +74,7 @@ class _FrameMapCodecs:
         self.cmd_vals = [0.0] * len(cmd.names)
         self.cmd_back = [0.0] * len(cmd.names)
         self._iu = cmd.names.index("u_v")
-        self._ih = cmd.names.index("hold_open") if "hold_open" in cmd.names else -1
+        self._ih = cmd.names.index("holding_valve_open") if "holding_valve_open" in cmd.names else -1
         self._ia = cmd.names.index("alive") if "alive" in cmd.names else -1
         self.sensors = []
         for f in fmap.sensor_frames:
@@ -203,13 +203,13 @@ class LoopbackIO(PlantIO):
         h.sensor_age_s = 0.0
         return OK
 
-    def write(self, u_v: float, hold_open: bool) -> int:
+    def write(self, u_v: float, holding_valve_open: bool) -> int:
         if not self._open:
             self.health.tx_fail += 1.0
             return ST_CLOSED
         self.alive = (self.alive + 1) & 0xFF
         c = self.codecs
-        c.encode_command(u_v, hold_open, self.alive)
+        c.encode_command(u_v, holding_valve_open, self.alive)
         u, h = c.decode_command()                           # the "device" takes the command
         self.u = u if u - u == 0.0 else 0.0
         self.hold = h

@@ -148,7 +148,7 @@ STAGE_COLUMNS = tuple(f"t_{s}_us" for s in STAGES)
 DIAG_COLUMNS = (
     ("period_us", "lateness_us", "compute_us")
     + STAGE_COLUMNS
-    + ("overruns", "missed_slots", "bus_timeouts", "fb_age_s", "fb_fresh", "fault_bits", "active_bits", "enabled", "hold_open",
+    + ("overruns", "missed_slots", "bus_timeouts", "fb_age_s", "fb_fresh", "fault_bits", "active_bits", "enabled", "holding_valve_open",
        "dt_ctrl_us")
 )
 # one 0/1 column per named fault of the loop (latched), e.g. fault_feedback_lost
@@ -263,7 +263,7 @@ class RtLoop:
         self.t_s = 0.0
         self.dt_s = self.period_s
         self.u_v = 0.0
-        self.hold_open = False
+        self.holding_valve_open = False
         self.enabled = False
         self.armed = False            # the first valid, fresh sample has arrived
         self.fault_bits = 0           # latched
@@ -341,10 +341,10 @@ class RtLoop:
         limit stage would do it one period later, and until then the stalled cycle's command would stand (and
         ``u_v`` in the status would still show it next to the latched fault)."""
         self._latch(bits)
-        if self.fault_bits & self._force_mask and (self.u_v != 0.0 or self.hold_open):
+        if self.fault_bits & self._force_mask and (self.u_v != 0.0 or self.holding_valve_open):
             self.u_v = 0.0
             self._u_last = 0.0
-            self.hold_open = False
+            self.holding_valve_open = False
             self.backend.write(0.0, False)
 
     # ------------------------------------------------------------------ the cycle
@@ -424,7 +424,7 @@ class RtLoop:
 
     def _finish(self) -> None:
         self.u_v = 0.0
-        self.hold_open = False
+        self.holding_valve_open = False
         try:
             self.backend.safe_output()
         except Exception:  # noqa: BLE001 - a shutdown path must not fail
@@ -573,7 +573,7 @@ class RtLoop:
             hold = False
         self.u_v = u
         self._u_last = u
-        self.hold_open = hold
+        self.holding_valve_open = hold
         t6 = now()
 
         # ---- write

@@ -138,7 +138,7 @@ def decode_status(buf) -> dict:
     d["enabled"] = bool(flags & F_ENABLED)
     d["armed"] = bool(flags & F_ARMED)
     d["fresh"] = bool(flags & F_FRESH)
-    d["hold_open"] = bool(flags & F_HOLD_OPEN)
+    d["holding_valve_open"] = bool(flags & F_HOLD_OPEN)
     d["valid"] = bool(flags & F_VALID)
     return d
 

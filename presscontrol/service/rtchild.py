@@ -58,7 +58,7 @@ DAEMON_CURVE_POINTS = 16
 
 class RecordingIO:
     """A PlantIO decorator that remembers the last command handed to the backend (``last_u_v``,
-    ``last_hold_open``), including the shutdown's safe output. Two attribute stores per cycle."""
+    ``last_holding_valve_open``), including the shutdown's safe output. Two attribute stores per cycle."""
 
     def __init__(self, inner):
         self.inner = inner
@@ -69,26 +69,26 @@ class RecordingIO:
         self.read = inner.read
         self.wait_feedback = inner.wait_feedback
         self.last_u_v = math.nan
-        self.last_hold_open = False
+        self.last_holding_valve_open = False
         self.writes = 0
 
     def open(self):
         self.inner.open()
 
-    def write(self, u_v, hold_open):
+    def write(self, u_v, holding_valve_open):
         self.last_u_v = u_v
-        self.last_hold_open = hold_open
+        self.last_holding_valve_open = holding_valve_open
         self.writes += 1
-        return self.inner.write(u_v, hold_open)
+        return self.inner.write(u_v, holding_valve_open)
 
     def safe_output(self):
         self.last_u_v = 0.0
-        self.last_hold_open = False
+        self.last_holding_valve_open = False
         self.inner.safe_output()
 
     def close(self):
         self.last_u_v = 0.0
-        self.last_hold_open = False
+        self.last_holding_valve_open = False
         self.inner.close()
 
     def __getattr__(self, name):  # anything else (plant, channel, ...) from the backend
@@ -503,7 +503,7 @@ class RtService:
         h = self.backend.health
         v[1] = self.state(loop)
         v[2] = ((P.F_ENABLED if loop.enabled else 0) | (P.F_ARMED if loop.armed else 0)
-                | (P.F_FRESH if loop.stale_cycles == 0 else 0) | (P.F_HOLD_OPEN if loop.hold_open else 0)
+                | (P.F_FRESH if loop.stale_cycles == 0 else 0) | (P.F_HOLD_OPEN if loop.holding_valve_open else 0)
                 | (P.F_VALID if fb.valid else 0))
         v[3] = loop.cycle
         v[4] = loop.fault_bits
@@ -811,7 +811,7 @@ def _serve(args, sock, cfg, loop, svc, backend) -> int:
         restore_rt(rep)
     except Exception:  # noqa: BLE001
         pass
-    bye = {"summary": summary, "last_u_v": backend.last_u_v, "last_hold_open": backend.last_hold_open,
+    bye = {"summary": summary, "last_u_v": backend.last_u_v, "last_holding_valve_open": backend.last_holding_valve_open,
            "supervisor_lost": svc.lost, "status_dropped": svc.dropped, "commands_expired": svc.expired,
            "error_text": loop.error_text[-4000:] if loop.error_text else ""}
     if not svc.lost:
@@ -827,7 +827,7 @@ def _serve(args, sock, cfg, loop, svc, backend) -> int:
         pass
     if svc.lost:
         print(json.dumps({"event": "supervisor_lost", "action": "safe outputs written, exiting",
-                          "last_u_v": backend.last_u_v, "last_hold_open": backend.last_hold_open}), file=sys.stderr)
+                          "last_u_v": backend.last_u_v, "last_holding_valve_open": backend.last_holding_valve_open}), file=sys.stderr)
         return 3
     return 0 if loop.error is None else 1
 

@@ -47,7 +47,7 @@ Pacing (:meth:`CanDevice.run`):
   press does not stop physically), so its command timeout applies as on the real machine.
 
 The status snapshot (:meth:`status`, written atomically as JSON by ``pressctl plant --status-file``) has the
-true state and what the node applies: ``t_s, x1_true_m, x2_true_mps, p1_true_pa, p2_true_pa, u_v, hold_open, valve_enabled,
+true state and what the node applies: ``t_s, x1_true_m, x2_true_mps, p1_true_pa, p2_true_pa, u_v, holding_valve_open, valve_enabled,
 safe_state, nmt_state`` and the counters ``frames: {received, lost}``, ``commands``, ``timeouts``, ...
 """
 
@@ -87,7 +87,7 @@ from presscontrol.frames import (
 #: faults an analog input module detects itself, and the EMCY code it sends for each
 DETECTED_FAULTS = {"p1_wire_break": EMCY_SENSOR + 2, "p1_short": EMCY_SENSOR + 2,
                    "p2_wire_break": EMCY_SENSOR + 3, "p2_short": EMCY_SENSOR + 3}
-TELEMETRY_COLUMNS = ("t_s", "x1_true_m", "x2_true_mps", "p1_true_pa", "p2_true_pa", "u_v", "hold_open", "safe_state", "nmt_state",
+TELEMETRY_COLUMNS = ("t_s", "x1_true_m", "x2_true_mps", "p1_true_pa", "p2_true_pa", "u_v", "holding_valve_open", "safe_state", "nmt_state",
                      "commands", "frames_lost", "missed_steps", "timeouts", "permissive", "sensor_frames_dropped")
 #: events of the node itself (``schedule_event``): its permissive input (the e-stop chain) opening and closing,
 #: and a burst of N sensor frames that never reach the bus (``drop_sensor_frames``, N given as ``count``)
@@ -125,7 +125,7 @@ class CanDevice:
         self._cmd_decode = cmd.codec.decode_into
         self._cmd_out = [0.0] * len(cmd.signals)
         self._i_u = cmd.by_name["u_v"].index
-        self._i_hold = cmd.by_name["hold_open"].index
+        self._i_hold = cmd.by_name["holding_valve_open"].index
         self._i_alive = cmd.by_name["alive"].index
         self._alive_mod = 1 << cmd.by_name["alive"].length_bits
         self._cmd_dlc = cmd.dlc
@@ -184,7 +184,7 @@ class CanDevice:
         self.u_cmd_v = 0.0
         self.hold_cmd = False
         self.u_v = 0.0              # what the node applies
-        self.hold_open = False
+        self.holding_valve_open = False
         self.valve_enabled = False  # the valve's enable output
         self._dev_alive = 0
         self._last_sync_wall = -math.inf
@@ -248,11 +248,11 @@ class CanDevice:
     def _apply_outputs(self) -> None:
         if self.safe_state:
             self.u_v = 0.0
-            self.hold_open = False
+            self.holding_valve_open = False
             self.valve_enabled = False
         else:
             self.u_v = self.u_cmd_v
-            self.hold_open = self.hold_cmd
+            self.holding_valve_open = self.hold_cmd
             self.valve_enabled = True
         if self._wired_enable:
             self.plant.valve_enabled = self.valve_enabled
@@ -417,7 +417,7 @@ class CanDevice:
                 self._send_emcy(EMCY_RPDO_TIMEOUT, 0x11)
             self.missed_steps += 1
         self._apply_outputs()
-        self.plant.step(self.u_v, self.hold_open)
+        self.plant.step(self.u_v, self.holding_valve_open)
         self.steps += 1
         while self._faults_pending and self._faults_pending[0][0] <= self.plant.t_s + 1e-12:
             _, name = self._faults_pending.pop(0)
@@ -438,7 +438,7 @@ class CanDevice:
         if tel is not None:
             p = self.plant
             tel.write(f"{p.t_s:.6f},{p.x1_m:.9g},{p.x2_mps:.9g},{p.p1_pa:.9g},{p.p2_pa:.9g},{self.u_v:.9g},"
-                      f"{int(self.hold_open)},{int(self.safe_state)},{self.state},{self.commands},"
+                      f"{int(self.holding_valve_open)},{int(self.safe_state)},{self.state},{self.commands},"
                       f"{self.frames_lost},{self.missed_steps},{self.timeouts},{int(self.permissive)},"
                       f"{self.sensor_frames_dropped}\n")
 
@@ -447,7 +447,7 @@ class CanDevice:
         p = self.plant
         return {
             "t_s": round(p.t_s, 9), "x1_true_m": p.x1_m, "x2_true_mps": p.x2_mps, "p1_true_pa": p.p1_pa, "p2_true_pa": p.p2_pa,
-            "u_v": self.u_v, "hold_open": bool(self.hold_open), "valve_enabled": bool(self.valve_enabled),
+            "u_v": self.u_v, "holding_valve_open": bool(self.holding_valve_open), "valve_enabled": bool(self.valve_enabled),
             "safe_state": bool(self.safe_state),
             "timed_out": bool(self._timed_out), "nmt_state": self.state, "status_bits": self.status_bits(),
             "frames": {"received": self.commands, "lost": self.frames_lost},

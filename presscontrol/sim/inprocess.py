@@ -1,6 +1,6 @@
 """``InProcessIO``: the simulated press as a :class:`~presscontrol.io.base.PlantIO`, stepped in lock-step.
 
-``write(u_v, hold_open)`` applies the command and advances the plant one sample (``plant.dt_s``);
+``write(u_v, holding_valve_open)`` applies the command and advances the plant one sample (``plant.dt_s``);
 ``read()`` returns ``plant.measure()``, the sensor readings at the plant's present time. So each cycle of the
 RT loop is one plant sample whatever the wall clock does: results do not depend on machine stalls, and with
 a :class:`~presscontrol.rt.clock.FakeClock` a run goes as fast as the CPU allows.
@@ -67,7 +67,7 @@ class InProcessIO(PlantIO):
             if behind > self.max_catch_up_steps:
                 behind = self.max_catch_up_steps
             while behind > 0:
-                plant.step(self._u, hold_open=self._hold)
+                plant.step(self._u, holding_valve_open=self._hold)
                 self._steps += 1
                 self.catch_up_steps += 1
                 behind -= 1
@@ -99,13 +99,13 @@ class InProcessIO(PlantIO):
         h.rx_missed_cycles += 1.0
         return ST_NO_NEW_DATA
 
-    def write(self, u_v: float, hold_open: bool) -> int:
+    def write(self, u_v: float, holding_valve_open: bool) -> int:
         if not self._open:
             self.health.tx_fail += 1.0
             return ST_CLOSED
-        self.plant.step(u_v, hold_open=hold_open)
+        self.plant.step(u_v, holding_valve_open=holding_valve_open)
         self._u = u_v
-        self._hold = hold_open
+        self._hold = holding_valve_open
         self._steps += 1
         self._stepped = True
         self.health.tx_frames += 1.0
@@ -116,7 +116,7 @@ class InProcessIO(PlantIO):
         enable stays as it is (on): this is a command, not a loss of the enable."""
         if self._open:
             try:
-                self.plant.step(0.0, hold_open=False)
+                self.plant.step(0.0, holding_valve_open=False)
                 self._stepped = True
             except Exception:  # noqa: BLE001 - a shutdown path must not fail
                 pass

@@ -80,7 +80,7 @@ def expm2(a11: float, a12: float, a21: float, a22: float, tau: float) -> tuple[f
 class Plant:
     """The simulated press axis. SI units; state attributes are the TRUE state at time ``t_s``.
 
-    ``step(u_v, hold_open=True)`` advances one sample ``dt_s`` with the command held; ``measure()`` returns the
+    ``step(u_v, holding_valve_open=True)`` advances one sample ``dt_s`` with the command held; ``measure()`` returns the
     sensor readings ``(x1_m, p1_pa, p2_pa)`` at ``t_s`` (one noise draw per sample, repeated calls in the same
     sample return the same reading).
 
@@ -93,7 +93,7 @@ class Plant:
 
     __slots__ = (
         "model", "press", "params", "dt_s", "n_sub", "h", "t_s", "x1_m", "x2_mps", "p1_pa", "p2_pa", "spool_v",
-        "spool_vps", "load_n", "u_applied_v", "hold_open", "rest_command_v", "bad_commands", "_k", "_meas_k",
+        "spool_vps", "load_n", "u_applied_v", "holding_valve_open", "rest_command_v", "bad_commands", "_k", "_meas_k",
         "sensors", "_phi_h", "_phi_f", "_ov", "_ga", "_gb", "_kl", "_pspt", "_pr", "_kr", "_rel1", "_rel2",
         "_cav", "_fc", "_strib", "_strib_d", "_inv_vst", "_seal", "_A1", "_A2", "_L", "_u_max", "_time_loads",
         "_state_loads", "_all_loads", "_delay", "_di", "_wn", "_zeta", "step_edges", "valve_enabled",
@@ -168,7 +168,7 @@ class Plant:
         self._delay = [0.0] * n
         self._di = 0
         self.bad_commands = 0
-        self.hold_open = True
+        self.holding_valve_open = True
         self.rest_command_v = 0.0
         x0 = plant.initial_position_m
         self.reset(0.1 * m.L if x0 is None else min(max(x0, 0.0), m.L))
@@ -233,7 +233,7 @@ class Plant:
         self.load_n = d
         self._delay = [u_rest] * len(self._delay)
         self._di = 0
-        self.hold_open = True
+        self.holding_valve_open = True
         self.fail_safe_pos = 1.0 if vented else 0.0
         self.fail_safe_vps = 0.0
 
@@ -360,14 +360,14 @@ class Plant:
             dp2 = 0.0
         return dx1, a, dp1, dp2
 
-    def rhs(self, t: float, y, u: float, hold_open: bool = True, valve_enabled: bool = True) -> list[float]:
+    def rhs(self, t: float, y, u: float, holding_valve_open: bool = True, valve_enabled: bool = True) -> list[float]:
         """The full continuous-time right-hand side, state ``y = [x1, x2, p1, p2, xv, xv']`` or, with the
         fail-safe travel, ``[..., fs, fs']``, for a reference integrator (tests compare RK4 against scipy's
         Radau with this). ``u`` is the spool command [V] (ignored with ``valve_enabled`` False)."""
         x1, x2, p1, p2, xv, vv = (float(v) for v in y[:6])
         fs, fv = (float(y[6]), float(y[7])) if len(y) > 6 else (0.0, 0.0)
-        gb = self._gb if hold_open else 0.0
-        kl2 = self._kl if hold_open else 0.0
+        gb = self._gb if holding_valve_open else 0.0
+        kl2 = self._kl if holding_valve_open else 0.0
         if not valve_enabled:
             u = 0.0
         fs_target = 1.0 if (not valve_enabled and self._fs_vent) else 0.0
@@ -378,10 +378,10 @@ class Plant:
             out += [fv, -wn * wn * (fs - fs_target) - 2.0 * self._zeta * wn * fv]
         return out
 
-    def step(self, u_v: float, hold_open: bool = True, valve_enabled: bool | None = None) -> None:
+    def step(self, u_v: float, holding_valve_open: bool = True, valve_enabled: bool | None = None) -> None:
         """Advance one sample with the valve command ``u_v`` [V] held (ZOH), after the computation delay.
         A non-finite command is taken as 0 V (counted in ``bad_commands``); the command is limited to
-        +-valve_max_v. ``hold_open=False`` closes the holding valve for this sample. ``valve_enabled``
+        +-valve_max_v. ``holding_valve_open=False`` closes the holding valve for this sample. ``valve_enabled``
         (None: leave :attr:`valve_enabled` as it is) sets the valve's enable from this sample on; disabled,
         the valve ignores the command (it still runs through the delay line) and takes its fail-safe
         position."""
@@ -408,9 +408,9 @@ class Plant:
             if self._fs_vent:
                 fs_t = 1.0
         self.u_applied_v = u
-        self.hold_open = hold_open
-        gb = self._gb if hold_open else 0.0
-        kl2 = self._kl if hold_open else 0.0
+        self.holding_valve_open = holding_valve_open
+        gb = self._gb if holding_valve_open else 0.0
+        kl2 = self._kl if holding_valve_open else 0.0
         # fail-safe travel: same dynamics as the spool, error es = fs - target; exactly 0 in normal operation
         es = self.fail_safe_pos - fs_t
         esv = self.fail_safe_vps
@@ -606,10 +606,10 @@ class Plant:
     def chamber_volumes(self) -> tuple[float, float]:
         return self.model.volumes(self.x1_m)
 
-    def net_flows(self, hold_open: bool | None = None) -> tuple[float, float]:
+    def net_flows(self, holding_valve_open: bool | None = None) -> tuple[float, float]:
         """Total oil flows INTO chambers 1 and 2 [m^3/s] at the present state and spool position: valve
         edges, null leakage and relief (what the pressure equations integrate besides A x2)."""
-        hold = self.hold_open if hold_open is None else hold_open
+        hold = self.holding_valve_open if holding_valve_open is None else holding_valve_open
         m = self.model
         xv, ov = self.spool_v, self._ov
         ue = xv - ov if xv > ov else (xv + ov if xv < -ov else 0.0) if ov else xv
@@ -625,17 +625,17 @@ class Plant:
         fs = self.fail_safe_pos
         return 1.0 if fs > 1.0 else (0.0 if fs < 0.0 else fs)
 
-    def leakage_flows(self, hold_open: bool = True) -> tuple[float, float]:
+    def leakage_flows(self, holding_valve_open: bool = True) -> tuple[float, float]:
         """Null-leakage flows into chambers 1 and 2 at the present pressures [m^3/s] (the P edges' part
         goes as the spool travels into the fail-safe position, which covers them)."""
         kl = self._kl
-        kl2 = kl if hold_open else 0.0
+        kl2 = kl if holding_valve_open else 0.0
         pt = self._pt
         keep = 1.0 - self._fs_cover()
         p1, p2 = self.p1_pa, self.p2_pa
         return kl * (keep * (self._pspt - pt - p1) - (p1 - pt)), kl2 * (keep * (self._pspt - pt - p2) - (p2 - pt))
 
-    def fail_safe_flows(self, hold_open: bool = True) -> tuple[float, float]:
+    def fail_safe_flows(self, holding_valve_open: bool = True) -> tuple[float, float]:
         """Flows into chambers 1 and 2 through the fail-safe edges A->T, B->T at the present travel [m^3/s]
         (zero in the operating range; B->T is behind the holding valve)."""
         c = self._fs_cover()
@@ -644,7 +644,7 @@ class Plant:
         k = self._fsk * c
         pt, dl, il = self._pt, self._dl, self._il
         q1 = -k * self._ga * orifice(self.p1_pa - pt, dl, il)
-        q2 = -k * self._gb * orifice(self.p2_pa - pt, dl, il) if hold_open else 0.0
+        q2 = -k * self._gb * orifice(self.p2_pa - pt, dl, il) if holding_valve_open else 0.0
         return q1, q2
 
 

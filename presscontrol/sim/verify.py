@@ -28,16 +28,16 @@ def reversal_command(n: int, dt_s: float = 1e-3) -> list[float]:
     return out
 
 
-def rk4_states(plant, u_seq, hold_open: bool = True) -> np.ndarray:
+def rk4_states(plant, u_seq, holding_valve_open: bool = True) -> np.ndarray:
     """Step ``plant`` through ``u_seq``; rows [t, x1, x2, p1, p2, spool] after each sample (first row: start)."""
     rows = [(plant.t_s, plant.x1_m, plant.x2_mps, plant.p1_pa, plant.p2_pa, plant.spool_v)]
     for u in u_seq:
-        plant.step(u, hold_open)
+        plant.step(u, holding_valve_open)
         rows.append((plant.t_s, plant.x1_m, plant.x2_mps, plant.p1_pa, plant.p2_pa, plant.spool_v))
     return np.asarray(rows)
 
 
-def radau_states(plant, u_seq, hold_open: bool = True, rtol: float = 1e-10) -> np.ndarray:
+def radau_states(plant, u_seq, holding_valve_open: bool = True, rtol: float = 1e-10) -> np.ndarray:
     """The reference solution from the plant's present state, one ``solve_ivp(Radau)`` per sample."""
     from scipy.integrate import solve_ivp
 
@@ -55,7 +55,7 @@ def radau_states(plant, u_seq, hold_open: bool = True, rtol: float = 1e-10) -> n
         # the sample is the open interval (t, t + dt): a load step at a sample instant acts from it on (the
         # collocation point at the interval's end must not see the next sample's load)
         lo, hi = t + 1e-9, t + dt - 1e-9
-        sol = solve_ivp(lambda tt, yy, lo=lo, hi=hi, u=u: plant.rhs(min(max(tt, lo), hi), yy, u, hold_open), (t, t + dt), y,
+        sol = solve_ivp(lambda tt, yy, lo=lo, hi=hi, u=u: plant.rhs(min(max(tt, lo), hi), yy, u, holding_valve_open), (t, t + dt), y,
                         method="Radau", rtol=rtol, atol=atol)
         if not sol.success:  # pragma: no cover
             raise RuntimeError(f"Radau failed at t = {t:g} s: {sol.message}")

@@ -74,7 +74,7 @@ def test_canio_against_the_plant_process_over_vcan(vcan_channel, start_process, 
         x_quiet = read_json(status_path)["x1_true_m"]
         st_safe = wait_until(lambda: (s := read_json(status_path)) and s.get("timeouts") and s, 30,
                              "the plant's command timeout", procs=[plant])
-        assert st_safe["safe_state"] and st_safe["u_v"] == 0.0 and not st_safe["hold_open"]
+        assert st_safe["safe_state"] and st_safe["u_v"] == 0.0 and not st_safe["holding_valve_open"]
         assert st_safe["frames"]["lost"] == 0, st_safe
         end = wait_until(lambda: (s := read_json(status_path)) and s["t_s"] >= st_safe["t_s"] + 0.5 and s, 30,
                          "0.5 s of plant time in the safe state", procs=[plant])

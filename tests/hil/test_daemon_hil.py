@@ -187,7 +187,7 @@ def enable(rig: Rig) -> tuple[bool, dict]:
 
 def telemetry(rig: Rig) -> dict[str, np.ndarray]:
     tel = load_cycles(rig.telemetry)
-    for c in ("t_s", "x1_true_m", "u_v", "hold_open", "safe_state", "commands"):
+    for c in ("t_s", "x1_true_m", "u_v", "holding_valve_open", "safe_state", "commands"):
         need(tel, c, "plant telemetry")
     return tel
 
@@ -229,13 +229,13 @@ def test_pressd_over_can_comes_up_disabled_enables_bumpless_moves_and_captures(v
         assert r.returncode == 0, f"pressctl status: {r.stdout}{r.stderr}"
         st = json.loads(r.stdout)
         assert st["state"] == "DISABLED" and st["faults"] == [] and st["backend"] == "can", st
-        assert st["u_v"] == 0.0 and not st["hold_open"], st
+        assert st["u_v"] == 0.0 and not st["holding_valve_open"], st
         c0 = rig.plant_status().get("commands", 0)
         ps = wait_until(lambda rig=rig, c0=c0: (p := rig.plant_status()).get("commands", 0) > c0 + 20 and p, 30,
                         "commands from pressd at the plant", procs=[rig.pressd, rig.plant])
-        assert ps["u_v"] == 0.0 and ps["hold_open"] is False and ps["nmt_state"] == 5 and not ps["safe_state"], ps
+        assert ps["u_v"] == 0.0 and ps["holding_valve_open"] is False and ps["nmt_state"] == 5 and not ps["safe_state"], ps
         print(f"\nattempt {attempt}: pressd up: DISABLED, x1 {fmt_mm(st['x1_m'])}; plant: {ps['commands']} commands, "
-              f"u_v {ps['u_v']} V, hold_open {ps['hold_open']}, operational, not in its own safe state")
+              f"u_v {ps['u_v']} V, holding_valve_open {ps['holding_valve_open']}, operational, not in its own safe state")
 
         # ---- 2. enable -> HOLDING, bumpless
         ok, st = enable(rig)
@@ -245,7 +245,7 @@ def test_pressd_over_can_comes_up_disabled_enables_bumpless_moves_and_captures(v
         rig.shutdown()
     else:
         pytest.fail(f"in {ATTEMPTS} attempts pressd never reached HOLDING without a fault")
-    x_hold = wait_until(lambda rig=rig, c0=c0: (p := rig.plant_status()).get("hold_open") and p, 30, "the holding valve open at the "
+    x_hold = wait_until(lambda rig=rig, c0=c0: (p := rig.plant_status()).get("holding_valve_open") and p, 30, "the holding valve open at the "
                         "plant", procs=[rig.pressd, rig.plant])["x1_true_m"]
     time.sleep(0.5)
 
@@ -290,7 +290,7 @@ def test_pressd_over_can_comes_up_disabled_enables_bumpless_moves_and_captures(v
 
     # ---- the plant's per-step record (complete once the plant has stopped): the enable and the move
     tel = telemetry(rig)
-    t, x, u, hold = tel["t_s"], tel["x1_true_m"], tel["u_v"], tel["hold_open"]
+    t, x, u, hold = tel["t_s"], tel["x1_true_m"], tel["u_v"], tel["holding_valve_open"]
     i_en = int(np.argmax(hold > 0))
     assert hold[i_en] > 0 and i_en > 0, "the plant never saw the holding valve open"
     win = slice(i_en, min(i_en + 50, len(u)))
@@ -333,7 +333,7 @@ def test_sigkill_supervisor_while_holding_rt_child_goes_safe_and_exits(vcan_chan
     assert st["state"] == "HOLDING" and not st["faults"], st
     rt_pid = int(st["rt_pid"])
     ps = rig.plant_status()
-    assert ps["hold_open"] is True, ps
+    assert ps["holding_valve_open"] is True, ps
     signal_process(rig.pressd, signal.SIGKILL)
     t_kill = time.monotonic()
     wait_until(lambda: rig.pressd.proc.poll() is not None, 10, "the supervisor to die")
@@ -354,7 +354,7 @@ def test_sigkill_supervisor_while_holding_rt_child_goes_safe_and_exits(vcan_chan
     rc = stop_gently(rig.plant)
     assert rc == 0, rig.plant.describe()
     tel = telemetry(rig)
-    t, x, u, hold, safe, cmds = (tel[c] for c in ("t_s", "x1_true_m", "u_v", "hold_open", "safe_state", "commands"))
+    t, x, u, hold, safe, cmds = (tel[c] for c in ("t_s", "x1_true_m", "u_v", "holding_valve_open", "safe_state", "commands"))
     i_last = int(np.argmax(cmds == cmds[-1]))    # the step run on the last command
     t_end = t[i_last] + OBSERVE_S
     # the last commands: valve null, holding valve closed, applied as COMMANDS (the node not yet in its own safe state)
@@ -379,7 +379,7 @@ def test_sigkill_supervisor_while_holding_rt_child_goes_safe_and_exits(vcan_chan
           f"closed-loop one, {n_cmd} commands in all; the node timed out {rig.plant_status().get('timeouts')}x in "
           f"free-run; drift {fmt_mm(drift)} over {t[i_end] - t[i_last]:.2f} s of plant time (max excursion "
           f"{fmt_mm(excursion)}); RT child said {lost}")
-    assert lost and lost[-1]["last_u_v"] == 0.0 and lost[-1]["last_hold_open"] is False, err[-3000:]
+    assert lost and lost[-1]["last_u_v"] == 0.0 and lost[-1]["last_holding_valve_open"] is False, err[-3000:]
     assert excursion < DRIFT_MAX_M, f"the ram drifted {fmt_mm(excursion)} after the safe state"
 
 
@@ -414,7 +414,7 @@ def test_plant_wire_break_latches_transducer_fault_goes_safe_and_reset_is_refuse
     ps = rig.plant_status()
     rig.shutdown()
     tel = telemetry(rig)
-    t, u, hold, _safe = tel["t_s"], tel["u_v"], tel["hold_open"], tel["safe_state"]
+    t, u, hold, _safe = tel["t_s"], tel["u_v"], tel["holding_valve_open"], tel["safe_state"]
     i_f = int(np.searchsorted(t, fault_t - 1e-9))      # the first step with the wire broken
     assert i_f < len(t) and hold[i_f - 1] > 0, f"the holding valve was not open when the wire broke (step {i_f})"
     open_after = np.flatnonzero(hold[i_f:] > 0)
@@ -425,7 +425,7 @@ def test_plant_wire_break_latches_transducer_fault_goes_safe_and_reset_is_refuse
     print(f"\nattempt {attempt}: wire break at plant t = {fault_t} s (HOLDING from t = {t_hold:.2f} s): state "
           f"{st['state']}, faults {st['faults']}, present {st['active_faults']}, io_emcy_code 0x{emcy:04X}, p1 "
           f"reading {st['p1_pa']:.0f} Pa; event log fault_latched {[e.get('faults') for e in latched]}, fault "
-          f"captures {[Path(e['path']).name for e in captures]}; plant: u {ps['u_v']} V, hold_open {ps['hold_open']}, "
+          f"captures {[Path(e['path']).name for e in captures]}; plant: u {ps['u_v']} V, holding_valve_open {ps['holding_valve_open']}, "
           f"node safe state {ps['safe_state']}, faults {ps['faults']}; after the break the holding valve stayed open "
           f"{steps_open} and the valve off null {steps_u} plant steps; reset: exit {r_reset.returncode}, "
           f"{r_reset.stderr.strip() or r_reset.stdout.strip()}")
@@ -437,8 +437,8 @@ def test_plant_wire_break_latches_transducer_fault_goes_safe_and_reset_is_refuse
     assert emcy == EMCY_P1, f"status io_emcy_code 0x{emcy:04X}, expected 0x{EMCY_P1:04X} (p1 sensor)"
     assert latched and any("P1_TRANSDUCER" in (e.get("faults") or []) for e in latched), ev
     assert captures, f"no fault capture written: {ev}"
-    assert st["u_v"] == 0.0 and not st["hold_open"], st
-    assert ps["u_v"] == 0.0 and ps["hold_open"] is False and not ps["safe_state"], \
+    assert st["u_v"] == 0.0 and not st["holding_valve_open"], st
+    assert ps["u_v"] == 0.0 and ps["holding_valve_open"] is False and not ps["safe_state"], \
         f"the plant does not apply pressd's safe command (valve null, holding closed): {ps}"
     assert steps_open <= REACT_MAX_STEPS and steps_u <= REACT_MAX_STEPS, \
         f"outputs not safe {max(steps_open, steps_u)} plant steps after the wire break (limit {REACT_MAX_STEPS})"
@@ -511,7 +511,7 @@ def test_press_cycle_through_pressd_over_can_stored_and_a_fault_in_the_hold_goes
     print(f"\nattempt {attempt}: cycle 1 {p1['result']} ({p1['nok_reason'] or '-'}), peak {p1['peak_force_n']:.0f} N, "
           f"hold mean {p1['hold_force_mean_n']:.0f} N, cycle time {p1['cycle_time_s']:.2f} s, {len(curve1['x_m'])} curve "
           f"points; pressctl exit {first['rc']}: {first['out'].strip()}; cycle 2 {p2['result']} ({p2['nok_reason']}), "
-          f"steps {names2}; pressd {st['state']} {st['faults']}; plant u {ps['u_v']} V hold_open {ps['hold_open']}")
+          f"steps {names2}; pressd {st['state']} {st['faults']}; plant u {ps['u_v']} V holding_valve_open {ps['holding_valve_open']}")
     assert first["rc"] in (0, 1) and "stored as cycle 1" in first["out"], first
     assert [s["name"] for s in p1["steps"]] == ["approach", "press", "hold", "decompress", "return"], p1["steps"]
     assert p1["part_id"] == "HIL-1" and abs(p1["peak_force_n"] - 5e4) < 2500.0 and len(curve1["x_m"]) > 1000
@@ -520,5 +520,5 @@ def test_press_cycle_through_pressd_over_can_stored_and_a_fault_in_the_hold_goes
     assert abs(p1["hold_force_mean_n"] - 5e4) < 500.0
     assert p2["part_id"] == "HIL-2" and p2["result"] == "nok" and p2["nok_reason"], p2
     assert "P1_TRANSDUCER" in st["faults"], st["faults"]
-    assert st["u_v"] == 0.0 and not st["hold_open"], st
-    assert ps["u_v"] == 0.0 and ps["hold_open"] is False, f"the plant does not apply the safe command: {ps}"
+    assert st["u_v"] == 0.0 and not st["holding_valve_open"], st
+    assert ps["u_v"] == 0.0 and ps["holding_valve_open"] is False, f"the plant does not apply the safe command: {ps}"

@@ -125,7 +125,7 @@ def _judge(case: Case, what: str, detect: np.ndarray, fault_col: str, plant_dete
     c = case.cols
     where = f"{what}: controller per-cycle file"
     u = need(c, "u_v", where)
-    hold = need(c, "hold_open", where)
+    hold = need(c, "holding_valve_open", where)
     enabled = need(c, "enabled", where)
     flag = need(c, fault_col, where)
     assert np.any(enabled > 0), f"{what}: the loop never enabled: {case.summary}"
@@ -145,7 +145,7 @@ def _judge(case: Case, what: str, detect: np.ndarray, fault_col: str, plant_dete
     i_latch = int(latched[0])
     # the plant: the first step with the holding valve closed after it had been open, then OBSERVE_S
     tel = case.tel
-    t, x, th = tel["t_s"], tel["x1_true_m"], tel["hold_open"]
+    t, x, th = tel["t_s"], tel["x1_true_m"], tel["holding_valve_open"]
     opened = np.flatnonzero(th > 0)
     assert opened.size, f"{what}: the plant never saw the holding valve open"
     after = np.flatnonzero(th[opened[0]:] == 0)
@@ -219,7 +219,7 @@ def test_permissive_input_open_latches_and_the_node_is_safe_at_once(vcan_channel
     _judge(case, "permissive input (e-stop chain) open", perm == 0, "fault_permissive_lost")
     tel = case.tel
     i = int(np.argmax(tel["permissive"] == 0))
-    assert tel["safe_state"][i] == 1 and tel["u_v"][i] == 0.0 and tel["hold_open"][i] == 0, \
+    assert tel["safe_state"][i] == 1 and tel["u_v"][i] == 0.0 and tel["holding_valve_open"][i] == 0, \
         "the node's outputs were not safe in the step the chain opened"
 
 
@@ -288,7 +288,7 @@ def test_permissive_refuses_enable_until_it_returns(vcan_channel, start_process,
     st = wait_until(lambda: (s := rig.status()).get("state") == "FAULT" and s, 120, "FAULT after the chain opened",
                     procs=[rig.pressd, rig.plant], poll=0.05)
     ps = rig.plant_status()
-    assert ps["permissive"] is False and ps["safe_state"] and ps["u_v"] == 0.0 and not ps["hold_open"], ps
+    assert ps["permissive"] is False and ps["safe_state"] and ps["u_v"] == 0.0 and not ps["holding_valve_open"], ps
     assert "PERMISSIVE_LOST" in st["faults"], st
     r_reset = rig.pressctl("reset")
     r_enable = rig.pressctl("enable")

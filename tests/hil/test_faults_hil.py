@@ -139,7 +139,7 @@ def test_sigkill_controller_plant_goes_safe_within_its_timeout_and_ram_holds(vca
     cmds = need(tel, "commands", "plant telemetry")
     safe_col = need(tel, "safe_state", "plant telemetry")
     u = need(tel, "u_v", "plant telemetry")
-    hold = need(tel, "hold_open", "plant telemetry")
+    hold = need(tel, "holding_valve_open", "plant telemetry")
     n_cmd = cmds[-1]
     assert n_cmd > 100, f"the plant got only {n_cmd:.0f} commands before the kill"
     i_last = int(np.argmax(cmds == n_cmd))            # the first step run after the last command arrived
@@ -169,7 +169,7 @@ def test_sigkill_controller_plant_goes_safe_within_its_timeout_and_ram_holds(vca
     assert np.all(u[window] == 0.0) and np.all(hold[window] == 0), \
         f"outputs not safe after the timeout: max |u| {np.abs(u[window]).max()} V, hold open {hold[window].max()}"
     assert np.all(safe_col[i_safe:] != 0), "the plant left its safe state without a fresh command"
-    assert final["safe_state"] and final["u_v"] == 0.0 and not final["hold_open"], final
+    assert final["safe_state"] and final["u_v"] == 0.0 and not final["holding_valve_open"], final
     assert excursion < DRIFT_MAX_M, \
         f"ram drifted {fmt_mm(excursion)} after the safe state (limit {fmt_mm(DRIFT_MAX_M)})"
 
@@ -219,7 +219,7 @@ def test_silent_plant_is_detected_by_the_controller_within_5_cycles(vcan_channel
     missed = need(cols, "io_rx_missed_cycles", where)
     flag = need(cols, "fault_feedback_lost", where)
     u = need(cols, "u_v", where)
-    hold = need(cols, "hold_open", where)
+    hold = need(cols, "holding_valve_open", where)
     enabled = need(cols, "enabled", where) > 0
     assert enabled.any(), f"the loop never enabled: {summary}"
 

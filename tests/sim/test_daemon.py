@@ -184,7 +184,7 @@ def enable(d):
 def test_comes_up_disabled_with_valve_at_null(daemon):
     st = daemon.status()
     assert st["state"] == "DISABLED" and st["faults"] == []
-    assert st["u_v"] == 0.0 and st["hold_open"] is False and st["enabled"] is False
+    assert st["u_v"] == 0.0 and st["holding_valve_open"] is False and st["enabled"] is False
     assert 0.0 < st["x1_m"] < 0.21 and st["cycle"] > 0
     wait_for(lambda: "READY=1" in daemon.pump(), 10, "READY=1")
     r = pressctl("status", "--socket", daemon.sock_path)
@@ -207,7 +207,7 @@ def test_enable_is_bumpless_and_holds(daemon):
     # the first reports after the enable (u was 0 V before): no jump
     assert max(abs(s["u_v"]) for s in seen[:5]) < 0.05, [s["u_v"] for s in seen[:5]]
     assert abs(seen[0]["x1d_m"] - before["x1_m"]) < 5e-4
-    assert seen[-1]["hold_open"] is True
+    assert seen[-1]["holding_valve_open"] is True
     time.sleep(1.0)
     st = daemon.status()
     assert st["state"] == "HOLDING" and abs(st["x1_m"] - seen[0]["x1d_m"]) < 5e-4
@@ -318,7 +318,7 @@ def test_reset_refused_while_the_cause_persists(daemon):
     assert daemon.request({"cmd": "sim_fault", "fault": "p1_wire_break", "on": True})["ok"]
     st = daemon.wait_state("FAULT")
     assert "MEASUREMENT_INVALID" in st["faults"]
-    wait_for(lambda: daemon.status()["u_v"] == 0.0 and not daemon.status()["hold_open"], 5, "safe outputs")
+    wait_for(lambda: daemon.status()["u_v"] == 0.0 and not daemon.status()["holding_valve_open"], 5, "safe outputs")
     rep = daemon.request({"cmd": "reset"})
     assert rep["ok"] is False and "still present" in rep["error"] and "MEASUREMENT_INVALID" in rep["error"]
     r = pressctl("reset", "--socket", daemon.sock_path)
@@ -342,7 +342,7 @@ def test_sigterm_sends_stopping_and_leaves_null(daemon):
     ex = [e for e in ev if e["event"] == "rt_exited"]
     assert ex, ev[-3:]
     bye = ex[-1]["bye"]
-    assert bye["last_u_v"] == 0.0 and bye["last_hold_open"] is False
+    assert bye["last_u_v"] == 0.0 and bye["last_holding_valve_open"] is False
     assert not os.path.exists(daemon.sock_path)
 
 
@@ -362,7 +362,7 @@ def test_supervisor_sigkill_makes_the_rt_child_go_safe(daemon):
     text = wait_for(lambda: (lambda t: t if "supervisor_lost" in t else None)(daemon.stderr_text()), 5,
                     "the RT child's supervisor_lost report")
     rec = json.loads([line for line in text.splitlines() if "supervisor_lost" in line][-1])
-    assert rec["last_u_v"] == 0.0 and rec["last_hold_open"] is False
+    assert rec["last_u_v"] == 0.0 and rec["last_holding_valve_open"] is False
 
 
 def test_rt_child_death_ends_the_supervisor_nonzero(daemon):

@@ -167,7 +167,7 @@ def test_a_fault_during_the_hold_goes_safe(press, recipe_path):
     assert "P1_TRANSDUCER" in ",".join(st["faults"]), st["faults"]
     st = wait_for(lambda: (lambda s: s if s["results"]["stored"] + s["results"]["failed"] else None)(press.status()),
                   CYCLE_S, "the faulted part's result")
-    assert st["u_v"] == 0.0 and st["hold_open"] is False
+    assert st["u_v"] == 0.0 and st["holding_valve_open"] is False
     last = st["results"]["last"]
     assert last["result"] == "nok" and last["nok_reason"], last
     # and it stays safe: a new cycle is refused while the fault is latched
@@ -185,7 +185,7 @@ def test_a_locked_database_is_reported_and_the_cycle_ends_safe(press, recipe_pat
         st = _done(press)
     finally:
         db.close()
-    assert st["state"] == "HOLDING" and st["faults"] == [] and st["hold_open"] is True
+    assert st["state"] == "HOLDING" and st["faults"] == [] and st["holding_valve_open"] is True
     res = st["results"]
     assert res["failed"] == 1 and res["stored"] == 0 and "locked" in res["error"], res
     assert res["last"]["stored"] is False and res["last"]["result"] in ("ok", "nok")

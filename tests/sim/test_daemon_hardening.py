@@ -334,7 +334,7 @@ def test_sighup_and_sigusr1_do_not_kill_and_sigquit_stops_safely(daemon):
     daemon.proc.send_signal(signal.SIGQUIT)
     assert daemon.proc.wait(timeout=15) == 0, daemon.stderr_text()
     ex = [e for e in daemon.events() if e["event"] == "rt_exited"]
-    assert ex and ex[-1]["bye"]["last_u_v"] == 0.0 and ex[-1]["bye"]["last_hold_open"] is False
+    assert ex and ex[-1]["bye"]["last_u_v"] == 0.0 and ex[-1]["bye"]["last_holding_valve_open"] is False
     assert [e for e in daemon.events() if e["event"] == "exit"][-1]["code"] == 0
     assert not os.path.exists(daemon.sock_path)
 
@@ -344,7 +344,7 @@ def test_sigquit_to_the_rt_child_stops_it_safely(daemon):
     os.kill(daemon.status()["rt_pid"], signal.SIGQUIT)
     assert daemon.proc.wait(timeout=15) == 1   # the child ended by itself: the supervisor exits non-zero
     died = [e for e in daemon.events() if e["event"] == "rt_died"]
-    assert died and died[-1]["bye"]["last_u_v"] == 0.0 and died[-1]["bye"]["last_hold_open"] is False
+    assert died and died[-1]["bye"]["last_u_v"] == 0.0 and died[-1]["bye"]["last_holding_valve_open"] is False
 
 
 def test_after_a_supervisor_crash_the_event_log_does_not_say_exit_0(tmp_path):
@@ -385,7 +385,7 @@ def test_after_a_supervisor_crash_the_event_log_does_not_say_exit_0(tmp_path):
     assert ev[-1]["event"] == "exit" and ev[-1]["code"] == 1
     ex = [e for e in ev if e["event"] == "rt_exited"]
     # the RT child was stopped the orderly way: safe outputs
-    assert ex and ex[-1]["bye"]["last_u_v"] == 0.0 and ex[-1]["bye"]["last_hold_open"] is False, ev[-4:]
+    assert ex and ex[-1]["bye"]["last_u_v"] == 0.0 and ex[-1]["bye"]["last_holding_valve_open"] is False, ev[-4:]
     assert '"event": "crash"' in err
 
 
@@ -635,6 +635,6 @@ def test_with_the_wall_clock_press_a_long_stall_latches_loop_overrun(tmp_path):
         time.sleep(0.4)                                    # 400 slots at 1 kHz (the limit is 100)
         os.kill(rt, signal.SIGCONT)
         st = d.wait_state("FAULT", 10)
-        assert "LOOP_OVERRUN" in st["faults"] and st["u_v"] == 0.0 and st["hold_open"] is False, st
+        assert "LOOP_OVERRUN" in st["faults"] and st["u_v"] == 0.0 and st["holding_valve_open"] is False, st
     finally:
         stop(d)

@@ -46,7 +46,7 @@ def bring_to(p: Plant, x0: float, start: str) -> None:
 def run_fail_safe(p: Plant, seconds: float) -> list[float]:
     xs = []
     for _ in range(int(round(seconds / p.dt_s))):
-        p.step(0.0, hold_open=False, valve_enabled=False)
+        p.step(0.0, holding_valve_open=False, valve_enabled=False)
         xs.append(p.x1_m)
     return xs
 
@@ -115,8 +115,8 @@ def test_center_fail_safe_is_the_null_command():
         for _ in range(100):
             q.step(1.0)
     for _ in range(2000):
-        a.step(2.0, hold_open=False, valve_enabled=False)   # the command is ignored
-        b.step(0.0, hold_open=False)
+        a.step(2.0, holding_valve_open=False, valve_enabled=False)   # the command is ignored
+        b.step(0.0, holding_valve_open=False)
     assert (a.x1_m, a.p1_pa, a.p2_pa, a.spool_v) == (b.x1_m, b.p1_pa, b.p2_pa, b.spool_v)
     assert a.fail_safe_pos == 0.0
 
@@ -142,7 +142,7 @@ def test_spool_moves_to_the_fail_safe_position_with_its_own_dynamics():
     v.reset(0.1)
     travel = []
     for _ in range(20):
-        v.step(0.0, hold_open=False, valve_enabled=False)
+        v.step(0.0, holding_valve_open=False, valve_enabled=False)
         travel.append(v.fail_safe_pos)
     # 80 Hz, zeta 0.7: not there after 1 ms, there (within its 5 % overshoot) after ~10 ms
     assert 0.0 < travel[0] < 0.2
@@ -167,7 +167,7 @@ def test_disabled_with_the_holding_valve_open_lowers_the_ram_slowly():
     v.valve_enabled = False
     v.reset(0.1)
     for _ in range(3000):
-        v.step(0.0, hold_open=True)
+        v.step(0.0, holding_valve_open=True)
     m = v.model
     k = m.kqv * v.params.valve.fail_safe_opening * m.u_max
     # steady sinking: B->T passes A2 v (orifice law at p2), the cap side refills from the tank line (A->T,
@@ -189,7 +189,7 @@ def test_rhs_with_the_fail_safe_travel_matches_rk4():
     v.reset(0.1)
     y0 = [v.x1_m, v.x2_mps, v.p1_pa, v.p2_pa, v.spool_v, v.spool_vps, 0.0, 0.0]
     T = 0.3
-    sol = solve_ivp(lambda t, y: v.rhs(t, y, 0.0, hold_open=False, valve_enabled=False), (0.0, T), y0,
+    sol = solve_ivp(lambda t, y: v.rhs(t, y, 0.0, holding_valve_open=False, valve_enabled=False), (0.0, T), y0,
                     method="Radau", rtol=1e-10, atol=np.array([1e-12, 1e-10, 1e-2, 1e-2, 1e-12, 1e-9, 1e-12, 1e-9]))
     run_fail_safe(v, T)
     ref = sol.y[:, -1]

@@ -21,9 +21,9 @@ def plant_with(**kw) -> Plant:
     return Plant(PRESS, pp)
 
 
-def run(p: Plant, u: float, seconds: float, hold_open: bool = True):
+def run(p: Plant, u: float, seconds: float, holding_valve_open: bool = True):
     for _ in range(int(round(seconds / p.dt_s))):
-        p.step(u, hold_open)
+        p.step(u, holding_valve_open)
 
 
 # ---- (b) steady flow: pressure intensification and force balance ------------------------------------
@@ -101,12 +101,12 @@ def test_holding_valve_closed_holds_by_trapped_oil():
     # no leakage, valve at null, rod side trapped: the ram does not move
     q = plant_with(valve=ValveParams(null_leakage=0.0))
     q.reset(0.1)
-    run(q, 0.0, 2.0, hold_open=False)
+    run(q, 0.0, 2.0, holding_valve_open=False)
     assert abs(q.x1_m - 0.1) < 1e-9
     # the valve commanded open with the rod side trapped: the cap side pressurises (to the relief setting),
     # the trapped oil compresses; the ram moves only by that compression and stops
     p20 = q.p2_pa
-    run(q, 1.0, 1.0, hold_open=False)
+    run(q, 1.0, 1.0, holding_valve_open=False)
     m = q.model
     V2 = m.volumes(q.x1_m)[1]
     assert q.p1_pa > 13.9e6 and abs(q.x2_mps) < 1e-5
@@ -118,9 +118,9 @@ def test_holding_valve_closed_holds_by_trapped_oil():
     m = p.model
     p20 = p.p2_pa
     # time constant (V1 + (A1/A2)^2 V2) / (2 kl beta) ~ 3.3 s here
-    run(p, 0.0, 25.0, hold_open=False)
+    run(p, 0.0, 25.0, holding_valve_open=False)
     x25 = p.x1_m
-    run(p, 0.0, 1.0, hold_open=False)
+    run(p, 0.0, 1.0, holding_valve_open=False)
     assert abs(p.x1_m - x25) < 2e-6 and abs(p.x2_mps) < 2e-6     # held: the creep has stopped
     V2 = m.volumes(p.x1_m)[1]
     creep_bound = V2 * (p.p2_pa - p20) / m.beta / m.A2 * 1.05  # volume the compression explains

@@ -58,7 +58,7 @@ def test_a_wire_break_during_the_hold_goes_safe():
     assert res["fault_bits"] & F.P1_TRANSDUCER, fault_names(res["fault_bits"])
     c = loop.columns
     first = int(np.argmax(rows[:, c.index("fault_bits")] != 0))
-    assert np.all(rows[first:, c.index("u_v")] == 0.0) and np.all(rows[first:, c.index("hold_open")] == 0.0)
+    assert np.all(rows[first:, c.index("u_v")] == 0.0) and np.all(rows[first:, c.index("holding_valve_open")] == 0.0)
     assert part_result(pipe.seq)["result"] == "nok"
 
 

@@ -99,7 +99,7 @@ def test_p1_wire_break_latches_safe_and_drift_is_bounded():
     assert first <= t_f + (delay + 1) * 1e-3
     after = t >= first
     assert np.all(h.col("u_v")[after] == 0.0)
-    assert np.all(h.col("hold_open")[after] == 0.0)
+    assert np.all(h.col("holding_valve_open")[after] == 0.0)
     x = h.col("x1_true_m")
     assert np.max(np.abs(x[after] - x[after][0])) < 1e-3   # valve null + holding valve closed: the ram stays
 
@@ -145,7 +145,7 @@ def test_workpiece_over_force_with_a_lower_tonnage_limit():
     first = np.argmax(h.col("fault_over_force") > 0)
     f = 5.0265e-3 * h.col("p1_pa") - 3.0361e-3 * h.col("p2_pa")
     assert np.all(f[first - sp.force_delay_cycles + 1 : first + 1] > 4.0e4)   # the time filter: 20 cycles above
-    assert np.all(h.col("u_v")[first:] == 0.0) and np.all(h.col("hold_open")[first:] == 0.0)
+    assert np.all(h.col("u_v")[first:] == 0.0) and np.all(h.col("holding_valve_open")[first:] == 0.0)
 
 
 def test_workpiece_over_pressure_with_a_lower_cap_limit():
@@ -161,7 +161,7 @@ def test_hold_reaction_keeps_closed_loop_and_reset_after_cause_gone():
     assert res["fault_bits"] == F.OVER_FORCE, res["faults"]
     first = int(np.argmax(h.col("fault_over_force") > 0))
     # closed loop goes on (the holding valve stays open), the reference came to rest (pipeline.hold())
-    assert np.all(h.col("hold_open")[first:] == 1.0)
+    assert np.all(h.col("holding_valve_open")[first:] == 1.0)
     assert np.all(h.col("enabled")[first:] == 1.0)
     assert h.col("hold")[-1] == 1.0
     assert abs(h.col("v1d_mps")[-1]) < 1e-9

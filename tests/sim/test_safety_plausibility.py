@@ -47,7 +47,7 @@ def test_a_1_mpa_transducer_offset_is_detected_at_rest_and_the_outputs_go_safe(f
     assert np.all(np.abs(r[i - sp.plausibility_delay_cycles + 1: i + 1]) > sp.plausibility_force_tol_n)
     assert res["first_fault_t_s"] - res["enabled_at_s"] == pytest.approx(t[i], abs=1e-9), res["faults"]
     # valve null + holding valve closed from the latch cycle on; the ram stays
-    assert np.all(h.col("u_v")[i:] == 0.0) and np.all(h.col("hold_open")[i:] == 0.0)
+    assert np.all(h.col("u_v")[i:] == 0.0) and np.all(h.col("holding_valve_open")[i:] == 0.0)
     xt = h.col("x1_true_m")
     print(f"\n{fault} {offset_pa / 1e6:+.0f} MPa at t = {t_f} s: PRESSURE_IMPLAUSIBLE at t = {t[i]:.3f} s, x1 "
           f"{x[i] * 1e3:.2f} mm, residual {r[i]:.0f} N (tolerance {sp.plausibility_force_tol_n:.0f} N); drift "

@@ -101,11 +101,11 @@ class ScriptedIO(PlantIO):
             return self.status
         return OK
 
-    def write(self, u_v, hold_open):
+    def write(self, u_v, holding_valve_open):
         if self.log is not None:
             self.log.append("write")
         if self.log_writes:
-            self.writes.append((u_v, hold_open))
+            self.writes.append((u_v, holding_valve_open))
         return OK
 
     def safe_output(self):

@@ -40,9 +40,9 @@ class FakePlant:
         self.applied = []
         self.faults = []
 
-    def step(self, u_v, hold_open=True):
-        self.applied.append((u_v, hold_open))
-        self.x2_mps = 0.01 * u_v if hold_open else 0.0
+    def step(self, u_v, holding_valve_open=True):
+        self.applied.append((u_v, holding_valve_open))
+        self.x2_mps = 0.01 * u_v if holding_valve_open else 0.0
         self.x1_m += self.x2_mps * self.dt_s
         self.t_s += self.dt_s
 
@@ -84,7 +84,7 @@ def nmt(cmd, node=0x10):
 
 def command(u, hold, alive):
     return can.Message(arbitration_id=CMD.id, is_extended_id=False,
-                       data=CMD.codec.encode({"u_v": u, "hold_open": hold, "alive": alive}))
+                       data=CMD.codec.encode({"u_v": u, "holding_valve_open": hold, "alive": alive}))
 
 
 def sync():
@@ -364,7 +364,7 @@ def test_lockstep_free_runs_when_the_controller_dies_and_goes_safe():
         ctl.shutdown()
         node_bus.shutdown()
     final = result["final"]
-    assert final["timeouts"] == 1 and final["safe_state"] and final["u_v"] == 0.0 and not final["hold_open"]
+    assert final["timeouts"] == 1 and final["safe_state"] and final["u_v"] == 0.0 and not final["holding_valve_open"]
     held = [a for a in plant.applied if a[1]]
     # 20 lock-step steps; the free-run steps start 50 ms after the last command, long past its timeout: safe
     assert len(held) == 20
@@ -406,7 +406,7 @@ def test_wallclock_with_timer_paced_canio_and_real_plant_then_controller_dies():
         node_bus.shutdown()
         io.bus.shutdown()
     final = result["final"]
-    assert final["timeouts"] >= 1 and final["safe_state"] and not final["hold_open"]
+    assert final["timeouts"] >= 1 and final["safe_state"] and not final["holding_valve_open"]
     assert abs(final["x1_true_m"] - x_kill) < 1e-3
     assert statuses and all(isinstance(s["t_s"], float) for s in statuses)
     json.dumps(final)
@@ -460,7 +460,7 @@ def test_permissive_open_makes_the_outputs_safe_at_once_and_reports_it_event_dri
     # the status PDO at once (not on the 10th SYNC), naming the open chain
     got = [STATUS.codec.decode(m.data) for m in msgs_of(ctl) if m.arbitration_id == STATUS.id]
     assert len(got) == 1 and got[0]["permissive"] == 0 and got[0]["dev_status"] & F.DEV_PERMISSIVE_OPEN
-    assert dev.safe_state and dev.u_v == 0.0 and not dev.hold_open and not dev.valve_enabled
+    assert dev.safe_state and dev.u_v == 0.0 and not dev.holding_valve_open and not dev.valve_enabled
     dev.handle(command(3.0, True, 2))          # commands do not override the chain
     dev.step()
     assert plant.applied[-1] == (0.0, False)

@@ -39,7 +39,7 @@ def node():
 
 def command(u, hold, alive):
     return can.Message(arbitration_id=CMD.id, is_extended_id=False,
-                       data=CMD.codec.encode({"u_v": u, "hold_open": hold, "alive": alive % 256}))
+                       data=CMD.codec.encode({"u_v": u, "holding_valve_open": hold, "alive": alive % 256}))
 
 
 def drive(dev, u, hold, steps, alive0=1):
@@ -61,7 +61,7 @@ def test_command_timeout_disables_the_valve_and_the_ram_holds(node):
         if dev.safe_state:
             break
     assert dev.timeouts == 1
-    assert not plant.valve_enabled and not plant.hold_open and dev.status()["valve_enabled"] is False
+    assert not plant.valve_enabled and not plant.holding_valve_open and dev.status()["valve_enabled"] is False
     for _ in range(2500):                              # the vented settle (about 2 s with the 2 % opening)
         dev.step()
     # one-time settle: upwards, by the decompression of the trapped rod side (6.3 MPa -> G/A2)

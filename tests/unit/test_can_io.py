@@ -362,7 +362,7 @@ def test_write_sends_the_command_then_sync_with_an_incrementing_alive(rig):
     decoded = [cmd.codec.decode(m.data) for m in msgs[::2]]
     assert [d["alive"] for d in decoded] == [1, 2, 3]
     assert [d["u_v"] for d in decoded] == pytest.approx([2.5, 5.0, 7.5], abs=1e-3)
-    assert [d["hold_open"] for d in decoded] == [1, 0, 1]
+    assert [d["holding_valve_open"] for d in decoded] == [1, 0, 1]
     assert all(len(m.data) == 0 for m in msgs[1::2])
     assert io.health.tx_frames == 1 + 6  # NMT start + 3 x (command, SYNC)
 
@@ -432,7 +432,7 @@ def test_safe_output_and_close_send_null_and_closed(rig):
     io.close()
     msgs = [m for m in drain(dev) if m.arbitration_id == FM.command_frame.id]
     last = FM.command_frame.codec.decode(msgs[-1].data)
-    assert last["u_v"] == 0.0 and last["hold_open"] == 0
+    assert last["u_v"] == 0.0 and last["holding_valve_open"] == 0
     io.safe_output()  # after close: nothing to send, no exception
 
 
@@ -441,7 +441,7 @@ def test_nan_command_goes_out_as_null_and_closed(rig):
     drain(dev)
     io.write(math.nan, math.nan)
     d = FM.command_frame.codec.decode(drain(dev)[0].data)
-    assert d["u_v"] == 0.0 and d["hold_open"] == 0
+    assert d["u_v"] == 0.0 and d["holding_valve_open"] == 0
 
 
 # ------------------------------------------------------------------------------------------------ bus pacing

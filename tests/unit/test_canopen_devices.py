@@ -37,7 +37,7 @@ def test_shipped_configuration_loads_and_derives_a_frame_map_with_the_controller
     cfg = parse(cfg_data())
     fm = derive_frame_map(cfg)
     assert fm.signal("u_v").frame.id == 0x220 and fm.signal("x1_m").frame.id == 0x1B0
-    assert fm.signal("hold_open").frame.id == 0x240 and fm.signal("enable_permissive").frame.id == 0x1C0
+    assert fm.signal("holding_valve_open").frame.id == 0x240 and fm.signal("enable_permissive").frame.id == 0x1C0
     # the same compiled struct codecs as a map file: x1 int32 at byte 0, p1/p2 int16 at 4/6, 800 Pa per LSB
     codec = fm.by_name["transducers_tpdo1"].codec
     data = codec.encode({"x1_m": 0.1234567, "p1_pa": 8.0e6, "p2_pa": 1.6e6})
@@ -209,7 +209,7 @@ def test_controller_heartbeat_loss_faults_the_valve_and_makes_the_io_outputs_saf
     bench.up()
     fm = derive_frame_map(bench.cfg)
     valve, io = bench.devices["valve"], bench.devices["io"]
-    bench.net.send_message(0x240, fm.by_name["io_rpdo1"].codec.encode({"hold_open": 1}))
+    bench.net.send_message(0x240, fm.by_name["io_rpdo1"].codec.encode({"holding_valve_open": 1}))
     assert wait_until(lambda: io.outputs == 0x01)
     _command(bench, fm, P.CW_HOLD, 0.0)
     assert wait_until(lambda: valve.state == P.VALVE_HOLD)

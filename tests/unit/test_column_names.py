@@ -73,3 +73,24 @@ def test_the_hydraulic_force_is_a_column_of_sim_and_run_files_from_the_measured_
         want = press.area_cap_m2 * p1 - press.area_rod_m2 * p2
         assert np.allclose(f, want, rtol=1e-9, atol=1e-3), name
         assert np.ptp(f) > 100.0, name   # a live signal, not a constant
+
+
+def test_a_frame_map_with_the_old_holding_valve_signal_name_is_told_the_new_one():
+    import yaml
+
+    from presscontrol import frames as F
+    from presscontrol.errors import ConfigError
+
+    data = yaml.safe_load(F.DEFAULT_FRAME_MAP.read_text())
+    renamed = 0
+    for f in data["frames"]:
+        for s in f.get("signals", []):
+            if s["name"] == "holding_valve_open":
+                s["name"] = "hold_open"
+                renamed += 1
+    assert renamed == 1
+    with pytest.raises(ConfigError) as exc:
+        F.parse_frame_map(data, source="old.yaml")
+    msg = [e for p, v, e in exc.value.problems if v == "holding_valve_open"]
+    assert msg and "'hold_open'" in msg[0] and "did you mean" in msg[0], exc.value.problems
+

@@ -63,9 +63,9 @@ def test_worst_case_frame_bits():
 def test_default_command_codec_matches_cia408_scaling():
     m = F.load_frame_map()
     c = m.command_frame.codec
-    assert c.encode({"u_v": 10.0, "hold_open": True, "alive": 7}) == struct.pack("<hBB", 16384, 1, 7)
-    assert c.encode({"u_v": -10.0, "hold_open": False, "alive": 255}) == struct.pack("<hBB", -16384, 0, 255)
-    assert c.encode({"u_v": 5.0, "hold_open": 1, "alive": 0})[:2] == struct.pack("<h", 8192)
+    assert c.encode({"u_v": 10.0, "holding_valve_open": True, "alive": 7}) == struct.pack("<hBB", 16384, 1, 7)
+    assert c.encode({"u_v": -10.0, "holding_valve_open": False, "alive": 255}) == struct.pack("<hBB", -16384, 0, 255)
+    assert c.encode({"u_v": 5.0, "holding_valve_open": 1, "alive": 0})[:2] == struct.pack("<h", 8192)
 
 
 def test_sensor_codec_decodes_si_units():
@@ -85,8 +85,8 @@ def test_encode_clamps_to_min_max_and_nan_to_zero():
     c = m.command_frame.codec
     assert c.decode(c.encode({"u_v": 12.5}))["u_v"] == 10.0
     assert c.decode(c.encode({"u_v": -math.inf}))["u_v"] == -10.0
-    assert c.decode(c.encode({"u_v": math.nan, "hold_open": math.nan}))["u_v"] == 0.0
-    assert c.decode(c.encode({"u_v": 1.0, "hold_open": math.nan}))["hold_open"] == 0
+    assert c.decode(c.encode({"u_v": math.nan, "holding_valve_open": math.nan}))["u_v"] == 0.0
+    assert c.decode(c.encode({"u_v": 1.0, "holding_valve_open": math.nan}))["holding_valve_open"] == 0
     assert c.decode(c.encode({"alive": 300}))["alive"] == 255
     s = m.by_name["tpdo1_sensors"].codec
     d = s.decode(s.encode({"x1_m": -1.0, "p1_pa": -5.0, "p2_pa": 1e9}))
@@ -238,7 +238,7 @@ def test_overlapping_bools_are_refused():
     i = frame_index(data, "rpdo1_command")
     data["frames"][i]["signals"].append({"name": "spare_bit", "start_byte": 2, "bit": 0, "type": "bool"})
     probs = problems_of(data)
-    assert any(p == f"frames[{i}].signals[3]" and "'hold_open'" in e for p, _, e in probs)
+    assert any(p == f"frames[{i}].signals[3]" and "'holding_valve_open'" in e for p, _, e in probs)
 
 
 def test_duplicate_ids_are_refused():
@@ -278,7 +278,7 @@ def test_dlc_above_eight_is_refused():
     assert (f"frames[{i}].dlc", 9) in [(p, v) for p, v, _ in problems_of(data)]
 
 
-@pytest.mark.parametrize("missing,direction", [("x1_m", "rx"), ("p2_pa", "rx"), ("u_v", "tx"), ("alive", "tx"), ("hold_open", "tx")])
+@pytest.mark.parametrize("missing,direction", [("x1_m", "rx"), ("p2_pa", "rx"), ("u_v", "tx"), ("alive", "tx"), ("holding_valve_open", "tx")])
 def test_a_missing_controller_signal_is_named(missing, direction):
     data = default_data()
     for f in data["frames"]:
@@ -430,7 +430,7 @@ def test_dbc_export_decodes_identically_to_the_codecs(tmp_path):
     assert db.get_message_by_name("heartbeat").cycle_time == 100
     samples = {
         "tpdo1_sensors": {"x1_m": 0.1234567, "p1_pa": 12.3456e6, "p2_pa": 4.4e6},
-        "rpdo1_command": {"u_v": -3.21, "hold_open": 1, "alive": 201},
+        "rpdo1_command": {"u_v": -3.21, "holding_valve_open": 1, "alive": 201},
         "emcy": {"emcy_code": 0x7301, "emcy_register": 0x81, "emcy_info": 0xDEADBEEF},
         "heartbeat": {"nmt_state": 127},
     }

@@ -121,7 +121,7 @@ def test_inprocess_closed_loop_through_the_rt_loop_tracks_trajectory_II():
     assert np.max(np.abs(e[m])) < 20e-6, np.max(np.abs(e[m]))
     assert int(en.sum()) == 2000
     # before the enable: safe outputs
-    assert np.all(rows[~en, cols.index("u_v")] == 0.0) and np.all(rows[~en, cols.index("hold_open")] == 0.0)
+    assert np.all(rows[~en, cols.index("u_v")] == 0.0) and np.all(rows[~en, cols.index("holding_valve_open")] == 0.0)
 
 
 def test_pressctl_run_inprocess_fake_clock_json(tmp_path, capsys):

@@ -185,7 +185,7 @@ def test_an_overrun_fault_found_after_a_stalled_cycle_writes_null_before_the_nex
     assert io.writes[stalled_write] == (pipe_u, True)
     assert io.writes[stalled_write + 1] == (0.0, False)
     assert io.writes[stalled_write + 2][0] == "read"
-    assert loop.u_v == 0.0 and loop.hold_open is False
+    assert loop.u_v == 0.0 and loop.holding_valve_open is False
 
 
 def test_overrun_threshold_counts_late_cycles_inside_the_slot():
@@ -265,8 +265,8 @@ def test_bus_off_health_latches():
 
 def test_failed_sends_latch_command_lost():
     class FailIO(ScriptedIO):
-        def write(self, u_v, hold_open):
-            super().write(u_v, hold_open)
+        def write(self, u_v, holding_valve_open):
+            super().write(u_v, holding_valve_open)
             return ST_TX_FAILED if len(self.writes) > 5 else 0
 
     io = FailIO()

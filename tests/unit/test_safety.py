@@ -213,7 +213,7 @@ def test_a_broken_controller_latches_control_invalid_and_outputs_are_safe_in_tha
     loop.run(max_cycles=200)
     assert loop.fault_bits & rtloop.CONTROL_INVALID, rtloop.fault_names(loop.fault_bits)
     enabled = loop.ring.column("enabled")
-    hold = loop.ring.column("hold_open")
+    hold = loop.ring.column("holding_valve_open")
     fault = loop.ring.column("fault_control_invalid")
     i = int(np.argmax(fault > 0))
     assert fault[i] > 0 and enabled[i - 1] > 0 and hold[i - 1] > 0, "the loop was not closed before the fault"

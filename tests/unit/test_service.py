@@ -78,7 +78,7 @@ def test_status_record_round_trip():
         + [float(i) for i in range(len(P.STATUS_FLOATS))]
     vals[3 + len(P.STATUS_INTS)] = math.nan
     d = P.decode_status(P.STATUS.pack(*vals))
-    assert d["state"] == "HOLDING" and d["enabled"] and d["hold_open"] and not d["armed"]
+    assert d["state"] == "HOLDING" and d["enabled"] and d["holding_valve_open"] and not d["armed"]
     assert d["t_s"] is None and d[P.STATUS_FLOATS[1]] == 1.0 and d["fault_bits"] == 1
 
 
@@ -208,9 +208,9 @@ def rig():
 def test_comes_up_disabled_with_safe_outputs(rig):
     rig.cycles(100)
     assert rig.state() == "DISABLED"
-    assert rig.backend.last_u_v == 0.0 and rig.backend.last_hold_open is False
+    assert rig.backend.last_u_v == 0.0 and rig.backend.last_holding_valve_open is False
     st = rig.drain()
-    assert st["state"] == "DISABLED" and st["u_v"] == 0.0 and not st["hold_open"]
+    assert st["state"] == "DISABLED" and st["u_v"] == 0.0 and not st["holding_valve_open"]
 
 
 def test_enable_move_stop_and_refusals(rig):
@@ -219,7 +219,7 @@ def test_enable_move_stop_and_refusals(rig):
     assert rig.send(P.C_ENABLE)[0] == P.R_OK
     x0 = rig.loop.fb.x1_m
     rig.cycles(100)
-    assert rig.state() == "HOLDING" and rig.backend.last_hold_open
+    assert rig.state() == "HOLDING" and rig.backend.last_holding_valve_open
     assert abs(rig.svc.pipe.x1d - x0) < 2e-4  # holds where it was enabled
     assert rig.send(P.C_START, 0.3, 0.02)[0] == P.R_SOFT_LIMIT  # the RT side checks too
     assert rig.send(P.C_START, 0.10, 0.02)[0] == P.R_OK
@@ -235,7 +235,7 @@ def test_enable_move_stop_and_refusals(rig):
     assert 0.10 < x_stop < x_mid  # stopped short of the target, past where the stop was asked
     assert rig.send(P.C_DISABLE)[0] == P.R_OK
     rig.cycles(5)
-    assert rig.state() == "DISABLED" and rig.backend.last_u_v == 0.0 and not rig.backend.last_hold_open
+    assert rig.state() == "DISABLED" and rig.backend.last_u_v == 0.0 and not rig.backend.last_holding_valve_open
 
 
 def test_jog_lease_expiry_stops(rig):
@@ -283,7 +283,7 @@ def test_fault_latches_and_reset_only_when_cause_gone(rig):
     assert rig.send(P.C_SIM_FAULT, float(i), 1.0)[0] == P.R_OK
     rig.cycles(5)
     assert rig.state() == "FAULT"
-    assert rig.backend.last_u_v == 0.0 and not rig.backend.last_hold_open
+    assert rig.backend.last_u_v == 0.0 and not rig.backend.last_holding_valve_open
     assert rig.send(P.C_ENABLE)[0] == P.R_FAULT
     code, extra = rig.send(P.C_RESET)
     assert code == P.R_CAUSE_PRESENT and extra
@@ -301,7 +301,7 @@ def test_supervisor_eof_latches_and_stops(rig):
     rig.cycles(1)
     assert rig.svc.lost and rig.loop._stop
     assert rig.loop.fault_bits & (1 << 16)
-    assert rig.backend.last_u_v == 0.0 and not rig.backend.last_hold_open
+    assert rig.backend.last_u_v == 0.0 and not rig.backend.last_holding_valve_open
 
 
 def test_fault_capture_covers_its_window_across_skipped_slots():

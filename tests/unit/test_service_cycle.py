@@ -132,6 +132,6 @@ def test_a_fault_in_a_cycle_ends_it_nok_with_safe_outputs(rig, recipe):
     i = rig.svc.sim_faults.index("p1_wire_break")
     assert rig.send(P.C_SIM_FAULT, float(i), 1.0)[0] == P.R_OK
     rig.cycles(50)
-    assert rig.state() == "FAULT" and rig.backend.last_u_v == 0.0 and not rig.backend.last_hold_open
+    assert rig.state() == "FAULT" and rig.backend.last_u_v == 0.0 and not rig.backend.last_holding_valve_open
     res = _results(rig)
     assert len(res) == 1 and res[0]["nok_reason"].startswith(("fault:", "held")), res

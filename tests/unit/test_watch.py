@@ -32,7 +32,7 @@ def ring_with_limit_cycle(n=3000, cap=2000):
 def test_meter_frame_from_a_ring_shows_the_limit_cycle_state_faults_and_timing():
     view = ring_with_limit_cycle()
     _, rows = view.snapshot(last=1001)
-    status = {"state": "FAULT", "faults": [FAULT_NAMES[BIT]], "hold_open": False, "io_device_state": 5, "rt_alive": True}
+    status = {"state": "FAULT", "faults": [FAULT_NAMES[BIT]], "holding_valve_open": False, "io_device_state": 5, "rt_alive": True}
     lines = W.render_meter(COLS, rows, status, areas=(A1, A2))
     text = "\n".join(lines)
     assert lines[0].startswith("pressd FAULT") and "OPERATIONAL (5)" in lines[0]
