@@ -33,16 +33,17 @@ from presscontrol.errors import MISSING, ConfigError, join_path
 
 
 def param(default, unit: str, doc: str, lo=None, hi=None, *, lo_open=False, hi_open=False, choices=None,
-          zero_ok=False, required=False, octal=False):
+          zero_ok=False, required=False, octal=False, renamed_choices=None):
     """Declare one parameter: default, SI unit ('-' for none), description, allowed closed range [lo, hi]
     (``lo_open``/``hi_open`` make an end open), and for strings the allowed ``choices``.
 
     ``zero_ok``: 0 is allowed besides [lo, hi] (a key where 0 means "none" or "off" but a tiny positive value
     is physical nonsense, e.g. a sensor resolution of 5e-324 m). ``required``: a file must give the key (the
     default is only for records built in code); a record class may instead set ``ALL_REQUIRED = True``.
-    ``octal``: the reference shows the default and range in octal (file modes)."""
+    ``octal``: the reference shows the default and range in octal (file modes). ``renamed_choices``: {old: new}
+    for choices that had another name (pre-1.0: the old one is refused, and the message names the new one)."""
     meta = dict(unit=unit, doc=doc, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices,
-                zero_ok=zero_ok, required=required, octal=octal)
+                zero_ok=zero_ok, required=required, octal=octal, renamed_choices=dict(renamed_choices or {}))
     if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
         factory = default if callable(default) and not dataclasses.is_dataclass(default) else None
         if factory is None:
@@ -281,7 +282,9 @@ def _load_value(tp, value, path, meta, problems):
             return None
         choices = (meta or {}).get("choices")
         if choices and value not in choices:
-            problems.append((path, value, "one of " + ", ".join(repr(c) for c in choices)))
+            new = ((meta or {}).get("renamed_choices") or {}).get(value)
+            hint = f" (did you mean {new!r}? {value!r} is its old name)" if new else ""
+            problems.append((path, value, "one of " + ", ".join(repr(c) for c in choices) + hint))
             return None
         return value
     if tp is dict or origin is dict:

@@ -38,7 +38,7 @@ Fail safe
     the limit stage then forces ``write(0.0, False)`` and the loop keeps running and writing safe outputs
     (so that devices do not time out into unknown states) until stopped; :meth:`RtLoop.reset_faults` clears
     only faults whose cause is gone, and the loop must then be enabled again.
-    Exception: monitor bits in ``hold_mask`` (faults whose table reaction is ``hold``; never a feedback
+    Exception: monitor bits in ``hold_mask`` (faults whose table reaction is ``controlled_stop``; never a feedback
     fault) latch without forcing safe outputs: the monitor has asked the pipeline to ``hold()`` and closed
     loop goes on (``holding_fault``) until a bit outside ``hold_mask`` latches. ``monitor_names`` ({bit: NAME})
     name monitor bits for :func:`fault_names` and add one ``fault_<name>`` column each.
@@ -299,7 +299,7 @@ class RtLoop:
 
     @property
     def holding_fault(self) -> bool:
-        """Closed loop holding after a fault whose reaction is ``hold`` (only hold_mask bits latched)."""
+        """Closed loop holding after a fault whose reaction is ``controlled_stop`` (only hold_mask bits latched)."""
         return self.enabled and bool(self.fault_bits) and not (self.fault_bits & self._force_mask)
 
     # ------------------------------------------------------------------ operator-side calls (outside the cycle)

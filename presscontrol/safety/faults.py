@@ -60,8 +60,11 @@ REACTION_KEYS = {"feedback_lost_reaction": LOOP_FEEDBACK_LOST,
                  "measurement_invalid_reaction": LOOP_MEASUREMENT_INVALID}
 REACTION_KEYS.update({name.lower() + "_reaction": bit for bit, name in SAFETY_FAULT_NAMES.items()})
 
-HOLD = "hold"   # closed-loop hold at the present position (pipeline.hold())
-SAFE = "safe"   # valve null + holding valve closed
-REACTIONS = (HOLD, SAFE)
+CONTROLLED_STOP = "controlled_stop"   # the ram brought to rest in closed loop and held there (pipeline.hold())
+SAFE = "safe"                         # valve null + holding valve closed
+REACTIONS = (CONTROLLED_STOP, SAFE)
+#: reaction names of earlier versions (refused, naming the new one): 'hold' said "a held position", which is
+#: what the reaction leads to, not what it is
+RENAMED_REACTIONS = {"hold": CONTROLLED_STOP}
 
 __all__ = [n for n in dir() if n.isupper() and not n.startswith("_")]

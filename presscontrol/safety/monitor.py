@@ -4,7 +4,7 @@ Each cycle (supervise stage) it reads the loop's feedback (``loop.fb``: x1, p1, 
 command (``loop.u_v``), whether it is enabled, and the pipeline's values named by ``pipeline.columns``
 (``e_m`` or ``x1d_m``, ``v1d_mps``, ``x2_est_mps``: the values of the last computed cycle, published after
 the previous limit stage), updates every monitor and returns the bits whose condition is present. The loop
-latches them. A fault whose reaction is ``hold`` (:class:`~presscontrol.safety.table.FaultTable`) asks the
+latches them. A fault whose reaction is ``controlled_stop`` (:class:`~presscontrol.safety.table.FaultTable`) asks the
 pipeline to ``hold()`` on its rising edge; the loop, given ``hold_mask=monitor.hold_mask``, does not force
 safe outputs for those bits while the feedback stays valid.
 
@@ -149,7 +149,7 @@ class SafetyMonitor:
         x2 = vals[self.i_x2] if (enabled and self.i_x2 >= 0) else 0.0
         if self.speed.update(x2 if x2 >= 0.0 else -x2):
             bits |= F.OVER_SPEED
-        # a fault reacting 'hold' that is about to latch: bring the reference to rest (once, on its edge)
+        # a fault reacting 'controlled_stop' that is about to latch: bring the reference to rest (once, on its edge)
         new = bits & ~loop.fault_bits
         if new & self.hold_mask and enabled and not (bits & ~self.hold_mask) and not (loop.fault_bits & ~self.hold_mask):
             loop.pipeline.hold()

@@ -35,9 +35,10 @@ controller (tests/sim/test_safety_injected.py: no trip). Peaks seen there, again
   friction and damping of the creeping ram (< 0.3 kN). Not judged in motion, in contact (the workpiece at
   120 mm is below the zone), against the end stop; the tolerance must exceed the press's static friction.
 
-Every reaction defaults to ``safe`` (valve null + holding valve closed). ``hold`` (closed-loop hold at the
-present position, the loop stays enabled) may be chosen for the faults that leave the feedback intact;
-asking it for a fault that takes the feedback away is refused at load.
+Every reaction defaults to ``safe`` (valve null + holding valve closed). ``controlled_stop`` (the ram brought
+to rest in closed loop and held at that position, the loop stays enabled) may be chosen for the faults that
+leave the feedback intact; asking it for a fault that takes the feedback away is refused at load. (The
+reaction was called ``hold`` before; that value is refused, naming ``controlled_stop``.)
 """
 
 from __future__ import annotations
@@ -45,17 +46,19 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 from presscontrol.params import param
-from presscontrol.safety.faults import FEEDBACK_FAULTS, REACTION_KEYS, REACTIONS
+from presscontrol.safety.faults import FEEDBACK_FAULTS, REACTION_KEYS, REACTIONS, RENAMED_REACTIONS
 
 _R = REACTIONS
 
 
 def _reaction(doc: str):
-    return param("safe", "-", doc + ": 'safe' (valve null + holding valve closed) or 'hold' (closed-loop hold at the present position)", choices=_R)
+    return param("safe", "-", doc + ": 'safe' (valve null + holding valve closed) or 'controlled_stop' (brought to rest in closed loop and held at that position)",
+                 choices=_R, renamed_choices=RENAMED_REACTIONS)
 
 
 def _reaction_fb(doc: str):
-    return param("safe", "-", doc + ": takes away the feedback, so only 'safe' (valve null + holding valve closed)", choices=_R)
+    return param("safe", "-", doc + ": takes away the feedback, so only 'safe' (valve null + holding valve closed)", choices=_R,
+                 renamed_choices=RENAMED_REACTIONS)
 
 
 @dataclass(frozen=True)
@@ -123,7 +126,7 @@ class SafetyParams:
 
 
 def reaction_problems(sp) -> list:
-    """(key, value, expected) for every feedback fault asked to react 'hold' (ARCHITECTURE rule 4)."""
+    """(key, value, expected) for every feedback fault asked to react 'controlled_stop' (ARCHITECTURE rule 4)."""
     out = []
     for f in fields(sp):
         bit = REACTION_KEYS.get(f.name)
@@ -131,7 +134,9 @@ def reaction_problems(sp) -> list:
             continue
         v = getattr(sp, f.name)
         if v not in REACTIONS:
-            out.append((f.name, v, "one of " + ", ".join(repr(r) for r in REACTIONS)))
+            new = RENAMED_REACTIONS.get(v)
+            hint = f" (did you mean {new!r}? {v!r} is its old name)" if new else ""
+            out.append((f.name, v, "one of " + ", ".join(repr(r) for r in REACTIONS) + hint))
         elif v != "safe" and bit & FEEDBACK_FAULTS:
             out.append((f.name, v, "'safe': this fault takes away the feedback, so it can only map to valve null + holding valve closed"))
     return out

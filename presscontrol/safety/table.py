@@ -1,17 +1,17 @@
-"""The fault table: each fault's reaction, ``hold`` or ``safe``, with rule 4 enforced when it is built."""
+"""The fault table: each fault's reaction, ``controlled_stop`` or ``safe``, with rule 4 enforced when it is built."""
 
 from __future__ import annotations
 
 from presscontrol.errors import ConfigError
-from presscontrol.safety.faults import FEEDBACK_FAULTS, HOLD, LOOP_BITS, REACTION_KEYS, SAFE, SAFETY_BITS
+from presscontrol.safety.faults import CONTROLLED_STOP, FEEDBACK_FAULTS, LOOP_BITS, REACTION_KEYS, SAFE, SAFETY_BITS
 
 
 class FaultTable:
     """Reactions per fault bit, from a :class:`~presscontrol.safety.params.SafetyParams`.
 
-    ``hold_mask``: the bits that react ``hold`` (closed-loop hold at the present position); every other bit,
+    ``hold_mask``: the bits that react ``controlled_stop`` (brought to rest in closed loop, then held); every other bit,
     the loop's own included, reacts ``safe`` (valve null + holding valve closed). A feedback fault (transducer
-    faults, frozen readings, FEEDBACK_LOST, MEASUREMENT_INVALID) asked to react ``hold`` is refused with a
+    faults, frozen readings, FEEDBACK_LOST, MEASUREMENT_INVALID) asked to react ``controlled_stop`` is refused with a
     ConfigError naming the key (``safety.<key>``), as the config loader does through ``SafetyParams.check``.
     Several faults at once: ``safe`` wins (``reaction(bits)``).
     """
@@ -33,16 +33,16 @@ class FaultTable:
         for key, bit in REACTION_KEYS.items():
             r = getattr(params, key)
             reactions[bit] = r
-            if r == HOLD:
+            if r == CONTROLLED_STOP:
                 hold |= bit
         self.hold_mask = hold & ~FEEDBACK_FAULTS
         self.reactions = reactions
 
     def reaction(self, bits: int) -> str:
-        """The reaction to the set ``bits``: ``hold`` only when every one of them reacts ``hold``."""
+        """The reaction to the set ``bits``: ``controlled_stop`` only when every one of them reacts so."""
         bits = int(bits)
         if bits and not (bits & ~self.hold_mask):
-            return HOLD
+            return CONTROLLED_STOP
         return SAFE
 
     def forcing(self, bits: int) -> int:

@@ -203,7 +203,7 @@ class RtService:
                 self.mode = M_HOLD
                 self.target_m = math.nan
         if loop.fault_bits and loop.enabled and not (loop.fault_bits & ~loop.hold_mask):
-            self.mode = M_HOLD  # a fault reacting 'hold': the safety monitor brought the reference to rest
+            self.mode = M_HOLD  # a fault reacting 'controlled_stop': the safety monitor brought the reference to rest
             self.enable_pending = False
             return
         if loop.fault_bits or not loop.enabled:

@@ -155,7 +155,7 @@ def test_workpiece_over_pressure_with_a_lower_cap_limit():
 
 
 def test_hold_reaction_keeps_closed_loop_and_reset_after_cause_gone():
-    sp = dataclasses.replace(SafetyParams(), force_max_n=4.0e4, over_force_reaction="hold")
+    sp = dataclasses.replace(SafetyParams(), force_max_n=4.0e4, over_force_reaction="controlled_stop")
     h = Harness("workpiece", safety=sp)
     res = h.run()
     assert res["fault_bits"] == F.OVER_FORCE, res["faults"]

@@ -94,3 +94,24 @@ def test_a_frame_map_with_the_old_holding_valve_signal_name_is_told_the_new_one(
     msg = [e for p, v, e in exc.value.problems if v == "holding_valve_open"]
     assert msg and "'hold_open'" in msg[0] and "did you mean" in msg[0], exc.value.problems
 
+
+def test_the_old_reaction_name_hold_is_refused_naming_controlled_stop(tmp_path):
+    from pathlib import Path
+
+    import yaml
+
+    from presscontrol.config import load_press_config
+    from presscontrol.errors import ConfigError
+
+    root = Path(__file__).resolve().parents[2]
+    data = yaml.safe_load((root / "config" / "press.yaml").read_text())
+    data["safety"]["following_error_reaction"] = "hold"
+    p = tmp_path / "press.yaml"
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as exc:
+        load_press_config(p)
+    msg = str(exc.value)
+    assert "safety.following_error_reaction" in msg and "did you mean 'controlled_stop'" in msg, msg
+    data["safety"]["following_error_reaction"] = "controlled_stop"
+    p.write_text(yaml.safe_dump(data))
+    assert load_press_config(p).safety.following_error_reaction == "controlled_stop"

@@ -66,9 +66,9 @@ def test_latch_resets_only_when_cause_gone():
 def test_table_defaults_all_safe_and_hold():
     t = FaultTable(SafetyParams())
     assert t.hold_mask == 0 and t.reaction(F.FOLLOWING_ERROR) == F.SAFE
-    t = FaultTable(dataclasses.replace(SafetyParams(), following_error_reaction="hold", over_force_reaction="hold"))
+    t = FaultTable(dataclasses.replace(SafetyParams(), following_error_reaction="controlled_stop", over_force_reaction="controlled_stop"))
     assert t.hold_mask == F.FOLLOWING_ERROR | F.OVER_FORCE
-    assert t.reaction(F.FOLLOWING_ERROR) == F.HOLD
+    assert t.reaction(F.FOLLOWING_ERROR) == F.CONTROLLED_STOP
     assert t.reaction(F.FOLLOWING_ERROR | F.P1_TRANSDUCER) == F.SAFE     # safe wins
     assert t.forcing(F.FOLLOWING_ERROR | F.P1_TRANSDUCER) == F.P1_TRANSDUCER
 
@@ -77,22 +77,22 @@ def test_table_defaults_all_safe_and_hold():
                                  "measurement_invalid_reaction"])
 def test_table_refuses_hold_for_feedback_faults(key):
     with pytest.raises(ConfigError) as ei:
-        FaultTable(dataclasses.replace(SafetyParams(), **{key: "hold"}))
+        FaultTable(dataclasses.replace(SafetyParams(), **{key: "controlled_stop"}))
     assert "safety." + key in str(ei.value)
 
 
 def test_config_refuses_hold_for_feedback_fault(tmp_path):
     data = yaml.safe_load((ROOT / "config" / "press.yaml").read_text())
-    data["safety"]["p1_transducer_reaction"] = "hold"
+    data["safety"]["p1_transducer_reaction"] = "controlled_stop"
     p = tmp_path / "press.yaml"
     p.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError) as ei:
         load_press_config(p)
     assert "safety.p1_transducer_reaction" in str(ei.value)
     data["safety"]["p1_transducer_reaction"] = "safe"
-    data["safety"]["following_error_reaction"] = "hold"
+    data["safety"]["following_error_reaction"] = "controlled_stop"
     p.write_text(yaml.safe_dump(data))
-    assert load_press_config(p).safety.following_error_reaction == "hold"
+    assert load_press_config(p).safety.following_error_reaction == "controlled_stop"
 
 
 def test_shipped_config_has_the_declared_defaults():
