@@ -15,7 +15,6 @@ UNITS = (
     ("_mps2", 1e3, "mm/s^2", "acceleration"),
     ("_nspm", 1e-3, "kN s/m", "damping"),
     ("_nps", 1e-3, "kN/s", "force rate"),
-    ("_n_per_s", 1e-3, "kN/s", "force rate"),
     ("_mps", 1e3, "mm/s", "velocity"),
     ("_ms", 1e3, "mm s", "integral of position"),
     ("_pa", 1e-5, "bar", "pressure"),

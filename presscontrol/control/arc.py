@@ -88,7 +88,7 @@ class ArcController(Controller):
     the measured position, gives z3 = 0 and u ~ 0 V."""
 
     NAME = "arc"
-    diag_names = ("b_hat_nspm", "d_hat_n", "beta_hat_pa", "z2_mps", "z3_n", "alpha2_n", "alpha2_dot_n_per_s") + BASE_DIAG
+    diag_names = ("b_hat_nspm", "d_hat_n", "beta_hat_pa", "z2_mps", "z3_n", "alpha2_n", "alpha2_dot_nps") + BASE_DIAG
 
     __slots__ = ("gains",
                  # model constants (copied from HydraulicModel)

@@ -228,7 +228,7 @@ def test_alpha2_dot_is_the_derivative_of_alpha2():
     plant = SyntheticPlant(MODEL, sine_ref(0.0)[0], d=2000.0)
     rec = []
     run_loop(c, plant, 3.0, record=rec)
-    i_a, i_ad = c.diag_names.index("alpha2_n"), c.diag_names.index("alpha2_dot_n_per_s")
+    i_a, i_ad = c.diag_names.index("alpha2_n"), c.diag_names.index("alpha2_dot_nps")
     worst = 0.0
     scale = 0.0
     for k in range(500, len(rec) - 1):
@@ -281,6 +281,6 @@ def test_command_produces_the_designed_force_rate_in_either_valve_branch(x2, v1d
     d = names(c)
     _, _, dp1, dp2 = MODEL.derivative(x1, x2, p1, p2, u, 0.0)
     rate = MODEL.A1 * dp1 - MODEL.A2 * dp2
-    designed = d["alpha2_dot_n_per_s"] - d["z2_mps"] / g.w3_m_per_n - g.k3_per_s * d["z3_n"]
+    designed = d["alpha2_dot_nps"] - d["z2_mps"] / g.w3_m_per_n - g.k3_per_s * d["z3_n"]
     assert rate == pytest.approx(designed, rel=1e-9, abs=1e-3)
     assert u * x2 < 0 if v1d == 0.0 else u * x2 > 0  # braking: the command opposes the motion

@@ -115,3 +115,10 @@ def test_the_old_reaction_name_hold_is_refused_naming_controlled_stop(tmp_path):
     data["safety"]["following_error_reaction"] = "controlled_stop"
     p.write_text(yaml.safe_dump(data))
     assert load_press_config(p).safety.following_error_reaction == "controlled_stop"
+
+
+def test_each_controller_diagnostic_quantity_has_one_column():
+    from presscontrol.control.pipeline import BASE_COLUMNS, _diag_names_of_all
+
+    cols = BASE_COLUMNS + _diag_names_of_all()
+    assert [c for c in cols if c.startswith("alpha2_dot")] == ["alpha2_dot_nps"]   # EDO and ARC alike
