@@ -687,12 +687,14 @@ class RtLoop:
         }
 
 
-# the safety monitors' bits are named wherever fault_names() is used (the supervisor too)
+# the safety monitors' bits and pressd's own fault are named wherever fault_names() is used (the supervisor too)
 try:
+    from presscontrol.safety.faults import DAEMON_FAULT_NAMES as _DAEMON_NAMES
     from presscontrol.safety.faults import SAFETY_FAULT_NAMES as _SAFETY_NAMES
 except ImportError:  # pragma: no cover - only while the package is being written
-    _SAFETY_NAMES = {}
+    _SAFETY_NAMES = _DAEMON_NAMES = {}
 register_fault_names(_SAFETY_NAMES)
+register_fault_names(_DAEMON_NAMES)
 
 
 def install_stop_handlers(loop: RtLoop, signals=(signal.SIGINT, signal.SIGTERM)) -> Callable[[], None]:

@@ -13,6 +13,11 @@ LOOP_MEASUREMENT_INVALID = 1 << 1
 #: every loop bit below this is the loop's own (all of them react ``safe``)
 LOOP_BITS = (1 << 11) - 1
 
+#: pressd's own fault (the first monitor bit, ``MONITOR_BASE``): the RT child lost its supervisor (EOF or a
+#: broken socketpair); it always reacts ``safe`` (no reaction key) and is named wherever fault_names() is
+SUPERVISOR_LOST = 1 << 16
+DAEMON_FAULT_NAMES = {SUPERVISOR_LOST: "SUPERVISOR_LOST"}
+
 FOLLOWING_ERROR = 1 << 17     # |x1 - x1d| > e0 + k_v |v1d| for delay cycles, while enabled
 P1_OVER_PRESSURE = 1 << 18    # p1 > p1_max for delay cycles
 P2_OVER_PRESSURE = 1 << 19    # p2 > p2_max for delay cycles

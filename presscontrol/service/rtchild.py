@@ -44,12 +44,11 @@ import sys
 import time
 
 from presscontrol.params import Move
-from presscontrol.rt.loop import MONITOR_BASE, fault_names
+from presscontrol.rt.loop import fault_names
+from presscontrol.safety.faults import SUPERVISOR_LOST
 from presscontrol.trajectory import MovesTrajectory
 from presscontrol.service import protocol as P
 from presscontrol.service.motion import MutableHold, VelocityProfile
-
-SUPERVISOR_LOST = MONITOR_BASE  # shown as MONITOR_0 by fault_names()
 
 M_HOLD, M_MOVE, M_JOG, M_STOP, M_CYCLE = 0, 1, 2, 3, 4
 #: points of the sequencer's own curve buffer in the daemon (the stored curve comes from the shared ring)

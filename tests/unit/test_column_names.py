@@ -122,3 +122,13 @@ def test_each_controller_diagnostic_quantity_has_one_column():
 
     cols = BASE_COLUMNS + _diag_names_of_all()
     assert [c for c in cols if c.startswith("alpha2_dot")] == ["alpha2_dot_nps"]   # EDO and ARC alike
+
+
+def test_the_daemons_own_fault_is_named_supervisor_lost_not_monitor_0():
+    from presscontrol.rt import loop as rtloop
+    from presscontrol.safety.table import FaultTable
+    from presscontrol.service import rtchild
+
+    assert rtchild.SUPERVISOR_LOST == rtloop.MONITOR_BASE
+    assert rtloop.fault_names(rtchild.SUPERVISOR_LOST) == ["SUPERVISOR_LOST"]
+    assert FaultTable().forcing(rtchild.SUPERVISOR_LOST) == rtchild.SUPERVISOR_LOST    # it always reacts safe
