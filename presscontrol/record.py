@@ -1,7 +1,7 @@
 """Per-cycle signal recording: a preallocated ring buffer of named, unit-carrying columns.
 
 The same column names appear in the ring buffer, the recorded CSV, the plots and ``pressctl status``
-(ARCHITECTURE rule 5). A column name ends in its unit: ``x1_m``, ``x2_mps``, ``p1_pa``, ``u_v``, ``t_s``,
+(ARCHITECTURE rule 5). A column name ends in its unit: ``x1_m``, ``x2_est_mps``, ``p1_pa``, ``u_v``, ``t_s``,
 ``compute_us``; flags and counters end in nothing unit-like and are documented where they are produced.
 
 In the 1 kHz path only :meth:`RingBuffer.push` is called: it writes one row into a preallocated float64

@@ -34,7 +34,7 @@ def progress_line(st: dict, start_m: float | None, target_m: float | None) -> st
         f = min(max((x - start_m) / (target_m - start_m), 0.0), 1.0)
         n = int(round(f * 20))
         pct = f"  [{'#' * n}{'.' * (20 - n)}] {f * 100:3.0f}%"
-    v = st.get("x2_mps")
+    v = st.get("x2_est_mps")
     e = None if x is None or xd is None else (x - xd) * 1e6
     return (f"{st.get('state', '?'):<9} x {_mm(x)} mm -> {_mm(target_m)} mm"
             f"  v {'-' if v is None else f'{v * 1e3:7.2f}'} mm/s"
@@ -107,7 +107,7 @@ def _settle(request, st):
     while time.monotonic() < t_end:
         time.sleep(POLL_S)
         st = request({"cmd": "status"})
-        v = st.get("x2_mps")
+        v = st.get("x2_est_mps")
         if st.get("state") != "HOLDING":
             return st, False
         still = still + 1 if v is not None and abs(v) < SETTLE_V_MPS else 0

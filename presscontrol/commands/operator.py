@@ -125,7 +125,7 @@ def cmd_status(args) -> int:
         f"state      {rep['state']}" + ("" if rep.get("rt_alive", True) else "   (RT loop not reporting!)"),
         f"faults     {', '.join(rep['faults']) or 'none'}" + (f"   (present now: {', '.join(rep['active_faults'])})" if rep.get("active_faults") else ""),
         f"position   {_fmt(rep['x1_m'], 1e3, 3, ' mm')}   reference {_fmt(rep['x1d_m'], 1e3, 3, ' mm')}   target {_fmt(rep['target_m'], 1e3, 3, ' mm')}",
-        f"velocity   {_fmt(rep.get('x2_mps'), 1e3, 2, ' mm/s')}   reference {_fmt(rep.get('v1d_mps'), 1e3, 2, ' mm/s')}",
+        f"velocity   {_fmt(rep.get('x2_est_mps'), 1e3, 2, ' mm/s')}   reference {_fmt(rep.get('v1d_mps'), 1e3, 2, ' mm/s')}",
         f"force      {_fmt(rep.get('force_n'), 1e-3, 2, ' kN')} (A1 p1 - A2 p2)",
         f"pressures  p1 {_fmt(rep['p1_pa'], 1e-5, 2, ' bar')}   p2 {_fmt(rep['p2_pa'], 1e-5, 2, ' bar')}",
         f"command    {_fmt(rep['u_v'], 1.0, 4, ' V')}   holding valve {'open' if rep['holding_valve_open'] else 'closed'}",

@@ -204,11 +204,11 @@ def _status_extras(rep: dict, cfg, ring) -> None:
     p1, p2 = rep.get("p1_pa"), rep.get("p2_pa")
     rep["force_n"] = None if p1 is None or p2 is None else hydraulic_force_n(p1, p2, cfg.press.area_cap_m2,
                                                                              cfg.press.area_rod_m2)
-    rep["x2_mps"] = None
+    rep["x2_est_mps"] = None
     if ring is not None:
         if "x2_est_mps" in ring.view.index:
             v = ring.view.newest("x2_est_mps")
-            rep["x2_mps"] = v if v == v else None
+            rep["x2_est_mps"] = v if v == v else None
         rep["ring"] = {"name": ring.name, "path": ring.path, "columns": list(ring.columns), "rate_hz": ring.rate_hz,
                        "areas_m2": [cfg.press.area_cap_m2, cfg.press.area_rod_m2]}
 
