@@ -15,7 +15,6 @@ UNITS = (
     ("_mps2", 1e3, "mm/s^2", "acceleration"),
     ("_nspm", 1e-3, "kN s/m", "damping"),
     ("_nps", 1e-3, "kN/s", "force rate"),
-    ("_n_per_s", 1e-3, "kN/s", "force rate"),
     ("_mps", 1e3, "mm/s", "velocity"),
     ("_ms", 1e3, "mm s", "integral of position"),
     ("_pa", 1e-5, "bar", "pressure"),
@@ -40,11 +39,6 @@ def display_unit(column: str) -> tuple[float, str]:
 def label(column: str) -> str:
     k, unit = display_unit(column)
     return f"{column} [{unit}]" if unit else f"{column} [-]"
-
-
-def hydraulic_force_n(p1_pa: float, p2_pa: float, area_cap_m2: float, area_rod_m2: float) -> float:
-    """A1 p1 - A2 p2 [N]: the force of the oil on the piston (+ = down, toward larger x)."""
-    return area_cap_m2 * p1_pa - area_rod_m2 * p2_pa
 
 
 def press_areas(config_path=None) -> tuple[float, float]:

@@ -49,7 +49,9 @@ def column(cols, rows: np.ndarray, name: str, areas=None):
     if name == "e_m" and "x1_m" in idx and "x1d_m" in idx:
         return rows[:, idx["x1_m"]] - rows[:, idx["x1d_m"]]
     if name == "force_n" and areas and "p1_pa" in idx and "p2_pa" in idx:
-        return areas[0] * rows[:, idx["p1_pa"]] - areas[1] * rows[:, idx["p2_pa"]]
+        from presscontrol.hydraulics import hydraulic_force_n
+
+        return hydraulic_force_n(rows[:, idx["p1_pa"]], rows[:, idx["p2_pa"]], areas[0], areas[1])
     return None
 
 
@@ -68,7 +70,7 @@ def render_meter(cols, rows: np.ndarray, status: dict, areas=None) -> list[str]:
     alive = "" if status.get("rt_alive", True) else "   RT LOOP NOT REPORTING"
     t = column(cols, rows, "t_s")
     span = f"{(t[-1] - t[0]):.2f} s, {n} cycles" if n > 1 else f"{n} cycles"
-    out.append(f"pressd {state}{alive}   hold valve {'open' if status.get('hold_open') else 'closed'}   "
+    out.append(f"pressd {state}{alive}   hold valve {'open' if status.get('holding_valve_open') else 'closed'}   "
                f"node {nmt_name(status.get('io_device_state'))}   t {_num(t[-1] if n else None, 3)} s")
     latched = status.get("faults") or []
     fb = column(cols, rows, "fault_bits")

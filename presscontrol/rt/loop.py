@@ -38,7 +38,7 @@ Fail safe
     the limit stage then forces ``write(0.0, False)`` and the loop keeps running and writing safe outputs
     (so that devices do not time out into unknown states) until stopped; :meth:`RtLoop.reset_faults` clears
     only faults whose cause is gone, and the loop must then be enabled again.
-    Exception: monitor bits in ``hold_mask`` (faults whose table reaction is ``hold``; never a feedback
+    Exception: monitor bits in ``hold_mask`` (faults whose table reaction is ``controlled_stop``; never a feedback
     fault) latch without forcing safe outputs: the monitor has asked the pipeline to ``hold()`` and closed
     loop goes on (``holding_fault``) until a bit outside ``hold_mask`` latches. ``monitor_names`` ({bit: NAME})
     name monitor bits for :func:`fault_names` and add one ``fault_<name>`` column each.
@@ -57,6 +57,11 @@ started; the pipeline's reference starts at the ``t_s`` given to ``reset`` (the 
 
 A backend may offer extra recorded signals (``extra_columns`` and an in-place ``extra_values`` list), e.g.
 the in-process simulator's true state.
+
+The loop's own leading columns are this cycle's readings ``x1_m``, ``p1_pa``, ``p2_pa``, the command
+``u_v`` and ``force_n`` = A1 p1 - A2 p2 of these readings (:func:`presscontrol.hydraulics.hydraulic_force_n`
+with the areas of the pipeline's ``model``; NaN for a pipeline without one), recorded every cycle, enabled
+or not (docs/signals.md).
 """
 
 from __future__ import annotations
@@ -67,6 +72,7 @@ import signal
 import traceback
 from typing import Callable, Sequence
 
+from presscontrol.hydraulics import hydraulic_force_n
 from presscontrol.io.base import (
     ST_CLOSED,
     ST_DEVICE_FAULT,
@@ -137,12 +143,12 @@ def fault_names(bits: int) -> list[str]:
 
 
 # the loop's own leading columns, and the diagnostics after the pipeline's columns
-LEAD_COLUMNS = ("t_s", "x1_m", "p1_pa", "p2_pa", "u_v")
+LEAD_COLUMNS = ("t_s", "x1_m", "p1_pa", "p2_pa", "u_v", "force_n")
 STAGE_COLUMNS = tuple(f"t_{s}_us" for s in STAGES)
 DIAG_COLUMNS = (
     ("period_us", "lateness_us", "compute_us")
     + STAGE_COLUMNS
-    + ("overruns", "missed_slots", "bus_timeouts", "fb_age_s", "fb_fresh", "fault_bits", "active_bits", "enabled", "hold_open",
+    + ("overruns", "missed_slots", "bus_timeouts", "fb_age_s", "fb_fresh", "fault_bits", "active_bits", "enabled", "holding_valve_open",
        "dt_ctrl_us")
 )
 # one 0/1 column per named fault of the loop (latched), e.g. fault_feedback_lost
@@ -211,6 +217,9 @@ class RtLoop:
         self.startup_timeout_s = float(p.startup_timeout_s)
         self.x1_lo, self.x1_hi = float(x1_range_m[0]), float(x1_range_m[1])
         self.p_lo, self.p_hi = float(p_range_pa[0]), float(p_range_pa[1])
+        model = getattr(pipeline, "model", None)
+        self._a1 = float(getattr(model, "A1", math.nan))   # piston areas of the recorded force_n
+        self._a2 = float(getattr(model, "A2", math.nan))
 
         # columns: ours, the pipeline's (ours win a name clash), the backend's extras, diagnostics, io health
         taken = set(LEAD_COLUMNS) | set(DIAG_COLUMNS) | set(FAULT_COLUMNS) | set(self._mon_cols) | set(IO_COLUMNS)
@@ -254,7 +263,7 @@ class RtLoop:
         self.t_s = 0.0
         self.dt_s = self.period_s
         self.u_v = 0.0
-        self.hold_open = False
+        self.holding_valve_open = False
         self.enabled = False
         self.armed = False            # the first valid, fresh sample has arrived
         self.fault_bits = 0           # latched
@@ -290,7 +299,7 @@ class RtLoop:
 
     @property
     def holding_fault(self) -> bool:
-        """Closed loop holding after a fault whose reaction is ``hold`` (only hold_mask bits latched)."""
+        """Closed loop holding after a fault whose reaction is ``controlled_stop`` (only hold_mask bits latched)."""
         return self.enabled and bool(self.fault_bits) and not (self.fault_bits & self._force_mask)
 
     # ------------------------------------------------------------------ operator-side calls (outside the cycle)
@@ -332,10 +341,10 @@ class RtLoop:
         limit stage would do it one period later, and until then the stalled cycle's command would stand (and
         ``u_v`` in the status would still show it next to the latched fault)."""
         self._latch(bits)
-        if self.fault_bits & self._force_mask and (self.u_v != 0.0 or self.hold_open):
+        if self.fault_bits & self._force_mask and (self.u_v != 0.0 or self.holding_valve_open):
             self.u_v = 0.0
             self._u_last = 0.0
-            self.hold_open = False
+            self.holding_valve_open = False
             self.backend.write(0.0, False)
 
     # ------------------------------------------------------------------ the cycle
@@ -420,7 +429,7 @@ class RtLoop:
 
     def _finish(self) -> None:
         self.u_v = 0.0
-        self.hold_open = False
+        self.holding_valve_open = False
         try:
             self.backend.safe_output()
         except Exception:  # noqa: BLE001 - a shutdown path must not fail
@@ -569,7 +578,7 @@ class RtLoop:
             hold = False
         self.u_v = u
         self._u_last = u
-        self.hold_open = hold
+        self.holding_valve_open = hold
         t6 = now()
 
         # ---- write
@@ -589,6 +598,7 @@ class RtLoop:
         row[2] = p1
         row[3] = p2
         row[4] = u
+        row[5] = hydraulic_force_n(p1, p2, self._a1, self._a2)
         i = self._i_pipe
         if self._pipe_cols:
             vals = pipe.values
@@ -682,12 +692,14 @@ class RtLoop:
         }
 
 
-# the safety monitors' bits are named wherever fault_names() is used (the supervisor too)
+# the safety monitors' bits and pressd's own fault are named wherever fault_names() is used (the supervisor too)
 try:
+    from presscontrol.safety.faults import DAEMON_FAULT_NAMES as _DAEMON_NAMES
     from presscontrol.safety.faults import SAFETY_FAULT_NAMES as _SAFETY_NAMES
 except ImportError:  # pragma: no cover - only while the package is being written
-    _SAFETY_NAMES = {}
+    _SAFETY_NAMES = _DAEMON_NAMES = {}
 register_fault_names(_SAFETY_NAMES)
+register_fault_names(_DAEMON_NAMES)
 
 
 def install_stop_handlers(loop: RtLoop, signals=(signal.SIGINT, signal.SIGTERM)) -> Callable[[], None]:

@@ -13,6 +13,11 @@ LOOP_MEASUREMENT_INVALID = 1 << 1
 #: every loop bit below this is the loop's own (all of them react ``safe``)
 LOOP_BITS = (1 << 11) - 1
 
+#: pressd's own fault (the first monitor bit, ``MONITOR_BASE``): the RT child lost its supervisor (EOF or a
+#: broken socketpair); it always reacts ``safe`` (no reaction key) and is named wherever fault_names() is
+SUPERVISOR_LOST = 1 << 16
+DAEMON_FAULT_NAMES = {SUPERVISOR_LOST: "SUPERVISOR_LOST"}
+
 FOLLOWING_ERROR = 1 << 17     # |x1 - x1d| > e0 + k_v |v1d| for delay cycles, while enabled
 P1_OVER_PRESSURE = 1 << 18    # p1 > p1_max for delay cycles
 P2_OVER_PRESSURE = 1 << 19    # p2 > p2_max for delay cycles
@@ -60,8 +65,11 @@ REACTION_KEYS = {"feedback_lost_reaction": LOOP_FEEDBACK_LOST,
                  "measurement_invalid_reaction": LOOP_MEASUREMENT_INVALID}
 REACTION_KEYS.update({name.lower() + "_reaction": bit for bit, name in SAFETY_FAULT_NAMES.items()})
 
-HOLD = "hold"   # closed-loop hold at the present position (pipeline.hold())
-SAFE = "safe"   # valve null + holding valve closed
-REACTIONS = (HOLD, SAFE)
+CONTROLLED_STOP = "controlled_stop"   # the ram brought to rest in closed loop and held there (pipeline.hold())
+SAFE = "safe"                         # valve null + holding valve closed
+REACTIONS = (CONTROLLED_STOP, SAFE)
+#: reaction names of earlier versions (refused, naming the new one): 'hold' said "a held position", which is
+#: what the reaction leads to, not what it is
+RENAMED_REACTIONS = {"hold": CONTROLLED_STOP}
 
 __all__ = [n for n in dir() if n.isupper() and not n.startswith("_")]

@@ -30,7 +30,7 @@ def test_a_valve_off_its_data_sheet_is_learnt_and_tracked(name, ka, kb):
     flow estimate learns each edge pair's gain from the pressure equations within the first stroke."""
     loaded, res = sim(name, duration=12.0)
     s = res.summary()
-    assert s["max_abs_error_m"] < 5 * UM, s
+    assert s["max_abs_error_true_m"] < 5 * UM, s
     t = res.column("t_s")
     late = t > 6.0
     assert np.median(res.column("kq_a_hat")[late]) == pytest.approx(ka, abs=0.06)
@@ -45,12 +45,12 @@ def test_workpiece_hold_without_limit_cycle_or_relief():
     xd, vd = res.column("x1d_m"), res.column("v1d_mps")
     hold = (np.abs(xd - 0.1225) < 1e-9) & (vd == 0.0)
     assert hold.sum() >= 1900
-    e = res.column("x1_m") - xd
+    e = res.column("x1_true_m") - xd
     assert np.max(np.abs(e[hold])) < 50 * UM
     du = np.diff(res.column("u_v"))
     both = hold[1:] & hold[:-1]
     assert np.sqrt(np.mean(du[both] ** 2)) < 0.020
-    assert res.column("p1_pa").max() < loaded.scenario.plant.relief.pressure_pa
+    assert res.column("p1_true_pa").max() < loaded.scenario.plant.relief.pressure_pa
     assert np.mean(res.column("d_hat_n")[hold]) > 4.5e4  # the load is inside the projection
 
 
@@ -76,5 +76,5 @@ def test_overlap_declared_removes_the_reversal_stall_on_hardware_I():
         loaded.config, press=dataclasses.replace(loaded.config.press, valve_overlap_v=0.0)))
     pipe = make_pipeline(zero.config, "edo", zero.scenario.trajectory)
     res0 = simulate(zero, pipe, duration_s=13.0, controller="edo")
-    assert res.summary()["max_abs_error_m"] < 20 * UM
-    assert res.summary()["max_abs_error_m"] < 0.7 * res0.summary()["max_abs_error_m"]
+    assert res.summary()["max_abs_error_true_m"] < 20 * UM
+    assert res.summary()["max_abs_error_true_m"] < 0.7 * res0.summary()["max_abs_error_true_m"]

@@ -87,7 +87,7 @@ def test_stages_run_in_the_fixed_order():
 def test_record_columns_and_values():
     loop, io, pipe = make()
     loop.run(max_cycles=5)
-    for name in ("t_s", "x1_m", "p1_pa", "p2_pa", "u_v", "x1d_m", "e_m", "period_us", "lateness_us", "compute_us",
+    for name in ("t_s", "x1_m", "p1_pa", "p2_pa", "u_v", "force_n", "x1d_m", "e_m", "period_us", "lateness_us", "compute_us",
                  "overruns", "fb_age_s", "fault_bits", "io_rx_frames", "fault_feedback_lost") + rtloop.STAGE_COLUMNS:
         assert name in loop.columns
     assert list(col(loop, "t_s")) == pytest.approx([0.0, 1e-3, 2e-3, 3e-3, 4e-3])
@@ -185,7 +185,7 @@ def test_an_overrun_fault_found_after_a_stalled_cycle_writes_null_before_the_nex
     assert io.writes[stalled_write] == (pipe_u, True)
     assert io.writes[stalled_write + 1] == (0.0, False)
     assert io.writes[stalled_write + 2][0] == "read"
-    assert loop.u_v == 0.0 and loop.hold_open is False
+    assert loop.u_v == 0.0 and loop.holding_valve_open is False
 
 
 def test_a_wake_up_late_by_more_than_the_fault_slots_writes_null_in_that_cycle_not_a_command():
@@ -307,8 +307,8 @@ def test_bus_off_health_latches():
 
 def test_failed_sends_latch_command_lost():
     class FailIO(ScriptedIO):
-        def write(self, u_v, hold_open):
-            super().write(u_v, hold_open)
+        def write(self, u_v, holding_valve_open):
+            super().write(u_v, holding_valve_open)
             return ST_TX_FAILED if len(self.writes) > 5 else 0
 
     io = FailIO()
