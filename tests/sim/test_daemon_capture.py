@@ -119,7 +119,9 @@ def test_bad_capture_requests_name_the_field(daemon, args, field):
 
 
 def test_a_fault_writes_a_capture_around_the_latch(daemon):
-    time.sleep(2.5)  # more than capture_pre_s of history
+    # more than capture_pre_s (2 s) of history, in cycles: 2.5 s of wall time held only 1.68 s of loop time on a
+    # loaded machine (CI: "assert 1.676 - 0.0 >= 2.0 - 2 * 0.001")
+    wait_for(lambda: daemon.status()["cycle"] >= 2600, 60, "2600 cycles in the ring")
     assert daemon.request({"cmd": "sim_fault", "fault": "p1_wire_break", "on": True})["ok"]
     ev = wait_for(lambda: [e for e in daemon.events() if e["event"] == "capture_written" and e["kind"] == "fault"],
                   15, "the fault capture")[0]
