@@ -110,6 +110,7 @@ def test_three_nodes_set_up_by_sdo_then_the_cycle_over_vcan(vcan_channel, start_
         run(500, 2.0, True)
         assert io.health.rx_frames - rx_before >= 3 * 500 * 0.9 and not io.fault  # 3 TPDOs per SYNC
 
+        syncs_while_running = sent_syncs
         signal_process(devices, signal.SIGSTOP)               # every node goes silent
         run_until(lambda: bool(io.fault), "node loss latched")
         assert " lost: " in io.fault and "consumer time 1 s" in io.fault
@@ -124,4 +125,8 @@ def test_three_nodes_set_up_by_sdo_then_the_cycle_over_vcan(vcan_channel, start_
     assert stop_gently(devices) == 0, devices.describe()
     summary = json.loads(devices.stdout().strip().splitlines()[-1])
     assert summary["valve"]["spool_raw"] == 0 and summary["io"]["outputs"] == 0   # left safe
-    assert summary["transducers"]["tpdos_sent"] > 1000
+    # the transducers answered the SYNCs of the phases before the SIGSTOP (what they received after it depends on
+    # how much of the SIGCONT phase's traffic a loaded machine let into their overflowed queue: CI saw 907 in
+    # all, where 'more than 1000' had been asserted)
+    assert summary["transducers"]["tpdos_sent"] >= 0.9 * syncs_while_running, (summary["transducers"],
+                                                                               syncs_while_running)
