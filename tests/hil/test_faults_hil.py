@@ -11,10 +11,12 @@
 
 Both tests must get through the phase BEFORE the fault on a guest that stalls 5-100 ms (plant and controller
 share its one CPU):
-* SIGKILL: the plant is paced by the wall clock (its command timeout is the real one: N cycles of wall time);
-  the controller is bus-paced with a stall-tolerant bus timeout (``_procs.lockstep_config``) and only has to
-  drive the ram. A stall longer than the timeout before the kill makes the node time out (correctly); such
-  an attempt proves nothing about the kill and is started afresh (at most KILL_ATTEMPTS, printed).
+* SIGKILL: the plant runs in lock-step through the controller's start-up and the first mm of the stroke, then
+  (SIGUSR1) on the wall clock (its command timeout is the real one: N cycles of wall time) for 0.1 s before
+  the kill; the controller is bus-paced with a stall-tolerant bus timeout (``_procs.lockstep_config``) and
+  only has to drive the ram. A stall longer than the timeout before the kill makes the node time out
+  (correctly); such an attempt proves nothing about the kill and is started afresh (at most KILL_ATTEMPTS,
+  printed).
 * Silent plant: the controller runs in timer pacing (real 1 ms cycles: the detection is counted in them); the
   plant runs in lock-step (it answers each command at once and has no clock of its own), so that only the
   SIGSTOP makes it miss a cycle. With a wall-clock plant its own command timeout fired during stalls and the
@@ -50,6 +52,7 @@ KILL_AFTER_M = 3e-3                # SIGKILL the controller once the ram has mov
 # spoiled attempt is a correct latch that shows nothing about the fault, and the attempt that runs is judged
 # by the same limits
 KILL_ATTEMPTS = 10
+WALLCLOCK_BEFORE_KILL_S = 0.1      # plant time on the wall clock, under control, before the SIGKILL
 
 
 def _start_plant(start_process, channel, status_path, pacing, *extra, name="plant"):
@@ -93,8 +96,23 @@ def _under_control(status_path, x_start, moved_m):
     return check
 
 
+def _wallclock_for(status_path, t_until):
+    """The plant's status once its time reaches ``t_until`` with the controller still in command (no timeout, not
+    safe); "spoiled" if the node timed out first."""
+    def check():
+        s = read_json(status_path)
+        if not s:
+            return None
+        if s.get("timeouts", 0) > 0 or s.get("safe_state"):
+            return "spoiled"
+        return s if s["t_s"] >= t_until else None
+    return check
+
+
 def test_sigkill_controller_plant_goes_safe_within_its_timeout_and_ram_holds(vcan_channel, start_process, tmp_path):
-    """The plant is paced by the wall clock: its command timeout is the real one, N cycles of wall time.
+    """At the kill the plant is paced by the wall clock: its command timeout is the real one, N cycles of wall
+    time (the start-up and the first 3 mm run in lock-step, so that only the last 0.1 s before the kill is
+    exposed to guest stalls).
 
     Before the kill, a guest stall longer than the timeout (5 ms) makes the node time out, correctly, and the
     controller then latches DEVICE_FAULT: such an attempt proves nothing about the kill and is started afresh
@@ -104,7 +122,10 @@ def test_sigkill_controller_plant_goes_safe_within_its_timeout_and_ram_holds(vca
     for attempt in range(1, KILL_ATTEMPTS + 1):
         status_path = tmp_path / f"plant-status-{attempt}.json"
         telemetry = tmp_path / f"plant-telemetry-{attempt}.csv"
-        plant = _start_plant(start_process, vcan_channel, status_path, "wallclock", "--telemetry", telemetry,
+        # the controller's start-up and the first 3 mm run in lock-step (SIGUSR1 below ends it): its first
+        # cycles in a loaded guest are far slower than 5 ms, and with the plant on the wall clock from the start
+        # all 10 attempts timed out before the kill (CI under load: 1-1086 commands each)
+        plant = _start_plant(start_process, vcan_channel, status_path, "lockstep", "--telemetry", telemetry,
                              name=f"plant-{attempt}")
         x_start = read_json(status_path)["x1_m"]
         ctl = _start_controller(start_process, vcan_channel, tmp_path / f"ctl-{attempt}.csv", 6.0, "bus", cfg,
@@ -112,6 +133,13 @@ def test_sigkill_controller_plant_goes_safe_within_its_timeout_and_ram_holds(vca
         # kill it in mid-stroke, once the ram moves at several mm/s (trajectory II: 3 mm is ~0.8 s in)
         before = wait_until(_under_control(status_path, x_start, KILL_AFTER_M), 60,
                             f"the ram to move {fmt_mm(KILL_AFTER_M)} under control", procs=[plant, ctl])
+        if before != "spoiled":
+            # from here on the plant runs on the wall clock, with the node's real command timeout; the controller
+            # drives it for WALLCLOCK_BEFORE_KILL_S of plant time before the kill
+            signal_process(plant, signal.SIGUSR1)
+            before = wait_until(_wallclock_for(status_path, before["t_s"] + WALLCLOCK_BEFORE_KILL_S), 60,
+                                f"{WALLCLOCK_BEFORE_KILL_S} s of wall-clock plant time under control",
+                                procs=[plant, ctl])
         if before != "spoiled":
             break
         print(f"\nattempt {attempt}: the plant timed out before the kill (a guest stall): "
