@@ -164,7 +164,12 @@ def test_a_fault_during_the_hold_goes_safe(press, recipe_path):
     _wait_step(press, "hold")
     assert press.request({"cmd": "sim_fault", "fault": "p1_wire_break", "on": True})["ok"]
     st = press.wait_state("FAULT", 10)
-    assert "P1_TRANSDUCER" in ",".join(st["faults"]), st["faults"]
+    # the loop's range check (MEASUREMENT_INVALID) latches first; the safety monitor names the transducer after
+    # its 3-cycle filter, so a status record from those cycles shows the first alone (seen under load, where
+    # the loop runs slower than the test's polling): the transducer must be named within the same bound
+    st = wait_for(lambda: (lambda s: s if "P1_TRANSDUCER" in s["faults"] else None)(press.status()), 10,
+                  "P1_TRANSDUCER among the latched faults")
+    assert st["state"] == "FAULT", st
     st = wait_for(lambda: (lambda s: s if s["results"]["stored"] + s["results"]["failed"] else None)(press.status()),
                   CYCLE_S, "the faulted part's result")
     assert st["u_v"] == 0.0 and st["hold_open"] is False
