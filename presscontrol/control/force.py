@@ -44,11 +44,13 @@ SEL_FMIN, SEL_LIMIT (the position law limiting force mode).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
+import presscontrol.control.registry as registry
 from presscontrol.control.base import BASE_DIAG
 from presscontrol.control.edo import EdoController
-from presscontrol.control.gains import ControlParams, ForceParams
 from presscontrol.control.pid import PidController
+from presscontrol.params import param
 
 _INF = math.inf
 
@@ -57,6 +59,20 @@ MODE_FORCE = 1
 SEL_POSITION, SEL_FORCE, SEL_FMAX, SEL_FMIN, SEL_LIMIT = range(5)
 SEL_NAMES = ("position", "force", "force_max", "force_min", "speed_position_limit")
 FORCE_DIAG = ("force_n", "force_cmd_n", "force_sel")
+
+
+@dataclass(frozen=True)
+class ForceParams:
+    """Force control (``control.force``): the limit loops of force mode and the PI force loop of the PID
+    baseline. The EDO's force loop is its own inner loop (gain c3 of its gain set)."""
+
+    edo_integral_ratio: float = param(0.2, "-", "EDO force loop: an integral of the force error with gain ratio c3^2 (its corner at ratio x c3, as the PI's), against the steady force error of unmodelled valve null leakage and transducer bias; 0 = the paper's inner loop alone", 0.0, 10.0)
+    pi_bandwidth_radps: float = param(300.0, "rad/s", "PI force loop (PID baseline): crossover w_c; Kp = w_c / (kqv f2) at the working point (the EDO's c3)", 1.0, 1e4)
+    pi_integral_ratio: float = param(0.2, "-", "PI force loop: the integral's corner as a fraction of w_c (Ki = ratio w_c Kp)", 0.0, 10.0)
+    pi_design_force_n: float = param(5e4, "N", "PI force loop: the force at which kqv f2 (the loop gain) is computed", 0.0, 1e8)
+    pi_integral_limit_v: float = param(2.0, "V", "PI force loop: the integral term is limited to +- this", 0.0, 100.0)
+    widen_d_bounds: bool = param(True, "-", "widen the EDO's d_hat projection to what the press can push against (ps A1 + G, ps A2): the part's reaction is a disturbance to the mechanical observer")
+
 
 
 class _ForceSelect:
@@ -227,23 +243,15 @@ class PidForceController(_ForceSelect, PidController):
         return u
 
 
-#: the position controllers that have a force-capable variant
-FORCE_CONTROLLERS = ("edo", "edo_paper", "pid", "pid_e", "pid_ff")
+#: the registered controllers that have a force-capable variant (a live view of the registry)
+FORCE_CONTROLLERS = registry.FORCE_NAMES
 
 
 def make_force_controller(name: str, model, control_params=None):
     """The force-capable variant of controller ``name`` (gains from ``control_params``, a ControlParams;
-    its ``force`` section if it has one). Names without a variant raise ConfigError."""
-    from presscontrol.errors import ConfigError
-
-    if name not in FORCE_CONTROLLERS:
-        raise ConfigError([("controller", name, "a controller with force control: " + ", ".join(FORCE_CONTROLLERS))])
-    cp = ControlParams() if control_params is None else control_params
-    fp = getattr(cp, "force", None) or ForceParams()
-    gains = getattr(cp, name)
-    if name.startswith("edo"):
-        return EdoForceController(model, gains, dp_floor_pa=cp.dp_floor_pa, name=name, force_params=fp)
-    return PidForceController(model, gains, name=name, force_params=fp, dp_floor_pa=cp.dp_floor_pa)
+    its ``force`` section if it has one). Names without a variant raise ConfigError naming ``controller``."""
+    fp = getattr(control_params, "force", None) or ForceParams()
+    return registry.get(name, force=True).make_force(model, control_params, fp)
 
 
 __all__ = ["ForceParams", "EdoForceController", "PidForceController", "make_force_controller", "FORCE_CONTROLLERS",

@@ -23,17 +23,17 @@ Per cycle, ``step(t_s, dt_s, x1_m, p1_pa, p2_pa) -> u_v`` runs
 * ``publish(u_ctrl_v, u_v)``: refresh ``values`` (a caller running the stages one by one calls it after limit).
 
 ``columns``/``values`` name and hold every signal of the cycle (values updated in place, no allocation):
-the reference, the estimate, the error, the commands, the hold flag, the controller index and the union of
-all controllers' diagnostics (a column the active controller does not have is NaN), so that the columns stay
-the same across a controller switch.
+the reference, the estimate, the error, the commands, the hold flag, the controller index (into the registered
+names) and the union of every registered controller's diagnostics (:mod:`presscontrol.control.registry`; a
+column the active controller does not have is NaN), so that the columns stay the same across a controller
+switch.
 """
 
 from __future__ import annotations
 
 import math
 
-from presscontrol.control import make_controller
-from presscontrol.control.gains import CONTROLLERS as _CONTROLLERS
+from presscontrol.control import make_controller, registry
 from presscontrol.control.estimators import VelocityEstimator
 from presscontrol.hydraulics import HydraulicModel
 from presscontrol.trajectory import Trajectory, make_trajectory, stop_trajectory
@@ -41,34 +41,10 @@ from presscontrol.trajectory import Trajectory, make_trajectory, stop_trajectory
 BASE_COLUMNS = ("x1d_m", "v1d_mps", "a1d_mps2", "j1d_mps3", "x2_est_mps", "e_m", "u_ctrl_v", "u_v", "hold",
                 "controller")
 _NAN = math.nan
-#: the controller names make_pipeline accepts
-CONTROLLERS = tuple(_CONTROLLERS)
+#: the controller names make_pipeline accepts (a live view of the registry)
+CONTROLLERS = registry.NAMES
 #: hold() stops the reference from its own state when the ram is within this of it, else from the measurement
 HOLD_FROM_REFERENCE_M = 2e-4
-
-
-def _diag_names_of_all() -> tuple[str, ...]:
-    from presscontrol.control.edo import EdoController
-
-    classes = [EdoController]
-    try:
-        from presscontrol.control.arc import ArcController
-
-        classes.append(ArcController)
-    except ImportError:  # pragma: no cover
-        pass
-    try:
-        from presscontrol.control.pid import PidController
-
-        classes.append(PidController)
-    except ImportError:  # pragma: no cover
-        pass
-    names: list[str] = []
-    for cls in classes:
-        for n in cls.diag_names:
-            if n not in names and n not in BASE_COLUMNS:
-                names.append(n)
-    return tuple(names)
 
 
 class Pipeline:
@@ -87,12 +63,11 @@ class Pipeline:
         self.period_s = float(period_s)
         self.dt_max_s = float(control_params.dt_max_periods) * self.period_s
         self.stalls = 0
-        from presscontrol.control.gains import CONTROLLERS
-
-        self.controller_names = tuple(CONTROLLERS)
+        #: the registered names when this pipeline was built: the ``controller`` column is an index into them
+        self.controller_names = registry.names()
         self.estimator = VelocityEstimator(control_params.velocity_filter_hz, self.period_s)
         self.trajectory = trajectory
-        diag_cols = _diag_names_of_all()
+        diag_cols = registry.diagnostic_columns(exclude=BASE_COLUMNS)
         self.columns = BASE_COLUMNS + diag_cols
         self._diag_start = len(BASE_COLUMNS)
         self._ndiag_cols = len(diag_cols)

@@ -22,7 +22,8 @@ len(steps) once done), ``cycle_phase`` (:data:`~presscontrol.cycle.sequencer.PHA
 
 from __future__ import annotations
 
-from presscontrol.control.force import FORCE_DIAG, MODE_POSITION, make_force_controller
+from presscontrol.control import registry
+from presscontrol.control.force import MODE_POSITION, make_force_controller
 from presscontrol.control.pipeline import Pipeline
 from presscontrol.cycle.sequencer import DONE
 from presscontrol.hydraulics import HydraulicModel
@@ -37,7 +38,8 @@ class CyclePipeline(Pipeline):
     def __init__(self, model, control_params, controller_name, recipe, start_m: float, auto_start: bool = True,
                  curve_points: int | None = None):
         super().__init__(model, control_params, controller_name, HoldTrajectory(start_m))
-        self.columns = self.columns + tuple(c for c in FORCE_DIAG + CYCLE_COLUMNS if c not in self.columns)
+        # the force-capable variants' diagnostics (force_n, force_cmd_n, force_sel, ...) from the registry
+        self.columns = self.columns + registry.diagnostic_columns(exclude=self.columns + CYCLE_COLUMNS, force=True) + CYCLE_COLUMNS
         self.values = [0.0] * len(self.columns)
         self._ci = self.columns.index(CYCLE_COLUMNS[0])
         self.recipe = None
