@@ -17,11 +17,17 @@ def positive_seconds(text: str) -> float:
     return v
 
 
-def controller_problems(names, option: str = "--controller") -> list:
-    """(option, name, expected) for every name that is not a registered controller."""
-    from presscontrol.control.pipeline import CONTROLLERS
+#: the ``--controller`` help's pointer to the registered names (importing the registry at parser build time
+#: would slow every ``pressctl`` call; the error on a bad name lists them)
+CONTROLLER_HELP = "a registered controller (pressctl config controllers lists them)"
 
-    return [(option, n, "one of " + ", ".join(CONTROLLERS)) for n in names if n not in CONTROLLERS]
+
+def controller_problems(names, option: str = "--controller", extra: tuple = ()) -> list:
+    """(option, name, expected) for every name that is not a registered controller (nor one of ``extra``):
+    the expected text lists the registered names (:mod:`presscontrol.control.registry`)."""
+    from presscontrol.control import registry
+
+    return registry.problems(names, option, extra=extra)
 
 
 def output_file_problems(option: str, value) -> list:

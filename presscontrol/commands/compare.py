@@ -33,7 +33,7 @@ def add_parser(sub) -> None:
                        description=__doc__.split("\n\n", 1)[1].strip() if __doc__ else None)
     p.add_argument("--scenario", required=True, nargs="+", metavar="FILE", help="scenario YAML file(s)")
     p.add_argument("--controller", nargs="+", metavar="NAME", default=None,
-                   help="controller(s) (default: " + " ".join(DEFAULT_CONTROLLERS) + ")")
+                   help="registered controller(s) (pressctl config controllers lists them; default: " + " ".join(DEFAULT_CONTROLLERS) + ")")
     p.add_argument("--json", metavar="FILE", default=None, help="write the results as JSON to FILE")
     p.add_argument("--plots", metavar="DIR", default=None, help="write PNG plots into DIR (created if missing)")
     p.add_argument("--duration", metavar="S", type=positive_seconds, default=None,

@@ -1,4 +1,5 @@
-"""``pressctl config``: check configuration files before anything runs; print the reference."""
+"""``pressctl config``: check configuration files before anything runs; print the reference; list the registered
+controllers (``pressctl config controllers``)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,33 @@ def add_parser(sub) -> None:
     r = csub.add_parser("reference", help="print the configuration reference (every key, unit, default, range)")
     r.add_argument("--out", metavar="FILE", help="write it to FILE instead of stdout (docs/configuration.md)")
     r.set_defaults(func=_reference)
+    k = csub.add_parser("controllers", help="list the registered controllers: gain section, force control, recorded diagnostics")
+    k.add_argument("--json", action="store_true", help="print them as a JSON list")
+    k.set_defaults(func=_controllers)
+
+
+def controllers_table() -> list[dict]:
+    """One entry per registered controller (presscontrol/control/registry.py), in registration order."""
+    from presscontrol.control import registry
+
+    return [{"name": s.name, "description": s.description,
+             "gains_section": f"control.{s.name}" if s.gains is not None else None,
+             "force_control": s.force_cls is not None, "paper_literal": not s.model_terms,
+             "diagnostics": list(s.diag_names)} for s in registry.specs()]
+
+
+def _controllers(args) -> int:
+    import json
+
+    rows = controllers_table()
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    for r in rows:
+        flags = ", ".join(f for f, on in (("force control", r["force_control"]), ("the paper's literal law", r["paper_literal"])) if on)
+        print(f"{r['name']:<11}{r['description']}" + (f" [{flags}]" if flags else ""))
+        print(f"{'':<11}gains: {r['gains_section'] or '(none)'}; diagnostics: {', '.join(r['diagnostics'])}")
+    return 0
 
 
 def _check(args) -> int:

@@ -34,7 +34,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--rate", type=float, default=None, metavar="HZ", help="cycle rate [Hz] (default: loop.rate_hz of the config)")
     p.add_argument("--no-rt", action="store_true", help="request no real-time settings (SCHED_FIFO, mlockall, ...)")
     p.add_argument("--config", default=None, metavar="FILE", help=f"press configuration (default {DEFAULT_CONFIG})")
-    p.add_argument("--controller", default=None, metavar="NAME", help="controller of the pipeline (default: the config's default)")
+    p.add_argument("--controller", default=None, metavar="NAME", help="controller of the pipeline: a registered controller (pressctl config controllers lists them; default: the config's default)")
     p.add_argument("--spin-us", type=float, default=None, metavar="US", help="override loop.spin_us")
     p.add_argument("--max-compute-p99-us", type=float, default=100.0, metavar="US", help="floor: compute p99 (default 100)")
     p.add_argument("--max-lateness-p50-us", type=float, default=20.0, metavar="US", help="floor: lateness p50 (default 20)")
@@ -49,26 +49,21 @@ def _check(args):
         problems.append(("--rate", args.rate, "a rate in [1, 10000] Hz"))
     if args.spin_us is not None and not (0.0 <= args.spin_us <= 10000.0):
         problems.append(("--spin-us", args.spin_us, "a spin time in [0, 10000] us"))
+    if args.controller is not None:
+        from presscontrol.commands._args import controller_problems
+
+        problems += controller_problems([args.controller])
     if problems:
         raise ConfigError(problems)
 
 
 def build_pipeline(cfg, controller):
-    """A real controller pipeline on the paper's trajectory I, or the sim's P stand-in without the control
-    package. Returns (pipeline, description)."""
+    """The controller pipeline of ``cfg`` on the paper's trajectory I. Returns (pipeline, description)."""
+    from presscontrol.control.pipeline import make_pipeline
     from presscontrol.params import TrajectoryParams
 
-    tp = TrajectoryParams(kind="paper")
-    try:
-        from presscontrol.control.pipeline import make_pipeline
-    except ImportError:
-        make_pipeline = None
-    if make_pipeline is not None and hasattr(cfg, "control"):
-        pipe = make_pipeline(cfg, controller, tp)
-        return pipe, f"{pipe.controller.name} (presscontrol.control.pipeline)"
-    from presscontrol.sim.runner import PController
-
-    return PController(tp, u_max_v=cfg.press.valve_max_v), "p (stand-in: no control package)"
+    pipe = make_pipeline(cfg, controller, TrajectoryParams(kind="paper"))
+    return pipe, f"{pipe.controller.name} (presscontrol.control.pipeline)"
 
 
 def run(args) -> int:

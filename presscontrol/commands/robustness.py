@@ -33,7 +33,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("robustness", help="run controllers on seeded random presses from the declared spread",
                        description=__doc__.split("\n\n", 1)[1].strip() if __doc__ else None)
     p.add_argument("--controller", nargs="+", metavar="NAME", default=None,
-                   help="controller(s) (default: " + " ".join(DEFAULT_CONTROLLERS) + ")")
+                   help="registered controller(s) (pressctl config controllers lists them; default: " + " ".join(DEFAULT_CONTROLLERS) + ")")
     p.add_argument("--plants", type=int, default=50, metavar="N", help="number of random plants (default 50)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="seed of the plant sampler (default 1)")
     p.add_argument("--scenario", metavar="FILE", default=None, help="base scenario (default config/scenarios/paper-I.yaml)")

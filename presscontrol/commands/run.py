@@ -38,6 +38,7 @@ import json
 import math
 from pathlib import Path
 
+from presscontrol.commands._args import CONTROLLER_HELP, controller_problems
 from presscontrol.errors import ConfigError
 
 TRAJECTORIES = ("paper-I", "paper-II", "hold")
@@ -52,7 +53,7 @@ def add_parser(sub) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--scenario", metavar="FILE", default=None, help="scenario YAML: reference (and, inprocess, the plant)")
     src.add_argument("--trajectory", choices=TRAJECTORIES, default=None, help="a built-in reference instead of a scenario")
-    p.add_argument("--controller", metavar="NAME", default=None, help="controller (default: control.default_controller)")
+    p.add_argument("--controller", metavar="NAME", default=None, help=CONTROLLER_HELP + " (default: control.default_controller)")
     p.add_argument("--duration", metavar="S", type=float, default=None, help="closed-loop time after the enable [s]")
     p.add_argument("--channel", default=None, help="CAN channel, e.g. vcan0 (--backend can; default: can.channel of the config)")
     p.add_argument("--interface", choices=("socketcan", "virtual"), default=None, help="python-can interface (default: can.interface of the config)")
@@ -88,6 +89,8 @@ def _check_args(args) -> None:
         problems.append(("--out", args.out, "a file in an existing directory"))
     if args.clock == "fake" and args.backend == "can":
         problems.append(("--clock", "fake", "'real' with --backend can (the bus runs in real time)"))
+    if args.controller is not None:
+        problems += controller_problems([args.controller])
     if problems:
         raise ConfigError(problems)
 
@@ -138,18 +141,8 @@ def run(args) -> int:
     T = 1.0 / lp.rate_hz
 
     # the pipeline
-    try:
-        from presscontrol.control.pipeline import make_pipeline
-    except ImportError:
-        raise ConfigError([("--controller", args.controller, "a controller (the control package is missing)")]) from None
-    try:
-        from presscontrol.control import controller_names
+    from presscontrol.control.pipeline import make_pipeline
 
-        names = tuple(controller_names())
-    except ImportError:
-        names = ()
-    if args.controller is not None and names and args.controller not in names:
-        raise ConfigError([("--controller", args.controller, "one of " + ", ".join(names))])
     pipe = None
     if loaded is not None:  # a scenario with a recipe runs the press cycle (docs/cycle.md)
         from presscontrol.cycle.pipeline import scenario_cycle_pipeline

@@ -2,16 +2,17 @@
 
     pressctl sim --scenario FILE [--controller NAME] [--valve-file CSV] [--duration S] --out FILE [--json]
 
-Closed loop with a controller (default ``edo`` when the control package is present, ``p`` the plain
-proportional stand-in otherwise), or open loop with ``--valve-file`` (a recorded ``t_s,u_v`` command file;
-with an ``x1_m`` column the errors are the model minus the recording). The per-cycle CSV's columns carry
+Closed loop with a registered controller (``pressctl config controllers``; default: the scenario's press
+configuration's ``control.default_controller``) or ``p`` (the plain proportional stand-in), or open loop
+with ``--valve-file`` (a recorded ``t_s,u_v`` command file; with an ``x1_m`` column the errors are the model
+minus the recording). The per-cycle CSV's columns carry
 their units (``t_s, x1_m, x2_mps, p1_pa, p2_pa, u_v, x1_meas_m, ...``). Bad input exits 2 and writes nothing.
 A scenario with a ``recipe:`` runs that press cycle; the summary then has a ``cycle`` object (docs/cycle.md).
 """
 
 from __future__ import annotations
 
-from presscontrol.commands._args import positive_seconds
+from presscontrol.commands._args import CONTROLLER_HELP, positive_seconds
 
 import json
 import sys
@@ -23,7 +24,7 @@ def add_parser(sub) -> None:
                        description=__doc__.split("\n\n", 1)[1].strip() if __doc__ else None)
     p.add_argument("--scenario", required=True, metavar="FILE", help="scenario YAML (config/scenarios/*.yaml)")
     p.add_argument("--controller", metavar="NAME", default=None,
-                   help="controller: edo (default when available), edo_paper, arc, pid, pid_ff, ..., or p (stand-in)")
+                   help=CONTROLLER_HELP + ", or p (the proportional stand-in); default: control.default_controller")
     p.add_argument("--valve-file", metavar="CSV", default=None,
                    help="drive the plant open loop from a recorded command file (columns t_s,u_v)")
     p.add_argument("--duration", metavar="S", type=positive_seconds, default=None,
@@ -68,11 +69,8 @@ def run(args) -> int:
         stroke = load_stroke(loaded.resolve(loaded.scenario.identify), loaded.config)
         result = runner.simulate(loaded, StrokeGenerator(stroke), duration_s=args.duration, controller="identify")
     else:
-        name = args.controller or runner.default_controller()
-        names = runner.controller_names()
-        if name not in names:
-            raise ConfigError([("--controller", name, "one of " + ", ".join(names))])
-        pipeline = runner.make_controller(loaded, name)
+        name = args.controller or runner.default_controller(loaded)
+        pipeline = runner.make_controller(loaded, name)  # a name not registered: ConfigError naming --controller
         result = runner.simulate(loaded, pipeline, duration_s=args.duration, controller=name)
     write_replacing(out, result.write_csv)
     summary = result.summary()

@@ -29,7 +29,7 @@ from presscontrol.commands._args import controller_problems, output_file_problem
 def add_parser(sub) -> None:
     p = sub.add_parser("tune", help="tune a controller's gains (same optimiser, objective and budget for all)",
                        description=__doc__.split("\n\n", 1)[1].strip() if __doc__ else None)
-    p.add_argument("--controller", required=True, metavar="NAME", help="controller to tune (edo, arc, pid_ff)")
+    p.add_argument("--controller", required=True, metavar="NAME", help="a registered controller with a search space (presscontrol/tuning/space.py: edo, arc, pid_ff)")
     p.add_argument("--scenario", required=True, nargs="+", metavar="FILE", help="training scenario YAML file(s)")
     p.add_argument("--held-out", nargs="*", metavar="FILE", default=None,
                    help="held-out scenarios, only reported (default: the other *.yaml beside the first training file)")

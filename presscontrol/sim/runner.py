@@ -101,37 +101,45 @@ class PController:
         return u
 
 
+#: the simulator's own proportional stand-in, accepted besides the registered controllers
+STAND_IN = "p"
+
+
 def controller_names() -> tuple[str, ...]:
-    """Controllers ``pressctl sim --controller`` accepts: the control package's, and ``p`` always."""
-    try:
-        import presscontrol.control.pipeline  # noqa: F401
-        from presscontrol.control import controller_names as names
-    except ImportError:
-        return ("p",)
-    return tuple(dict.fromkeys(tuple(names()) + ("p",)))
+    """Controllers ``pressctl sim --controller`` accepts: the registered ones
+    (:mod:`presscontrol.control.registry`), and ``p`` (the stand-in)."""
+    from presscontrol.control import registry
+
+    return registry.names() + (STAND_IN,)
 
 
-def default_controller() -> str:
-    try:
-        import presscontrol.control.pipeline  # noqa: F401
-    except ImportError:
-        return "p"
-    return "edo"
+def default_controller(loaded=None) -> str:
+    """The controller of a run that names none: the scenario's press configuration's
+    ``control.default_controller`` (no scenario: the declared default)."""
+    if loaded is not None:
+        return loaded.config.control.default_controller
+    from presscontrol.control.gains import ControlParams
+
+    return ControlParams().default_controller
 
 
 def make_controller(loaded, name: str):
     """The pipeline called ``name`` for a loaded scenario (``p``: the stand-in); with a ``recipe:`` the press
-    cycle's pipeline (:mod:`presscontrol.cycle.pipeline`)."""
+    cycle's pipeline (:mod:`presscontrol.cycle.pipeline`). A name that is neither raises ConfigError naming
+    ``--controller`` and listing the registered names."""
+    from presscontrol.control import registry
+
+    bad = registry.problems([name], "--controller", extra=(STAND_IN,))
+    if bad:
+        raise ConfigError(bad)
     if loaded.scenario.recipe is not None:
         from presscontrol.cycle.pipeline import scenario_cycle_pipeline
 
-        return scenario_cycle_pipeline(loaded, loaded.config, None if name == "p" else name)
-    if name == "p":
+        return scenario_cycle_pipeline(loaded, loaded.config, None if name == STAND_IN else name)
+    if name == STAND_IN:
         return PController(loaded.scenario.trajectory, u_max_v=loaded.config.press.valve_max_v)
-    try:
-        from presscontrol.control.pipeline import make_pipeline
-    except ImportError:
-        raise ConfigError([("--controller", name, "'p' (the control package is not installed in this build)")]) from None
+    from presscontrol.control.pipeline import make_pipeline
+
     return make_pipeline(loaded.config, name, loaded.scenario.trajectory)
 
 
