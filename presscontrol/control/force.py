@@ -16,6 +16,11 @@ and gains untouched) with one narrow entry, set by the caller before ``update`` 
   resists, the ram lags that reference and the position law asks for more than the force loop; when the part
   gives way (breakthrough) the ram catches up and the position law takes over at the speed limit.
 
+Both write the controller's ``sp``, a :class:`~presscontrol.control.reference.Setpoint`: the controlled
+variable (MODE_POSITION / MODE_FORCE are ``Variable.POSITION`` / ``Variable.FORCE``) and its limits, explicit,
+so that the pipeline (``setpoint``, ``controlled_variable``, the ``ref_variable`` column) reads it instead of
+inferring it from the selection.
+
 Per sample (``_law``) the position law runs as usual (its observer/adaptation keep tracking the plant), then
 
     position mode:  u = max(min(u_pos, u_F(fmax, 0)), u_F(fmin, 0))
@@ -50,12 +55,14 @@ import presscontrol.control.registry as registry
 from presscontrol.control.base import BASE_DIAG
 from presscontrol.control.edo import EdoController
 from presscontrol.control.pid import PidController
+from presscontrol.control.reference import Setpoint, Variable
 from presscontrol.params import param
 
 _INF = math.inf
 
-MODE_POSITION = 0
-MODE_FORCE = 1
+#: the controlled variable (reference.Variable; the names the sequencer uses)
+MODE_POSITION = Variable.POSITION
+MODE_FORCE = Variable.FORCE
 SEL_POSITION, SEL_FORCE, SEL_FMAX, SEL_FMIN, SEL_LIMIT = range(5)
 SEL_NAMES = ("position", "force", "force_max", "force_min", "speed_position_limit")
 FORCE_DIAG = ("force_n", "force_cmd_n", "force_sel")
@@ -81,58 +88,69 @@ class _ForceSelect:
     __slots__ = ()
 
     def _init_force(self, fp: ForceParams):
-        self.fmode = MODE_POSITION
-        self.fd = 0.0
-        self.fd_dot = 0.0
-        self.fmax = _INF
-        self.fmin = -_INF
-        self.plim = False
+        #: the controlled variable and its limits (reference.Setpoint): what this controller is told to follow
+        #: besides the position trajectory; the pipeline and the sequencer read it, nobody infers it
+        self.sp = Setpoint()
         self.sel = SEL_POSITION
         self.fmeas = 0.0
         self.fcmd = 0.0
 
     # ---- the narrow entry (plain floats; per cycle is fine)
     def set_force(self, mode: int, fd: float = 0.0, fd_dot: float = 0.0, fmax: float = _INF, fmin: float = -_INF) -> None:
-        """Force mode (MODE_FORCE: track ``fd`` [N], rate ``fd_dot`` [N/s]) or position mode with the force
-        limits ``fmax``/``fmin`` [N] as overrides (+-inf: none)."""
-        self.fmode = mode
-        self.fd = fd
-        self.fd_dot = fd_dot
-        self.fmax = fmax
-        self.fmin = fmin
+        """Force control (MODE_FORCE = Variable.FORCE: track ``fd`` [N], rate ``fd_dot`` [N/s]) or position
+        control with the force limits ``fmax``/``fmin`` [N] as overrides (+-inf: none): writes :attr:`sp`."""
+        if mode == MODE_FORCE:
+            self.sp.force(fd, fd_dot)
+        else:
+            self.sp.position(fmax, fmin)
 
     def set_limits(self, active: bool) -> None:
         """Force mode: with ``active`` the position law, following the caller's reference (a speed-limited
         reference that never runs more than a lead ahead of the ram and stops at the position limit:
         :class:`~presscontrol.cycle.sequencer.LeashReference`), limits the pressing command:
         u = min(u_F, u_pos). Without, the position law sees the measured state as its reference."""
-        self.plim = bool(active)
+        self.sp.position_limited = bool(active)
+
+    # ---- the setpoint's fields under their short names (read-only: write through set_force/set_limits)
+    @property
+    def fmode(self) -> Variable:
+        return self.sp.variable
+
+    @property
+    def fmax(self) -> float:
+        return self.sp.force_max_n
+
+    @property
+    def fmin(self) -> float:
+        return self.sp.force_min_n
 
     def _select(self, u_pos, x1, x2, p1, p2, dt):
         F = self.model.load_force(p1, p2)
         self.fmeas = F
-        if self.fmode == MODE_FORCE:
-            fd = self.fd
-            u = self._force_u(x1, x2, p1, p2, F, fd, self.fd_dot)
+        sp = self.sp
+        if sp.variable == MODE_FORCE:
+            fd = sp.force_n
+            u = self._force_u(x1, x2, p1, p2, F, fd, sp.force_rate_nps)
             sel = SEL_FORCE
-            if self.plim and u_pos < u:
+            if sp.position_limited and u_pos < u:
                 u = u_pos
                 sel = SEL_LIMIT
         else:
             u = u_pos
             sel = SEL_POSITION
-            fd = self.fmax
+            fd = sp.force_max_n
             if fd < _INF:
                 uf = self._force_u(x1, x2, p1, p2, F, fd, 0.0)
                 if u > uf:
                     u = uf
                     sel = SEL_FMAX
-            if self.fmin > -_INF:
-                uf = self._force_u(x1, x2, p1, p2, F, self.fmin, 0.0)
+            fmin = sp.force_min_n
+            if fmin > -_INF:
+                uf = self._force_u(x1, x2, p1, p2, F, fmin, 0.0)
                 if u < uf:
                     u = uf
                     sel = SEL_FMIN
-                    fd = self.fmin
+                    fd = fmin
         self.sel = sel
         self.fcmd = fd if sel != SEL_POSITION else F
         if sel == SEL_FORCE or sel == SEL_FMAX or sel == SEL_FMIN:
@@ -149,7 +167,7 @@ class _ForceSelect:
         d[base + 2] = float(self.sel)
 
 
-_FORCE_SLOTS = ("fmode", "fd", "fd_dot", "fmax", "fmin", "plim", "sel", "fmeas", "fcmd")
+_FORCE_SLOTS = ("sp", "sel", "fmeas", "fcmd")
 
 
 class EdoForceController(_ForceSelect, EdoController):
@@ -191,7 +209,8 @@ class EdoForceController(_ForceSelect, EdoController):
 
     def _law(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d, dt):
         iz = self.iz
-        if self.fmode == MODE_FORCE and not self.plim:
+        sp = self.sp
+        if sp.variable == MODE_FORCE and not sp.position_limited:
             # the observer keeps tracking; the position law sees no error (its output is not used)
             x1d, v1d, a1d, j1d = x1, x2, 0.0, 0.0
         u_pos = EdoController._law(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d, dt)
@@ -232,7 +251,8 @@ class PidForceController(_ForceSelect, PidController):
 
     def _law(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d, dt):
         ui = self.ui
-        if self.fmode == MODE_FORCE and not self.plim:
+        sp = self.sp
+        if sp.variable == MODE_FORCE and not sp.position_limited:
             x1d, v1d, a1d, j1d = x1, x2, 0.0, 0.0
         u_pos = PidController._law(self, x1, x2, p1, p2, x1d, v1d, a1d, j1d, dt)
         u = self._select(u_pos, x1, x2, p1, p2, dt)

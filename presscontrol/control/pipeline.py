@@ -22,6 +22,11 @@ Per cycle, ``step(t_s, dt_s, x1_m, p1_pa, p2_pa) -> u_v`` runs
 * ``limit``: clamp to +-``u_limit_v`` (the valve range unless the caller lowers it), non-finite -> 0 V;
 * ``publish(u_ctrl_v, u_v)``: refresh ``values`` (a caller running the stages one by one calls it after limit).
 
+``setpoint`` (a :class:`~presscontrol.control.reference.Setpoint`) says what the reference controls: position
+(with force limits) or force; ``controlled_variable`` reads it. For a position controller it is position
+control without limits; a force-capable controller (:mod:`presscontrol.control.force`) brings its own, which
+the press cycle's sequencer writes.
+
 ``columns``/``values`` name and hold every signal of the cycle (values updated in place, no allocation):
 the reference, the estimate, the error, the commands, the hold flag, the controller index (into the registered
 names) and the union of every registered controller's diagnostics (:mod:`presscontrol.control.registry`; a
@@ -35,6 +40,7 @@ import math
 
 from presscontrol.control import make_controller, registry
 from presscontrol.control.estimators import VelocityEstimator
+from presscontrol.control.reference import Setpoint, Variable
 from presscontrol.hydraulics import HydraulicModel
 from presscontrol.trajectory import Trajectory, make_trajectory, stop_trajectory
 
@@ -53,7 +59,7 @@ class Pipeline:
     __slots__ = ("model", "control_params", "controller", "controller_names", "estimator", "trajectory",
                  "columns", "values", "u_limit_v", "t0", "x1", "x2", "p1", "p2", "x1d", "v1d", "a1d", "j1d",
                  "u", "holding", "_t_last", "_dmap", "_dslice", "_ndiag_cols", "_diag_start", "_ctrl_index",
-                 "period_s", "dt_max_s", "stalls")
+                 "period_s", "dt_max_s", "stalls", "setpoint")
 
     def __init__(self, model: HydraulicModel, control_params, controller_name: str, trajectory: Trajectory,
                  period_s: float = 1e-3):
@@ -86,6 +92,10 @@ class Pipeline:
     # ---- set-up (not per cycle)
     def _use(self, ctrl) -> None:
         self.controller = ctrl
+        # what the reference controls: a force-capable controller's own Setpoint (the sequencer writes it),
+        # else position control without limits
+        sp = getattr(ctrl, "sp", None)
+        self.setpoint = sp if isinstance(sp, Setpoint) else Setpoint()
         self._ctrl_index = float(self.controller_names.index(ctrl.name)) if ctrl.name in self.controller_names else -1.0
         cols = self.columns
         dmap = []
@@ -98,6 +108,11 @@ class Pipeline:
         vals = self.values
         for i in range(self._diag_start, len(vals)):
             vals[i] = _NAN
+
+    @property
+    def controlled_variable(self) -> Variable:
+        """The controlled variable of the present reference (reference.Variable: POSITION or FORCE)."""
+        return self.setpoint.variable
 
     def reset(self, t_s: float, x1_m: float, p1_pa: float, p2_pa: float) -> None:
         """Enable: the reference time starts at ``t_s``; estimator and controller start from the measurement

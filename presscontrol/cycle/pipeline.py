@@ -17,7 +17,8 @@ that put the valve at null, a disable).
 Extra columns: ``force_n`` (A1 p1 - A2 p2 from the transducers), ``force_cmd_n`` (the force reference of the
 loop in command, or the force itself in position control), ``force_sel`` (which loop commands:
 :data:`~presscontrol.control.force.SEL_NAMES`), ``cycle_step`` (the step index; -2 an implicit decompress,
-len(steps) once done), ``cycle_phase`` (:data:`~presscontrol.cycle.sequencer.PHASE_NAMES`).
+len(steps) once done), ``cycle_phase`` (:data:`~presscontrol.cycle.sequencer.PHASE_NAMES`), ``ref_variable``
+(the controlled variable of the reference, ``setpoint.variable``: :data:`~presscontrol.control.reference.VARIABLE_NAMES`).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from presscontrol.cycle.sequencer import DONE
 from presscontrol.hydraulics import HydraulicModel
 from presscontrol.trajectory import HoldTrajectory
 
-CYCLE_COLUMNS = ("cycle_step", "cycle_phase")
+CYCLE_COLUMNS = ("cycle_step", "cycle_phase", "ref_variable")
 
 
 class CyclePipeline(Pipeline):
@@ -129,6 +130,7 @@ class CyclePipeline(Pipeline):
         else:
             v[i] = float(seq.k)
             v[i + 1] = float(seq.phase)
+        v[i + 2] = float(self.setpoint.variable)
 
 
 def make_cycle_pipeline(press_config, controller_name, recipe, start_m: float) -> CyclePipeline:

@@ -95,8 +95,8 @@ REFUSALS = {
     10: "a value is outside its physical range (refused by the RT loop)",
     11: "no such jog is running (its lease ran out, or it was stopped or ended): a renewal never restarts "
         "motion, start a new jog",
-    12: "the configured controller has no force control (control.default_controller: one of edo, edo_paper, "
-        "pid, pid_e, pid_ff runs press cycles)",
+    12: "the configured controller has no force control (control.default_controller: a controller with force "
+        "control runs press cycles; pressctl config controllers lists them)",
     13: "the recipe could not be compiled in the RT loop",
     14: "a press cycle is running (pressctl stop ends it: decompress, then hold)",
 }

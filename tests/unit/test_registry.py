@@ -245,3 +245,54 @@ def test_a_late_registration_runs_with_its_declared_default_gains(test_pd):
 
     c = make_controller(test_pd, HydraulicModel(PressParams()), ControlParams())
     assert (c.kp, c.kd) == (2300.0, 10.0) and c.name == test_pd
+
+
+# ------------------------------------------------------------------------ a reference carries its controlled variable
+def test_the_setpoint_carries_the_controlled_variable_and_its_limits():
+    from presscontrol.control.force import MODE_FORCE, MODE_POSITION, make_force_controller
+    from presscontrol.control.reference import Setpoint, Variable
+    from presscontrol.hydraulics import HydraulicModel
+    from presscontrol.params import PressParams
+
+    c = make_force_controller("edo", HydraulicModel(PressParams()), ControlParams())
+    sp = c.sp
+    assert isinstance(sp, Setpoint) and sp.variable is Variable.POSITION and (MODE_POSITION, MODE_FORCE) == (0, 1)
+    c.set_force(MODE_POSITION, fmax=2e4, fmin=-1e4)
+    assert (sp.variable, sp.force_max_n, sp.force_min_n) == (Variable.POSITION, 2e4, -1e4) and (c.fmax, c.fmin) == (2e4, -1e4)
+    c.set_limits(True)
+    c.set_force(MODE_FORCE, 5e4, 1e5)
+    assert (sp.variable, sp.force_n, sp.force_rate_nps, sp.position_limited) == (Variable.FORCE, 5e4, 1e5, True)
+    assert c.fmode is Variable.FORCE and "force 50000 N" in repr(sp)
+    c.set_force(MODE_POSITION)  # back to position control: no force limits, no position limit of force mode
+    assert (sp.variable, sp.force_max_n, sp.position_limited) == (Variable.POSITION, float("inf"), False)
+
+
+def test_the_pipeline_reads_the_controlled_variable_and_records_it():
+    """A position pipeline controls position; through a press cycle the recorded ref_variable is the
+    setpoint's: position in the approach and the return, force while pressing and holding."""
+    from presscontrol.config import load_scenario
+    from presscontrol.control.pipeline import make_pipeline
+    from presscontrol.control.reference import VARIABLE_NAMES, Variable
+    from presscontrol.cycle.sequencer import PHASE_NAMES
+    from presscontrol.params import TrajectoryParams
+    from presscontrol.sim import runner
+
+    pos = make_pipeline(load_scenario(PAPER_II).config, "pid_ff", TrajectoryParams(kind="hold"))
+    assert pos.controlled_variable is Variable.POSITION
+    ld = load_scenario(ROOT / "config" / "scenarios" / "press-cycle.yaml")
+    pipe = runner.make_controller(ld, "edo")
+    res = runner.simulate(ld, pipe, controller="edo", duration_s=5.0)
+    var = res.column("ref_variable")
+    step = res.column("cycle_step")
+    phase = res.column("cycle_phase")
+    names = [s.name for s in pipe.seq.steps]
+    approach = step == names.index("approach")
+    pressing = (step == names.index("press")) & (phase == PHASE_NAMES.index("ramp"))
+    holding = step == names.index("hold")
+    back = step == names.index("return")
+    assert approach.any() and pressing.any() and holding.any() and back.any()
+    assert np.all(var[approach] == Variable.POSITION) and np.all(var[back] == Variable.POSITION)
+    assert np.all(var[pressing] == Variable.FORCE) and np.all(var[holding] == Variable.FORCE)
+    assert VARIABLE_NAMES == ("position", "force")
+    # the recorded value is the setpoint's, not the selection's (force_sel may be a limit loop)
+    assert float(pipe.setpoint.variable) == var[-1] and pipe.setpoint is pipe.controller.sp
