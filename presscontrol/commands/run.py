@@ -96,11 +96,8 @@ def _check_args(args) -> None:
 
 
 def _make_can_backend(cfg, cfg_path: Path, args, pacing: str):
-    try:
-        from presscontrol.io import can as can_mod
-    except ImportError as exc:
-        raise ConfigError([("--backend", "can", f"the CAN backend (presscontrol.io.can could not be imported: {exc})")]) from None
     from presscontrol.frames import load_frame_map
+    from presscontrol.io import can as can_mod
 
     params = getattr(cfg, "can", None) or can_mod.CanParams()
     changes = {}

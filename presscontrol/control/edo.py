@@ -370,35 +370,4 @@ class EdoController(Controller):
         return u
 
 
-def alpha2_terms(ctrl: EdoController, x1, x2, p1, p2, x1d, v1d, a1d, j1d):
-    """(alpha2, alpha2_dot_c) for the controller's present states, without changing them (for tests and tuning:
-    the same expressions as in the update)."""
-    m = ctrl.m
-    pL = ctrl.A1 * p1 - ctrl.A2 * p2
-    z1 = x1 - x1d
-    ez = x2 - v1d
-    s = ez + ctrl.lam * z1 + ctrl.lam_i * ctrl.iz
-    xt = x2 - ctrl.x2h
-    bdot = -(ctrl.k11 / m) * x2 * (xt + s / ctrl.k2)
-    if (ctrl.bh >= ctrl.bmax and bdot > 0.0) or (ctrl.bh <= ctrl.bmin and bdot < 0.0):
-        bdot = 0.0
-    ddot = -(ctrl.k12 / m) * xt + ctrl.rh
-    if (ctrl.dh >= ctrl.dmax and ddot > 0.0) or (ctrl.dh <= ctrl.dmin and ddot < 0.0):
-        ddot = 0.0
-    a2h = (pL + ctrl.G - ctrl.Fc * _tanh(x2 / ctrl.vs) - ctrl.bh * x2 - ctrl.dh) / m
-    th = _tanh(v1d / ctrl.vs)
-    if ctrl.phi > 0.0:
-        ts = _tanh(s / ctrl.phi)
-        dsw = (1.0 - ts * ts) / ctrl.phi
-    else:
-        ts = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
-        dsw = 0.0
-    alpha2 = -ctrl.G + ctrl.Fc * th + ctrl.bh * x2 + ctrl.dh + m * (
-        a1d - ctrl.lam * ez - ctrl.lam_i * z1 - ctrl.c1 * s - ctrl.c2 * ts)
-    sdot = a2h - a1d + ctrl.lam * ez + ctrl.lam_i * z1
-    alpha2_dot = (ctrl.Fc * (1.0 - th * th) * a1d / ctrl.vs + bdot * x2 + ctrl.bh * a2h + ddot
-                  + m * (j1d - ctrl.lam * (a2h - a1d) - ctrl.lam_i * ez - (ctrl.c1 + ctrl.c2 * dsw) * sdot))
-    return alpha2, alpha2_dot
-
-
-__all__ = ["EdoController", "EdoGains", "EDO_PAPER", "alpha2_terms", "projection_bounds", "B_SPREAD"]
+__all__ = ["EdoController", "EdoGains", "EDO_PAPER", "projection_bounds", "B_SPREAD"]

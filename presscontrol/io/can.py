@@ -154,8 +154,6 @@ class CanIO(PlantIO):
         self._slot = {f.id: i for i, f in enumerate(fm_rx)}   # rx ID -> slot
         self._dlc = [f.dlc for f in rx]
         self._latest = [None] * len(rx)                         # newest message per slot since the last read
-        self._kind = [f.kind for f in rx]
-        self._timeout = [f.timeout_s for f in rx]
         # sensor frames: slot, codec, out list, (out index, feedback slot) pairs
         self._sensor = []
         for f in frame_map.sensor_frames:
@@ -235,7 +233,6 @@ class CanIO(PlantIO):
         self._send_sync = pacing == "timer"
         nmt = frame_map.service("nmt")
         self._nmt = nmt
-        self._can_error = can.CanError
 
     # ------------------------------------------------------------------------------------------ set-up
     def can_filters(self) -> list[dict]:

@@ -80,6 +80,7 @@ from presscontrol.record import RingBuffer
 from presscontrol.rt.clock import MonotonicClock
 from presscontrol.rt.params import LoopParams
 from presscontrol.rt.stats import TimingStat
+from presscontrol.safety.faults import SAFETY_FAULT_NAMES as _SAFETY_NAMES
 
 STAGES = ("read", "estimate", "supervise", "reference", "control", "limit", "write", "record")
 
@@ -678,10 +679,6 @@ class RtLoop:
 
 
 # the safety monitors' bits are named wherever fault_names() is used (the supervisor too)
-try:
-    from presscontrol.safety.faults import SAFETY_FAULT_NAMES as _SAFETY_NAMES
-except ImportError:  # pragma: no cover - only while the package is being written
-    _SAFETY_NAMES = {}
 register_fault_names(_SAFETY_NAMES)
 
 

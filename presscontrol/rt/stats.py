@@ -148,22 +148,4 @@ def _r(v: float) -> float:
     return round(v, 2) if v == v and v not in (float("inf"), float("-inf")) else v
 
 
-class StageStats:
-    """One :class:`TimingStat` per named stage, plus the loop-level ones."""
-
-    def __init__(self, names):
-        self.names = tuple(names)
-        self.stats = {n: TimingStat(n) for n in self.names}
-
-    def __getitem__(self, name: str) -> TimingStat:
-        return self.stats[name]
-
-    def summary(self) -> dict[str, dict[str, float]]:
-        return {n: s.summary() for n, s in self.stats.items()}
-
-    def reset(self) -> None:
-        for s in self.stats.values():
-            s.reset()
-
-
-__all__ = ["TimingStat", "StageStats", "N_BINS", "bin_index", "bin_upper_us"]
+__all__ = ["TimingStat", "N_BINS", "bin_index", "bin_upper_us"]

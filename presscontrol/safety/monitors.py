@@ -209,25 +209,4 @@ class ForceBalance:
         self.residual = float("nan")
 
 
-class FaultLatch:
-    """Latched fault bits: ``latch(cond)`` ORs in the present conditions; ``reset()`` clears only the bits
-    whose condition is gone (not in the last ``cond``) and returns what is still latched. The RT loop keeps
-    its own latch with the same semantics (``RtLoop.fault_bits``/``reset_faults``)."""
-
-    __slots__ = ("bits", "active")
-
-    def __init__(self) -> None:
-        self.bits = 0
-        self.active = 0
-
-    def latch(self, cond: int) -> int:
-        self.active = cond
-        self.bits |= cond
-        return self.bits
-
-    def reset(self) -> int:
-        self.bits &= self.active
-        return self.bits
-
-
-__all__ = ["HighLimit", "Window", "FollowingError", "Frozen", "ForceBalance", "FaultLatch"]
+__all__ = ["HighLimit", "Window", "FollowingError", "Frozen", "ForceBalance"]

@@ -49,9 +49,5 @@ class FaultTable:
         """The bits among ``bits`` that force valve null + holding valve closed."""
         return int(bits) & ~self.hold_mask
 
-    @staticmethod
-    def known(bit: int) -> bool:
-        return bool(bit & (SAFETY_BITS | LOOP_BITS))
-
 
 __all__ = ["FaultTable"]

@@ -124,11 +124,6 @@ def main(argv: list[str] | None = None) -> int:
             from presscontrol.config import load_scenario
 
             load_scenario(args.scenario)
-        else:
-            try:
-                import presscontrol.io.can  # noqa: F401
-            except ImportError as exc:
-                raise ConfigError([("--backend", "can", f"an installed CAN backend (presscontrol.io.can: {exc})")]) from None
     except ConfigError as exc:
         log.error("config_error", error=str(exc))
         _say(f"pressd: error: {exc}")

@@ -650,12 +650,6 @@ class Plant:
 
 def reference_start(tp) -> float:
     """Where a trajectory starts (used for the plant's initial position when the scenario gives none)."""
-    try:
-        from presscontrol.trajectory import make_trajectory
-    except ImportError:
-        make_trajectory = None
-    if make_trajectory is not None:
-        return float(make_trajectory(tp).eval(0.0)[0])
-    if tp.kind == "paper":
-        return tp.offset_m + 2.0 * tp.amplitude_m  # A sin(pi/2) + A + offset
-    return tp.start_m
+    from presscontrol.trajectory import make_trajectory
+
+    return float(make_trajectory(tp).eval(0.0)[0])

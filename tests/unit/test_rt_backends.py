@@ -11,11 +11,13 @@ import numpy as np
 import pytest
 
 from presscontrol.cli import main
+from presscontrol.control import pipeline as pipeline_mod
 from presscontrol.io.base import OK, ST_NO_NEW_DATA, Feedback
 from presscontrol.io.loopback import LoopbackIO
 from presscontrol.record import read_csv
 from presscontrol.rt.clock import FakeClock
 from presscontrol.rt.loop import RtLoop
+from presscontrol.sim import plant as plant_mod
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "press.yaml"
@@ -50,8 +52,6 @@ def test_loopback_closed_raises_nothing_and_reports_closed():
     fb = Feedback()
     assert io.read(0.0, fb) & ST_NO_NEW_DATA and not fb.fresh
 
-
-plant_mod = pytest.importorskip("presscontrol.sim.plant")
 
 
 def _plant():
@@ -93,8 +93,6 @@ def test_inprocess_follow_clock_catches_up_after_a_stall():
     assert io.catch_up_steps == 4
     assert plant.t_s == pytest.approx(0.006)
 
-
-pipeline_mod = pytest.importorskip("presscontrol.control.pipeline")
 
 
 def test_inprocess_closed_loop_through_the_rt_loop_tracks_trajectory_II():

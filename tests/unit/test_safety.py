@@ -14,7 +14,7 @@ from presscontrol.config import load_press_config
 from presscontrol.errors import ConfigError
 from presscontrol.rt import loop as rtloop
 from presscontrol.safety import faults as F
-from presscontrol.safety.monitors import FaultLatch, FollowingError, Frozen, HighLimit, Window
+from presscontrol.safety.monitors import FollowingError, Frozen, HighLimit, Window
 from presscontrol.safety.params import SafetyParams
 from presscontrol.safety.table import FaultTable
 
@@ -52,15 +52,6 @@ def test_frozen_rule():
     assert not m.update(0.1 + 1e-6, moving=True)                        # one LSB of change resets
     assert not any(m.update(0.1 + k * 2e-6, moving=True) for k in range(1, 50))   # moving reading
     assert not Frozen(1e-6, 0).update(0.1, True)                        # 0 = off
-
-
-def test_latch_resets_only_when_cause_gone():
-    la = FaultLatch()
-    la.latch(F.P1_TRANSDUCER | F.OVER_FORCE)
-    la.latch(F.P1_TRANSDUCER)
-    assert la.reset() == F.P1_TRANSDUCER
-    la.latch(0)
-    assert la.reset() == 0
 
 
 def test_table_defaults_all_safe_and_hold():
