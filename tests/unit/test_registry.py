@@ -167,6 +167,21 @@ def test_a_misspelt_default_controller_in_a_config_names_the_key_and_lists_the_r
         assert repr(name) in text, text
 
 
+def test_pressd_refuses_a_misspelt_controller_at_start_up_naming_the_key(tmp_path, capfd):
+    """pressd runs the configured controller: a misspelt one stops it at start-up (the setup exit status,
+    nothing started), naming control.default_controller and the registered names."""
+    from presscontrol.service.daemon import main as pressd
+    from presscontrol.service.supervisor import EXIT_SETUP
+
+    cfg = _config_with(tmp_path, {"default_controller": "pid_f"})
+    rc = pressd(["--config", str(cfg), "--backend", "inprocess", "--scenario", str(PAPER_II),
+                 "--socket", str(tmp_path / "s.sock"), "--no-rt"])
+    err = capfd.readouterr().err
+    assert rc == EXIT_SETUP, err
+    assert "control.default_controller" in err and "pid_f" in err and "'pid_ff'" in err, err
+    assert not (tmp_path / "s.sock").exists()
+
+
 def test_a_misspelt_gain_section_in_a_config_names_the_key_and_suggests_the_registered_one(tmp_path):
     from presscontrol.config import load_press_config
 
