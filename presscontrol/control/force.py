@@ -81,7 +81,6 @@ class ForceParams:
     widen_d_bounds: bool = param(True, "-", "widen the EDO's d_hat projection to what the press can push against (ps A1 + G, ps A2): the part's reaction is a disturbance to the mechanical observer")
 
 
-
 class _ForceSelect:
     """The min/max selection shared by the force-capable controllers (slots are declared by each class)."""
 

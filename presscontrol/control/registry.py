@@ -33,7 +33,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from presscontrol.control.base import NO_TERMS, Controller, model_terms
+from presscontrol.control.base import BASE_DIAG, NO_TERMS, Controller, model_terms
 from presscontrol.errors import ConfigError
 
 
@@ -104,6 +104,9 @@ def register(name: str, cls, gains=None, description: str = "", *, replace: bool
     for what, c in (("cls", cls), ("force_cls", kw.get("force_cls"))):
         if c is not None and not (isinstance(c, type) and issubclass(c, Controller)):
             raise TypeError(f"controller {name!r}: {what} must be a Controller subclass, not {c!r}")
+        d = tuple(getattr(c, "diag_names", ())) if c is not None else BASE_DIAG
+        if d[len(d) - len(BASE_DIAG):] != BASE_DIAG or len(set(d)) != len(d):
+            raise ValueError(f"controller {name!r}: {what}.diag_names {d} must be distinct and end with {BASE_DIAG}")
     spec = ControllerSpec(name, cls, gains, description, **kw)
     _REGISTRY[name] = spec
     return spec

@@ -251,6 +251,13 @@ def test_registration_is_checked():
         registry.register("not_a_controller", dict)
     with pytest.raises(ValueError, match="lower-case identifier"):
         registry.register("Bad-Name", PdTestController)
+
+    class NoBaseDiag(PdTestController):
+        diag_names = ("tst_e_um",)
+
+    with pytest.raises(ValueError, match="must be distinct and end with"):
+        registry.register("no_base_diag", NoBaseDiag)
+    assert "no_base_diag" not in registry.NAMES
     assert "not_a_controller" not in registry.NAMES
 
 
