@@ -22,12 +22,13 @@ def positive_seconds(text: str) -> float:
 CONTROLLER_HELP = "a registered controller (pressctl config controllers lists them)"
 
 
-def controller_problems(names, option: str = "--controller", extra: tuple = ()) -> list:
-    """(option, name, expected) for every name that is not a registered controller (nor one of ``extra``):
-    the expected text lists the registered names (:mod:`presscontrol.control.registry`)."""
+def controller_problems(names, option: str = "--controller", extra: tuple = (), force: bool = False) -> list:
+    """(option, name, expected) for every name that is not a registered controller (``force``: one with force
+    control, for a press cycle) nor one of ``extra``: the expected text lists the registered names
+    (:mod:`presscontrol.control.registry`)."""
     from presscontrol.control import registry
 
-    return registry.problems(names, option, extra=extra)
+    return registry.problems(names, option, force=force, extra=extra)
 
 
 def output_file_problems(option: str, value) -> list:

@@ -144,6 +144,10 @@ def run(args) -> int:
     if loaded is not None:  # a scenario with a recipe runs the press cycle (docs/cycle.md)
         from presscontrol.cycle.pipeline import scenario_cycle_pipeline
 
+        if loaded.scenario.recipe is not None and args.controller is not None:
+            bad = controller_problems([args.controller], force=True)
+            if bad:
+                raise ConfigError(bad)
         pipe = scenario_cycle_pipeline(loaded, cfg, args.controller)
     if pipe is None:
         pipe = make_pipeline(cfg, args.controller, tp)

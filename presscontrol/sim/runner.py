@@ -129,10 +129,11 @@ def make_controller(loaded, name: str):
     ``--controller`` and listing the registered names."""
     from presscontrol.control import registry
 
-    bad = registry.problems([name], "--controller", extra=(STAND_IN,))
+    cycle = loaded.scenario.recipe is not None  # a press cycle needs force control
+    bad = registry.problems([name], "--controller", force=cycle, extra=(STAND_IN,))
     if bad:
         raise ConfigError(bad)
-    if loaded.scenario.recipe is not None:
+    if cycle:
         from presscontrol.cycle.pipeline import scenario_cycle_pipeline
 
         return scenario_cycle_pipeline(loaded, loaded.config, None if name == STAND_IN else name)

@@ -147,6 +147,18 @@ def test_a_misspelt_controller_on_the_command_line_names_the_option_and_lists_th
     assert not out.exists()
 
 
+@pytest.mark.parametrize("cmd", ["sim", "run"])
+def test_a_press_cycle_with_a_controller_without_force_control_names_the_option(test_pd, cmd, tmp_path, capsys):
+    out = tmp_path / "o.csv"
+    scn = str(ROOT / "config" / "scenarios" / "press-cycle.yaml")
+    argv = (["sim", "--scenario", scn] if cmd == "sim" else
+            ["run", "--config", str(CONFIG), "--scenario", scn, "--clock", "fake"])
+    rc, err = _run_cli(argv + ["--controller", test_pd, "--duration", "0.1", "--out", str(out)], capsys)
+    assert rc == 2 and "--controller" in err and "force control" in err and "pid_ff" in err, err
+    assert "arc" not in err.split("force control")[1], err  # only the force-capable names
+    assert not out.exists()
+
+
 def _config_with(tmp_path, control: dict) -> Path:
     data = yaml.safe_load(CONFIG.read_text())
     data["control"].update(control)
