@@ -330,3 +330,13 @@ def test_the_pipeline_reads_the_controlled_variable_and_records_it():
     assert VARIABLE_NAMES == ("position", "force")
     # the recorded value is the setpoint's, not the selection's (force_sel may be a limit loop)
     assert float(pipe.setpoint.variable) == var[-1] and pipe.setpoint is pipe.controller.sp
+
+
+def test_the_tuner_knows_only_registered_controllers_and_each_built_in_is_tunable_or_says_why_not():
+    from presscontrol.tuning import space
+
+    assert set(space.SPACES).isdisjoint(space.NOT_TUNABLE)
+    assert set(space.SPACES) | set(space.NOT_TUNABLE) == set(registry.names())
+    for name in space.SPACES:  # every knob is a key of that controller's gain record
+        fields = registry.get(name).gains.__dataclass_fields__
+        assert all(k.key in fields for k in space.knobs(name)), name
