@@ -37,6 +37,7 @@ import json
 import math
 from pathlib import Path
 
+from presscontrol.commands._args import CONTROLLER_HELP, controller_problems
 from presscontrol.errors import ConfigError
 
 TRAJECTORIES = ("paper-I", "paper-II", "hold")
@@ -51,7 +52,7 @@ def add_parser(sub) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--scenario", metavar="FILE", default=None, help="scenario YAML: reference (and, inprocess, the plant)")
     src.add_argument("--trajectory", choices=TRAJECTORIES, default=None, help="a built-in reference instead of a scenario")
-    p.add_argument("--controller", metavar="NAME", default=None, help="controller (default: control.default_controller)")
+    p.add_argument("--controller", metavar="NAME", default=None, help=CONTROLLER_HELP + " (default: control.default_controller)")
     p.add_argument("--duration", metavar="S", type=float, default=None, help="closed-loop time after the enable [s]")
     p.add_argument("--channel", default=None, help="CAN channel, e.g. vcan0 (--backend can; default: can.channel of the config)")
     p.add_argument("--interface", choices=("socketcan", "virtual"), default=None, help="python-can interface (default: can.interface of the config)")
@@ -87,16 +88,15 @@ def _check_args(args) -> None:
         problems.append(("--out", args.out, "a file in an existing directory"))
     if args.clock == "fake" and args.backend == "can":
         problems.append(("--clock", "fake", "'real' with --backend can (the bus runs in real time)"))
+    if args.controller is not None:
+        problems += controller_problems([args.controller])
     if problems:
         raise ConfigError(problems)
 
 
 def _make_can_backend(cfg, cfg_path: Path, args, pacing: str):
-    try:
-        from presscontrol.io import can as can_mod
-    except ImportError as exc:
-        raise ConfigError([("--backend", "can", f"the CAN backend (presscontrol.io.can could not be imported: {exc})")]) from None
     from presscontrol.frames import load_frame_map
+    from presscontrol.io import can as can_mod
 
     params = getattr(cfg, "can", None) or can_mod.CanParams()
     changes = {}
@@ -137,22 +137,16 @@ def run(args) -> int:
     T = 1.0 / lp.rate_hz
 
     # the pipeline
-    try:
-        from presscontrol.control.pipeline import make_pipeline
-    except ImportError:
-        raise ConfigError([("--controller", args.controller, "a controller (the control package is missing)")]) from None
-    try:
-        from presscontrol.control import controller_names
+    from presscontrol.control.pipeline import make_pipeline
 
-        names = tuple(controller_names())
-    except ImportError:
-        names = ()
-    if args.controller is not None and names and args.controller not in names:
-        raise ConfigError([("--controller", args.controller, "one of " + ", ".join(names))])
     pipe = None
     if loaded is not None:  # a scenario with a recipe runs the press cycle (docs/cycle.md)
         from presscontrol.cycle.pipeline import scenario_cycle_pipeline
 
+        if loaded.scenario.recipe is not None and args.controller is not None:
+            bad = controller_problems([args.controller], force=True)
+            if bad:
+                raise ConfigError(bad)
         pipe = scenario_cycle_pipeline(loaded, cfg, args.controller)
     if pipe is None:
         pipe = make_pipeline(cfg, args.controller, tp)

@@ -22,53 +22,35 @@ Per cycle, ``step(t_s, dt_s, x1_m, p1_pa, p2_pa) -> u_v`` runs
 * ``limit``: clamp to +-``u_limit_v`` (the valve range unless the caller lowers it), non-finite -> 0 V;
 * ``publish(u_ctrl_v, u_v)``: refresh ``values`` (a caller running the stages one by one calls it after limit).
 
+``setpoint`` (a :class:`~presscontrol.control.reference.Setpoint`) says what the reference controls: position
+(with force limits) or force; ``controlled_variable`` reads it. For a position controller it is position
+control without limits; a force-capable controller (:mod:`presscontrol.control.force`) brings its own, which
+the press cycle's sequencer writes.
+
 ``columns``/``values`` name and hold every signal of the cycle (values updated in place, no allocation):
-the reference, the estimate, the error, the commands, the hold flag, the controller index and the union of
-all controllers' diagnostics (a column the active controller does not have is NaN), so that the columns stay
-the same across a controller switch.
+the reference, the estimate, the error, the commands, the hold flag, the controller index (into the registered
+names) and the union of every registered controller's diagnostics (:mod:`presscontrol.control.registry`; a
+column the active controller does not have is NaN), so that the columns stay the same across a controller
+switch.
 """
 
 from __future__ import annotations
 
 import math
 
-from presscontrol.control import make_controller
-from presscontrol.control.gains import CONTROLLERS as _CONTROLLERS
+from presscontrol.control import make_controller, registry
 from presscontrol.control.estimators import VelocityEstimator
+from presscontrol.control.reference import Setpoint, Variable
 from presscontrol.hydraulics import HydraulicModel
 from presscontrol.trajectory import Trajectory, make_trajectory, stop_trajectory
 
 BASE_COLUMNS = ("x1d_m", "v1d_mps", "a1d_mps2", "j1d_mps3", "x2_est_mps", "e_m", "u_ctrl_v", "u_v", "hold",
                 "controller")
 _NAN = math.nan
-#: the controller names make_pipeline accepts
-CONTROLLERS = tuple(_CONTROLLERS)
+#: the controller names make_pipeline accepts (a live view of the registry)
+CONTROLLERS = registry.NAMES
 #: hold() stops the reference from its own state when the ram is within this of it, else from the measurement
 HOLD_FROM_REFERENCE_M = 2e-4
-
-
-def _diag_names_of_all() -> tuple[str, ...]:
-    from presscontrol.control.edo import EdoController
-
-    classes = [EdoController]
-    try:
-        from presscontrol.control.arc import ArcController
-
-        classes.append(ArcController)
-    except ImportError:  # pragma: no cover
-        pass
-    try:
-        from presscontrol.control.pid import PidController
-
-        classes.append(PidController)
-    except ImportError:  # pragma: no cover
-        pass
-    names: list[str] = []
-    for cls in classes:
-        for n in cls.diag_names:
-            if n not in names and n not in BASE_COLUMNS:
-                names.append(n)
-    return tuple(names)
 
 
 class Pipeline:
@@ -77,7 +59,7 @@ class Pipeline:
     __slots__ = ("model", "control_params", "controller", "controller_names", "estimator", "trajectory",
                  "columns", "values", "u_limit_v", "t0", "x1", "x2", "p1", "p2", "x1d", "v1d", "a1d", "j1d",
                  "u", "holding", "_t_last", "_dmap", "_dslice", "_ndiag_cols", "_diag_start", "_ctrl_index",
-                 "period_s", "dt_max_s", "stalls")
+                 "period_s", "dt_max_s", "stalls", "setpoint")
 
     def __init__(self, model: HydraulicModel, control_params, controller_name: str, trajectory: Trajectory,
                  period_s: float = 1e-3):
@@ -87,12 +69,11 @@ class Pipeline:
         self.period_s = float(period_s)
         self.dt_max_s = float(control_params.dt_max_periods) * self.period_s
         self.stalls = 0
-        from presscontrol.control.gains import CONTROLLERS
-
-        self.controller_names = tuple(CONTROLLERS)
+        #: the registered names when this pipeline was built: the ``controller`` column is an index into them
+        self.controller_names = registry.names()
         self.estimator = VelocityEstimator(control_params.velocity_filter_hz, self.period_s)
         self.trajectory = trajectory
-        diag_cols = _diag_names_of_all()
+        diag_cols = registry.diagnostic_columns(exclude=BASE_COLUMNS)
         self.columns = BASE_COLUMNS + diag_cols
         self._diag_start = len(BASE_COLUMNS)
         self._ndiag_cols = len(diag_cols)
@@ -111,6 +92,10 @@ class Pipeline:
     # ---- set-up (not per cycle)
     def _use(self, ctrl) -> None:
         self.controller = ctrl
+        # what the reference controls: a force-capable controller's own Setpoint (the sequencer writes it),
+        # else position control without limits
+        sp = getattr(ctrl, "sp", None)
+        self.setpoint = sp if isinstance(sp, Setpoint) else Setpoint()
         self._ctrl_index = float(self.controller_names.index(ctrl.name)) if ctrl.name in self.controller_names else -1.0
         cols = self.columns
         dmap = []
@@ -123,6 +108,11 @@ class Pipeline:
         vals = self.values
         for i in range(self._diag_start, len(vals)):
             vals[i] = _NAN
+
+    @property
+    def controlled_variable(self) -> Variable:
+        """The controlled variable of the present reference (reference.Variable: POSITION or FORCE)."""
+        return self.setpoint.variable
 
     def reset(self, t_s: float, x1_m: float, p1_pa: float, p2_pa: float) -> None:
         """Enable: the reference time starts at ``t_s``; estimator and controller start from the measurement

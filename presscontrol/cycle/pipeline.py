@@ -17,18 +17,20 @@ that put the valve at null, a disable).
 Extra columns: ``force_n`` (A1 p1 - A2 p2 from the transducers), ``force_cmd_n`` (the force reference of the
 loop in command, or the force itself in position control), ``force_sel`` (which loop commands:
 :data:`~presscontrol.control.force.SEL_NAMES`), ``cycle_step`` (the step index; -2 an implicit decompress,
-len(steps) once done), ``cycle_phase`` (:data:`~presscontrol.cycle.sequencer.PHASE_NAMES`).
+len(steps) once done), ``cycle_phase`` (:data:`~presscontrol.cycle.sequencer.PHASE_NAMES`), ``ref_variable``
+(the controlled variable of the reference, ``setpoint.variable``: :data:`~presscontrol.control.reference.VARIABLE_NAMES`).
 """
 
 from __future__ import annotations
 
-from presscontrol.control.force import FORCE_DIAG, MODE_POSITION, make_force_controller
+from presscontrol.control import registry
+from presscontrol.control.force import MODE_POSITION, make_force_controller
 from presscontrol.control.pipeline import Pipeline
 from presscontrol.cycle.sequencer import DONE
 from presscontrol.hydraulics import HydraulicModel
 from presscontrol.trajectory import HoldTrajectory
 
-CYCLE_COLUMNS = ("cycle_step", "cycle_phase")
+CYCLE_COLUMNS = ("cycle_step", "cycle_phase", "ref_variable")
 
 
 class CyclePipeline(Pipeline):
@@ -37,7 +39,8 @@ class CyclePipeline(Pipeline):
     def __init__(self, model, control_params, controller_name, recipe, start_m: float, auto_start: bool = True,
                  curve_points: int | None = None):
         super().__init__(model, control_params, controller_name, HoldTrajectory(start_m))
-        self.columns = self.columns + tuple(c for c in FORCE_DIAG + CYCLE_COLUMNS if c not in self.columns)
+        # the force-capable variants' diagnostics (force_n, force_cmd_n, force_sel, ...) from the registry
+        self.columns = self.columns + registry.diagnostic_columns(exclude=self.columns + CYCLE_COLUMNS, force=True) + CYCLE_COLUMNS
         self.values = [0.0] * len(self.columns)
         self._ci = self.columns.index(CYCLE_COLUMNS[0])
         self.recipe = None
@@ -127,6 +130,7 @@ class CyclePipeline(Pipeline):
         else:
             v[i] = float(seq.k)
             v[i + 1] = float(seq.phase)
+        v[i + 2] = float(self.setpoint.variable)
 
 
 def make_cycle_pipeline(press_config, controller_name, recipe, start_m: float) -> CyclePipeline:
