@@ -118,9 +118,10 @@ def test_the_old_reaction_name_hold_is_refused_naming_controlled_stop(tmp_path):
 
 
 def test_each_controller_diagnostic_quantity_has_one_column():
-    from presscontrol.control.pipeline import BASE_COLUMNS, _diag_names_of_all
+    from presscontrol.control import registry
+    from presscontrol.control.pipeline import BASE_COLUMNS
 
-    cols = BASE_COLUMNS + _diag_names_of_all()
+    cols = BASE_COLUMNS + registry.diagnostic_columns(exclude=BASE_COLUMNS)
     assert [c for c in cols if c.startswith("alpha2_dot")] == ["alpha2_dot_nps"]   # EDO and ARC alike
 
 

@@ -78,7 +78,7 @@ def test_a_registered_controller_runs_through_pressctl_sim_with_its_diagnostics_
     col = {c: data[:, header.index(c)] for c in header}
     # the recorded columns are the law's own values: its error is the measurement minus the reference
     assert np.all(np.isfinite(col["tst_e_um"]))
-    np.testing.assert_allclose(col["tst_e_um"], (col["x1_meas_m"] - col["x1d_m"]) * 1e6, atol=1e-3)
+    np.testing.assert_allclose(col["tst_e_um"], (col["x1_m"] - col["x1d_m"]) * 1e6, atol=1e-3)
     assert np.max(np.abs(col["tst_u_p_v"])) > 0.1  # it did act
     assert np.all(col["controller"] == registry.names().index(test_pd))
     # another controller's diagnostics are NaN in this run (same columns for every controller)

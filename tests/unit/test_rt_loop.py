@@ -200,7 +200,7 @@ def test_a_wake_up_late_by_more_than_the_fault_slots_writes_null_in_that_cycle_n
     seen = []  # what a monitor (the daemon's status is sent from one) sees: fault bits next to the command
 
     def monitor(lp):
-        seen.append((lp.fault_bits, lp.u_v, lp.hold_open))
+        seen.append((lp.fault_bits, lp.u_v, lp.holding_valve_open))
         return 0
 
     loop, _, _ = make(io=io, pipe=pipe, clock=clock, overrun_fault_slots=5, monitors=(monitor,))

@@ -314,7 +314,7 @@ def test_a_socketpair_broken_for_sending_latches_in_that_cycle_and_stops(rig, wh
     rig.cycles(100)
     assert rig.send(P.C_ENABLE)[0] == P.R_OK
     rig.cycles(100)
-    assert rig.backend.last_hold_open
+    assert rig.backend.last_holding_valve_open
     rig.drain()
     rig.sup.shutdown(socket.SHUT_RD)
     if when == "ack":
@@ -329,7 +329,7 @@ def test_a_socketpair_broken_for_sending_latches_in_that_cycle_and_stops(rig, wh
                 break
     assert rig.svc.lost
     assert rig.loop.fault_bits & (1 << 16)
-    assert rig.backend.last_u_v == 0.0 and rig.backend.last_hold_open is False  # in that same cycle
+    assert rig.backend.last_u_v == 0.0 and rig.backend.last_holding_valve_open is False  # in that same cycle
     assert rig.loop._stop
 
 
