@@ -44,6 +44,10 @@ sensors:
 
 frame_map: frames/canopen-aio.yaml
 
+# CANopen devices for --backend canopen (docs/commissioning-canopen.md): valve, transducers and I/O node
+devices:
+  canopen: canopen/press-3nodes.yaml   # bus and nodes, relative to this file
+
 # The real-time loop (presscontrol/rt/params.py; `pressctl latency` shows which RT settings took effect).
 loop:
   rate_hz: 1000.0                 # Hz, cycle rate

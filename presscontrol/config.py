@@ -17,6 +17,7 @@ from presscontrol.control.gains import ControlParams
 from presscontrol.errors import ConfigError, show_value
 from presscontrol.frames import load_frame_map
 from presscontrol.hydraulics import HydraulicModel
+from presscontrol.devices.params import DevicesParams
 from presscontrol.io.can import CanParams
 from presscontrol.params import (
     ContactLoad,
@@ -44,6 +45,7 @@ def _press_config_fields():
         ("loop", LoopParams, section(LoopParams, "the real-time loop", required=True)),
         ("service", ServiceParams, section(ServiceParams, "the daemon: operator socket, soft limits, jog, logs")),
         ("can", CanParams, section(CanParams, "the CAN backend (python-can)")),
+        ("devices", DevicesParams, section(DevicesParams, "CANopen devices (the canopen backend)")),
         ("safety", SafetyParams, section(SafetyParams, "the safety monitors: limits, time filters, reaction per fault", complete=True)),
         ("frame_map", str, param("frames/canopen-aio.yaml", "-", "CAN frame map, relative to this file (checked by pressctl config check and at pressd start-up)")),
     ]

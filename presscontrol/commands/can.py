@@ -2,7 +2,7 @@
 
     pressctl can scan  [--interface I] [--channel C] [--config FILE] [--timeout S] [--json]
     pressctl can setup --config FILE [--interface I] [--channel C] [--start] [--json]
-    pressctl can simulate --config FILE [--interface I] [--channel C] [--duration S]
+    pressctl can simulate --config FILE [--interface I] [--channel C] [--duration S] [--scenario FILE]
 
 ``scan`` lists every node that answers (an SDO read of 0x1000 to each node-id, and any heartbeat heard) with
 its device type, identity 0x1018 (vendor-ID, product code, revision, serial number), device name 0x1008 and
@@ -12,8 +12,12 @@ a missing node or a wrong identity is an error naming the node (exit 2).
 ``simulate`` runs each configured node as a simulated device (:mod:`presscontrol.devices.sim`, from the
 node's EDS file: valve, transducers and I/O node behave as their profiles say), prints ``READY`` once they
 have booted and a JSON summary at exit. SIGUSR1 opens the I/O node's enable permissive, SIGUSR2 closes it
-(e-stop chain and permissive start closed); SIGTERM/SIGINT stop it (exit 0). The transducers report constant
-values (x1 0.1 m, p1 5 MPa, p2 1 MPa): the simulated press is not coupled to them yet.
+(e-stop chain and permissive start closed); SIGTERM/SIGINT stop it (exit 0). With ``--scenario FILE`` the
+scenario's simulated press (:mod:`presscontrol.sim.plant`) runs behind the nodes in lock-step with the SYNC
+(:class:`presscontrol.devices.sim.PressCoupling`: one plant sample per SYNC with the valve's spool actual
+value and the I/O node's holding-valve output, the transducer node's TPDO carrying the plant's readings in
+the configuration's scaling); the summary then has the plant's final state under ``plant``. Without it the
+transducers report constant values (x1 0.1 m, p1 5 MPa, p2 1 MPa).
 
 ``setup`` configures the nodes of ``--config`` as the controller does at start-up
 (:mod:`presscontrol.devices.setup`: identity check, heartbeat times, PDO mapping written and read back,
@@ -53,6 +57,9 @@ def add_parser(sub) -> None:
             q.add_argument("--start", action="store_true", help="NMT start the nodes after set-up (stopped again at exit)")
         else:
             q.add_argument("--duration", default=None, metavar="S", help="stop after S seconds (default: until SIGTERM)")
+            q.add_argument("--scenario", metavar="FILE", default=None,
+                           help="run the simulated press of this scenario behind the nodes, one sample per SYNC "
+                                "(default: the transducers report constant values)")
         q.set_defaults(func={"scan": scan, "setup": setup_cmd, "simulate": simulate}[name])
 
 
@@ -229,18 +236,44 @@ def simulate(args) -> int:
         if not (math.isfinite(duration) and 0.01 <= duration <= 1e7):
             raise ConfigError([("--duration", args.duration, "a number of seconds in [0.01, 1e7]")])
     cfg = _load_cfg(args)
+    plant, scaling = None, {}
+    if args.scenario is not None:
+        from pathlib import Path
+
+        from presscontrol.config import load_scenario
+        from presscontrol.sim.plant import Plant
+
+        if not Path(args.scenario).is_file():
+            raise ConfigError([("--scenario", args.scenario, "an existing scenario YAML file")])
+        scaling = signal_scaling(cfg)
+        missing = [name for name in ("u_v", "x1_m", "p1_pa", "p2_pa", "hold_open") if name not in scaling]
+        if missing:
+            raise ConfigError([("--config", args.config, f"a configuration mapping {', '.join(missing)} (the press's signals)")])
+        if scaling["p1_pa"][1] != scaling["p2_pa"][1]:
+            raise ConfigError([("--config", args.config, "p1_pa and p2_pa in the same scaling (one pressure LSB on the simulated transducers)")])
+        plant = Plant.from_scenario(load_scenario(args.scenario), dt_s=cfg.params.sync_period_s)
     net = _bus(args, cfg)
     kinds = {"valve_cia408": sim.SimValve, "transducer_cia404": sim.SimTransducers, "io_cia401": sim.SimIo}
     devices = {}
     stop = []
+    coupling = None
     try:
+        if plant is not None:   # subscribed to SYNC before the nodes: the plant steps before they answer it
+            coupling = sim.PressCoupling(net, plant, scaling["u_v"][1], hold_bit=scaling["hold_open"][2])
         for n in cfg.nodes:
-            devices[n.name] = kinds[n.profile](net, n.node_id, cfg.eds_paths[n.node_id])
+            kw = {}
+            if n.profile == "transducer_cia404" and plant is not None:
+                kw = dict(position_lsb_m=scaling["x1_m"][1], pressure_lsb_pa=scaling["p1_pa"][1])
+            devices[n.name] = kinds[n.profile](net, n.node_id, cfg.eds_paths[n.node_id], **kw)
+        first = lambda kind: next((d for d in devices.values() if isinstance(d, kind)), None)  # noqa: E731
         for d in devices.values():
             if isinstance(d, sim.SimIo):
                 d.set_inputs(0x03)
             if isinstance(d, sim.SimTransducers):
                 d.set_values(0.1, 5.0e6, 1.0e6)
+        if coupling is not None:
+            coupling.attach(first(sim.SimValve), first(sim.SimTransducers), first(sim.SimIo))
+        for d in devices.values():
             d.boot()
 
         def permissive(bits):
@@ -270,5 +303,21 @@ def simulate(args) -> int:
         if isinstance(d, sim.SimIo):
             entry.update(outputs=d.outputs)
         summary[name] = entry
+    if coupling is not None:
+        summary["plant"] = coupling.status()
     print(json.dumps(summary), flush=True)
     return 0
+
+
+def signal_scaling(cfg) -> dict:
+    """{signal: (node name, scale, bit)} of every mapped signal of a CANopen configuration (bit: of a bits
+    entry, else -1)."""
+    out = {}
+    for n in cfg.nodes:
+        for p in (*n.tpdos, *n.rpdos):
+            for e in p.entries:
+                if e.signal:
+                    out[e.signal] = (n.name, e.scale, -1)
+                for b in e.bits:
+                    out[b.signal] = (n.name, 1.0, b.bit)
+    return out

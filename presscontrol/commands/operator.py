@@ -135,6 +135,9 @@ def cmd_status(args) -> int:
         f"io         {rep.get('backend')}  rx {rep['io_rx_frames']:.0f}  tx {rep['io_tx_frames']:.0f}  tx_fail {rep['io_tx_fail']:.0f}  "
         f"bus_off {rep['io_bus_off']:.0f}  node {nmt_name(rep['io_device_state'])}  sensor_age {_fmt(rep['io_sensor_age_s'], 1e3, 1, ' ms')}",
     ]
+    from presscontrol.devices.backend import format_nodes
+
+    lines += format_nodes(rep.get("nodes") or [])
     cyc = rep.get("press_cycle")
     if cyc:
         lines.append(f"cycle      {cyc.get('recipe')}  part {cyc.get('part_id') or '-'}  "

@@ -41,7 +41,7 @@ from pathlib import Path
 from presscontrol.errors import ConfigError
 
 TRAJECTORIES = ("paper-I", "paper-II", "hold")
-BACKENDS = ("inprocess", "can", "loopback")
+BACKENDS = ("inprocess", "can", "loopback", "canopen")
 
 
 def add_parser(sub) -> None:
@@ -86,7 +86,7 @@ def _check_args(args) -> None:
     out = Path(args.out)
     if out.is_dir() or not out.parent.exists():
         problems.append(("--out", args.out, "a file in an existing directory"))
-    if args.clock == "fake" and args.backend == "can":
+    if args.clock == "fake" and args.backend in ("can", "canopen"):
         problems.append(("--clock", "fake", "'real' with --backend can (the bus runs in real time)"))
     if problems:
         raise ConfigError(problems)
@@ -174,6 +174,10 @@ def run(args) -> int:
         from presscontrol.io.loopback import LoopbackIO
 
         backend = LoopbackIO("integrator", x0_m=0.125, stroke_m=cfg.press.stroke_m, period_s=T)
+    elif args.backend == "canopen":  # the CANopen nodes of devices.canopen (docs/commissioning-canopen.md)
+        from presscontrol.devices.backend import open_backend
+
+        backend = open_backend(cfg, cfg_path, args)
     else:
         backend = _make_can_backend(cfg, cfg_path, args, lp.pacing)
     backend.open()  # IOSetupError (a PressControlError): exit 2 with its message
@@ -209,6 +213,7 @@ def run(args) -> int:
     summary = summarize(rows, cols, res, metric_start)
     summary.update({
         "backend": args.backend if args.backend != "can" else f"can ({backend.params.interface} {backend.params.channel})",
+        **({"nodes": backend.nodes_status(), "device_fault": backend.fault} if args.backend == "canopen" else {}),
         "controller": controller,
         "pacing": lp.pacing,
         "duration_s": duration,

@@ -185,6 +185,15 @@ class CanopenParams:
         return out
 
 
+@dataclass(frozen=True)
+class DevicesParams:
+    """The press configuration's ``devices:`` section: which device configuration the ``canopen`` backend
+    (``pressctl run --backend canopen``, ``pressd --backend canopen``) sets up and runs."""
+
+    canopen: str | None = param(None, "-", "CANopen configuration (config/canopen/*.yaml: bus and nodes), relative to "
+                                "this file; used by --backend canopen (null: none)")
+
+
 class CanopenConfig:
     """A validated configuration with each node's object dictionary loaded from its EDS/DCF file."""
 

@@ -244,3 +244,26 @@ def stop(net, cfg: CanopenConfig, heartbeat_task=None) -> None:
             pass
     if heartbeat_task is not None:
         heartbeat_task.stop()
+
+
+def configure(bus, cfg: CanopenConfig) -> list[NodeReport]:
+    """Set every node up (:func:`set_up`) through a ``canopen`` Network on an already open python-can ``bus``,
+    then stop that Network's Notifier thread and leave the bus open for the cycle (one handle on the
+    interface: some adapters allow only one). The nodes stay pre-operational; the cycle starts them."""
+    from .network import Network
+
+    net = Network(bus)
+    net.connect()
+    add_nodes(net, cfg)
+    try:
+        return set_up(net, cfg)
+    finally:
+        release(net)
+
+
+def release(net) -> None:
+    """Stop a Network's Notifier without shutting its bus down (the bus is the caller's)."""
+    if net.notifier is not None:
+        net.notifier.stop(net.NOTIFIER_SHUTDOWN_TIMEOUT)
+        net.notifier = None
+    net.bus = None

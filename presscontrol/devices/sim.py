@@ -47,6 +47,7 @@ class SimNode:
         network.add_node(self.node)
         self._rx: dict[int, list] = {}
         self._sync_count = 0
+        self._tx_table = None
         self._last_master_hb: float | None = None
         self._comm_fault = False
         self.emcy_sent: list[int] = []
@@ -127,6 +128,8 @@ class SimNode:
         # LocalNode calls this before it stores the value: store it first so the hooks read the new value
         self.node.data_store.setdefault(index, {})[subindex] = bytes(data)
         with self.lock:
+            if 0x1800 <= index <= 0x1BFF:
+                self._tx_table = None          # the master changed a TPDO: rebuilt at the next SYNC
             if index == 0x1016:
                 self._resubscribe_master_hb()
                 self._last_master_hb = None
@@ -139,6 +142,7 @@ class SimNode:
         with self.lock:
             if data[0] == P_START:
                 self._rebuild_rx()
+                self._tx_table = None
                 self._last_master_hb = time.monotonic() if self.master_hb_timeout_s() else None
             elif data[0] == P_STOP:
                 self.on_nmt_stopped()
@@ -152,7 +156,9 @@ class SimNode:
                 return
             self._sync_count += 1
             self.on_sync()
-            for cob, ttype, mapping in self._pdos(0x1800, 0x1A00):
+            if self._tx_table is None:         # read from the object dictionary once per (re)configuration
+                self._tx_table = self._pdos(0x1800, 0x1A00)
+            for cob, ttype, mapping in self._tx_table:
                 if 1 <= ttype <= 240 and self._sync_count % ttype == 0:
                     payload = b"".join(self.node.get_data(i, s)[: bits // 8] for i, s, bits in mapping)
                     self.network.send_message(cob, payload)
@@ -335,3 +341,48 @@ class SimIo(SimNode):
         self.write(P.OBJ_DIGITAL_OUT, 1, (self.outputs & ~mask) | (value & mask))
         if emcy is not None:
             self.send_emcy(emcy)
+
+
+class PressCoupling:
+    """The simulated press (:class:`presscontrol.sim.plant.Plant`) behind the simulated nodes, in lock-step
+    with the controller's SYNC: on every SYNC, before any node answers it, the plant takes one sample with
+    what the devices apply (the valve's spool actual value 0x6301:1, the I/O node's holding-valve output
+    0x6200:1 bit 0), then the transducer node's channels take the plant's readings (``plant.measure()``: the
+    sensor model's noise and resolution), which its TPDO of that SYNC carries. The controller's cycle and the
+    press then share one time base, whatever the machines' stalls (the plant does not move while no SYNC
+    comes, as the HIL rig's lock-step plant).
+
+    Create it on the network BEFORE the nodes (so that its SYNC subscription runs first), then attach the
+    nodes with :meth:`attach`. ``spool_v_per_lsb``: the valve's setpoint scaling (the configuration's ``u_v``
+    entry), volts at the plant's valve input per raw spool unit."""
+
+    def __init__(self, network, plant, spool_v_per_lsb: float, hold_bit: int = 0):
+        self.plant = plant
+        self.spool_v_per_lsb = float(spool_v_per_lsb)
+        self.hold_mask = 1 << int(hold_bit)
+        self.valve = self.transducers = self.io = None
+        self.steps = 0
+        self.lock = threading.Lock()
+        network.subscribe(0x080, self._on_sync)
+
+    def attach(self, valve=None, transducers=None, io=None) -> None:
+        self.valve, self.transducers, self.io = valve, transducers, io
+        self._publish()
+
+    def _publish(self) -> None:
+        if self.transducers is not None:
+            x1, p1, p2 = self.plant.measure()
+            self.transducers.set_values(x1, p1, p2)
+
+    def _on_sync(self, can_id, data, timestamp):
+        with self.lock:
+            u = self.valve.spool_raw * self.spool_v_per_lsb if self.valve is not None else 0.0
+            hold = bool(self.io.outputs & self.hold_mask) if self.io is not None else False
+            self.plant.step(u, hold_open=hold)
+            self.steps += 1
+            self._publish()
+
+    def status(self) -> dict:
+        p = self.plant
+        return {"t_s": round(p.t_s, 9), "steps": self.steps, "x1_m": p.x1_m, "x2_mps": p.x2_mps,
+                "p1_pa": p.p1_pa, "p2_pa": p.p2_pa}

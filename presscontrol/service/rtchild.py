@@ -44,7 +44,7 @@ import sys
 import time
 
 from presscontrol.params import Move
-from presscontrol.rt.loop import MONITOR_BASE, fault_names
+from presscontrol.rt.loop import DEVICE_FAULT, MONITOR_BASE, fault_names
 from presscontrol.trajectory import MovesTrajectory
 from presscontrol.service import protocol as P
 from presscontrol.service.motion import MutableHold, VelocityProfile
@@ -395,6 +395,8 @@ class RtService:
         if code == P.C_RESET:
             if not loop.fault_bits:
                 return P.R_OK, 0
+            if hasattr(self.backend, "reset_faults") and not self.backend.reset_faults():
+                loop.active_bits &= ~DEVICE_FAULT  # the backend's own latch (a node) cleared: its cause is gone
             left = loop.reset_faults()
             if left:
                 return P.R_CAUSE_PRESENT, left
@@ -619,6 +621,10 @@ def build(args, sock, shared_ring: bool = False):
             lp = dataclasses.replace(cfg.loop, pacing="bus")
         else:
             inner = InProcessIO(plant, follow_clock=True)  # the press moves on while the loop stalls (as a real one)
+    elif args.backend == "canopen":  # the CANopen nodes of devices.canopen (docs/commissioning-canopen.md)
+        from presscontrol.devices.backend import open_backend
+
+        inner = open_backend(cfg, args.config)
     else:
         from pathlib import Path
 

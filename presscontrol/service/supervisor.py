@@ -209,6 +209,10 @@ def _status_extras(rep: dict, cfg, ring) -> None:
             rep["x2_mps"] = v if v == v else None
         rep["ring"] = {"name": ring.name, "path": ring.path, "columns": list(ring.columns), "rate_hz": ring.rate_hz,
                        "areas_m2": [cfg.press.area_cap_m2, cfg.press.area_rod_m2]}
+        if any(c.startswith("co_") for c in ring.columns):  # the canopen backend: per-node health
+            from presscontrol.devices.backend import nodes_from_row
+
+            rep["nodes"] = nodes_from_row(ring.view.newest, ring.columns)
 
 
 class Client:

@@ -20,6 +20,21 @@ def cfg_data() -> dict:
     return yaml.safe_load(CFG_PATH.read_text())
 
 
+def relax_timeouts(data: dict, master_s: float = 1.0, rpdo_ms: int = 500, consumer_s: float | None = None) -> dict:
+    """The device-side timeouts a test loop (which VM stalls interrupt for 5-100 ms) can keep: the
+    controller-heartbeat consumers ``master_s``, the valve's setpoint timeout 0x2011 ``rpdo_ms``, and (when
+    given) the controller's consumer time of every node's heartbeat."""
+    for n in data["nodes"]:
+        if consumer_s is not None:
+            n["heartbeat_consumer_s"] = consumer_s
+        if n.get("master_heartbeat_timeout_s"):
+            n["master_heartbeat_timeout_s"] = master_s
+        for w in n.get("sdo_writes", []):
+            if w["index"] == 0x2011:
+                w["value"] = rpdo_ms
+    return data
+
+
 def parse(data):
     return parse_canopen_config(data, source="test.yaml", base=CFG_PATH.parent)
 

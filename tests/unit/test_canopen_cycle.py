@@ -16,7 +16,7 @@ from presscontrol.devices import profiles as P  # noqa: E402
 from presscontrol.devices.backend import CanopenIO  # noqa: E402
 from presscontrol.io.base import ST_DEVICE_FAULT, Feedback  # noqa: E402
 
-from canopen_bench import Bench, cfg_data  # noqa: E402
+from canopen_bench import Bench, cfg_data, relax_timeouts  # noqa: E402
 
 ESTOP_OK, PERMISSIVE = 0x01, 0x02
 
@@ -24,14 +24,7 @@ ESTOP_OK, PERMISSIVE = 0x01, 0x02
 def rig_data():
     """The shipped configuration with the device-side timeouts the test loop (which VM stalls interrupt
     for 5-100 ms) can keep: the valve's setpoint timeout 0x2011 500 ms, the controller-heartbeat consumers 1 s."""
-    data = cfg_data()
-    for n in data["nodes"]:
-        if n.get("master_heartbeat_timeout_s"):
-            n["master_heartbeat_timeout_s"] = 1.0
-        for w in n.get("sdo_writes", []):
-            if w["index"] == 0x2011:
-                w["value"] = 500
-    return data
+    return relax_timeouts(cfg_data())
 
 
 @pytest.fixture
@@ -136,10 +129,10 @@ def test_valve_fault_latches_and_needs_a_reset_that_sends_the_fault_reset(rig):
     run_until(b, io, lambda fb: valve.state == P.VALVE_ACTIVE, u_v=2.0)
     valve.fault("injected valve fault", P.EMCY_VALVE_CONTROL)
     run_until(b, io, lambda fb: bool(io.fault), u_v=2.0)
-    assert "valve reports Fault" in io.fault and not io.enabled and io.health.emcy_count >= 1
+    assert "node valve reports Fault" in io.fault and not io.enabled and io.health.emcy_count >= 1
     cycles(b, io, 5, u_v=2.0)
     assert valve.state == P.VALVE_FAULT                              # nothing but a reset leaves Fault
-    assert io.reset().startswith("refused: valve reports Fault")   # still in Fault: the latch stays, but
+    assert io.reset().startswith("refused: node valve reports Fault")   # still in Fault: the latch stays, but
     run_until(b, io, lambda fb: valve.state == P.VALVE_DISABLED)   # the fault reset went out with it
     run_until(b, io, lambda fb: io.reset() == "")
     assert io.enable() == ""
