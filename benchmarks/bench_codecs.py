@@ -83,7 +83,7 @@ def main(argv=None) -> int:
     def cycle_batch(k: int) -> tuple[float, float]:
         t_read = t_write = 0.0
         for i in range(k):
-            frames[1].data = status.codec.encode([i & 0xFF, 0])
+            frames[1].data = status.codec.encode([i & 0xFF, 0, 1])   # dev_alive, dev_status, permissive closed
             for m in frames:
                 m.timestamp = time.time()
                 q.put_nowait(m)

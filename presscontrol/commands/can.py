@@ -12,7 +12,9 @@ a missing node or a wrong identity is an error naming the node (exit 2).
 ``simulate`` runs each configured node as a simulated device (:mod:`presscontrol.devices.sim`, from the
 node's EDS file: valve, transducers and I/O node behave as their profiles say), prints ``READY`` once they
 have booted and a JSON summary at exit. SIGUSR1 opens the I/O node's enable permissive, SIGUSR2 closes it
-(e-stop chain and permissive start closed); SIGTERM/SIGINT stop it (exit 0). With ``--scenario FILE`` the
+(e-stop chain and permissive start closed); ``--lose-node NAME --lose-at-s S`` makes that node fall off the bus
+(:meth:`~presscontrol.devices.sim.SimNode.silence`: a pulled connector) at S (without ``--lose-at-s``: on
+SIGHUP); SIGTERM/SIGINT stop it (exit 0). With ``--scenario FILE`` the
 scenario's simulated press (:mod:`presscontrol.sim.plant`) runs behind the nodes in lock-step with the SYNC
 (:class:`presscontrol.devices.sim.PressCoupling`: one plant sample per SYNC with the valve's spool actual
 value and the I/O node's holding-valve output, the transducer node's TPDO carrying the plant's readings in
@@ -57,6 +59,11 @@ def add_parser(sub) -> None:
             q.add_argument("--start", action="store_true", help="NMT start the nodes after set-up (stopped again at exit)")
         else:
             q.add_argument("--duration", default=None, metavar="S", help="stop after S seconds (default: until SIGTERM)")
+            q.add_argument("--lose-node", metavar="NAME", default=None,
+                           help="this node falls off the bus (no heartbeat, no PDO: a pulled connector) at --lose-at-s")
+            q.add_argument("--lose-at-s", metavar="S", default=None,
+                           help="when --lose-node goes: plant time with --scenario, else seconds after READY "
+                                "(default: on SIGHUP)")
             q.add_argument("--scenario", metavar="FILE", default=None,
                            help="run the simulated press of this scenario behind the nodes, one sample per SYNC "
                                 "(default: the transducers report constant values)")
@@ -281,6 +288,19 @@ def simulate(args) -> int:
                 if isinstance(d, sim.SimIo):
                     d.set_inputs(bits)
 
+        lose = devices.get(args.lose_node) if args.lose_node else None
+        if args.lose_node and lose is None:
+            raise ConfigError([("--lose-node", args.lose_node, f"a configured node ({', '.join(devices)})")])
+        lose_at = math.inf                      # no --lose-at-s: the node goes on SIGHUP (lose_now)
+        if args.lose_at_s is not None:
+            try:
+                lose_at = float(args.lose_at_s)
+            except ValueError:
+                lose_at = math.nan
+            if not (math.isfinite(lose_at) and lose_at >= 0.0):
+                raise ConfigError([("--lose-at-s", args.lose_at_s, "a number of seconds >= 0")])
+        lose_now = []
+        sig.signal(sig.SIGHUP, lambda *_: lose_now.append(1))
         sig.signal(sig.SIGUSR1, lambda *_: permissive(0x01))
         sig.signal(sig.SIGUSR2, lambda *_: permissive(0x03))
         sig.signal(sig.SIGTERM, lambda *_: stop.append(1))
@@ -288,6 +308,11 @@ def simulate(args) -> int:
         print("READY", flush=True)
         t0 = time.monotonic()
         while not stop and (duration is None or time.monotonic() - t0 < duration):
+            if lose is not None and not lose.silent and (lose_now or
+                                                         (plant.t_s if plant is not None else time.monotonic() - t0) >= lose_at):
+                lose.silence()
+                print(json.dumps({"event": "node_lost", "node": args.lose_node,
+                                  "t_s": plant.t_s if plant is not None else time.monotonic() - t0}), file=sys.stderr, flush=True)
             for d in devices.values():
                 d.poll()
             time.sleep(0.001)
@@ -297,7 +322,8 @@ def simulate(args) -> int:
         net.disconnect()
     summary = {}
     for name, d in devices.items():
-        entry = {"node_id": d.node_id, "nmt_state": d.nmt_state, "tpdos_sent": d.tpdos_sent, "emcy": d.emcy_sent}
+        entry = {"node_id": d.node_id, "nmt_state": d.nmt_state, "tpdos_sent": d.tpdos_sent, "emcy": d.emcy_sent,
+                 "silent": d.silent, "syncs": d._sync_count}
         if isinstance(d, sim.SimValve):
             entry.update(state=d.state, spool_raw=d.spool_raw, fault=d.fault_reason)
         if isinstance(d, sim.SimIo):

@@ -21,7 +21,8 @@ Safety, enforced in the backend so that no caller can skip it:
 In the RT loop (:func:`open_backend`, ``pressctl run --backend canopen`` and pressd): :meth:`open` opens the
 bus, configures every node through ``canopen`` on that same bus (:func:`presscontrol.devices.setup.configure`;
 its Notifier is stopped again before the cycle) and the first :meth:`write` sends NMT start, so the nodes'
-consumers of the controller's heartbeat start with the cycle that feeds them. The valve's enable follows the
+consumers of the controller's heartbeat start with the cycle that feeds them; :meth:`close` sends them NMT stop
+(valve Disabled, I/O outputs to their error values). The valve's enable follows the
 loop (``enable_on_hold``): the loop opens the holding valve exactly while it runs closed loop, so a write with
 ``hold_open`` requests Device mode active (granted as by :meth:`enable`) and one without it disables the valve.
 The controller's heartbeat goes out every ``master_heartbeat_s`` of wall time (also in bus pacing, where
@@ -124,11 +125,16 @@ class CanopenIO(PlantIO):
         self._pending = []
         self._fileno = None
         self._sensor_frames = tuple({self._sig[s][0] for s in ("x1_m", "p1_pa", "p2_pa")})
-        self._perm = tuple(self._sig[s] for s in PERMISSIVE_SIGNALS if s in self._sig)
+        self._perm = tuple((*self._sig[s], self._node_of(self._sig[s][0]).heartbeat_consumer_s)
+                           for s in PERMISSIVE_SIGNALS if s in self._sig)
         self._status = self._sig.get("valve_statusword")
         self._x1, self._p1, self._p2 = ((self._rx[self._sig[n][0]][1], self._sig[n][1]) for n in ("x1_m", "p1_pa", "p2_pa"))
         self._seq_frame = self._sig["x1_m"][0]
         self._sensor_timeout = min(fm.by_id[fid].timeout_s for fid in self._sensor_frames)
+
+    def _node_of(self, frame_id: int):
+        k = self._rx[frame_id][3]
+        return self.cfg.nodes[k]
 
     # --- outside the cycle --------------------------------------------------------------------------------
     def open(self) -> None:
@@ -160,6 +166,11 @@ class CanopenIO(PlantIO):
 
     def close(self) -> None:
         self.safe_output()
+        if self.set_up_nodes and self._started and self.bus is not None:
+            # we started the nodes: NMT stop them (valve Disabled, I/O outputs to their error values) rather than
+            # leave them to time out on the controller's heartbeat
+            for n in self.cfg.nodes:
+                self._send(_nmt_stop(n.node_id))
         self._open = False
         if self._own_bus and self.bus is not None:
             self.bus.shutdown()
@@ -255,8 +266,10 @@ class CanopenIO(PlantIO):
     def _check(self, now: float) -> bool:
         """True when the outputs must be safe now."""
         perm = True
-        for fid, i in self._perm:
-            if self._last_rx[fid] < 0.0 or not self._rx[fid][1][i]:
+        last = self._last_rx
+        for fid, i, stale_s in self._perm:       # a permissive not heard of for its node's consumer time is open
+            t = last[fid]
+            if t < 0.0 or now - t > stale_s or not self._rx[fid][1][i]:
                 perm = False
         self.permissive = perm
         if not perm:
@@ -376,6 +389,11 @@ class CanopenIO(PlantIO):
             return False
         if not self._started:
             return True           # the nodes start (and SYNC comes) with the first write: nothing to wait for
+        if self._last_rx[self._seq_frame] < 0.0:
+            # starting: the nodes answer their first SYNC only once they have processed NMT start; until the
+            # first sample, wait one SYNC period at a time (each cycle sends SYNC again), so that a slow start
+            # is not one long wait (the loop would count it as an overrun)
+            timeout_s = min(timeout_s, self.cfg.params.sync_period_s)
         fd = self._fileno
         sensors = self._sensor_frames
         for msg in self._pending:
@@ -479,6 +497,12 @@ class CanopenIO(PlantIO):
         if msg is not None:
             self._pending.append(msg)
         return msg
+
+
+def _nmt_stop(node_id: int):
+    import can
+
+    return can.Message(arbitration_id=0x000, data=bytes([0x02, node_id]), is_extended_id=False)
 
 
 def open_backend(cfg, cfg_path, args=None) -> CanopenIO:

@@ -67,6 +67,16 @@ class SimNode:
     def stop(self) -> None:
         self.node.nmt.stop_heartbeat()
 
+    silent = False
+
+    def silence(self, why: str = "connector pulled") -> None:
+        """The node falls off the bus (a pulled connector, a dead node): no heartbeat, no PDO, no EMCY from
+        now on, and the node takes its own communication-fault reaction (it no longer sees the controller)."""
+        with self.lock:
+            self.node.nmt.stop_heartbeat()
+            self.on_comm_fault(why, None)
+            self.silent = True
+
     # --- object access ----------------------------------------------------------------------------------
     def read(self, index: int, subindex: int = 0):
         var = self.node.object_dictionary.get_variable(index, subindex)
@@ -137,6 +147,8 @@ class SimNode:
                 self.on_object_written(index, subindex, od.decode_raw(data))
 
     def _on_nmt(self, can_id, data, timestamp):
+        if self.silent:
+            return
         if len(data) != 2 or data[1] not in (0, self.node_id):
             return
         with self.lock:
@@ -151,6 +163,8 @@ class SimNode:
         self._last_master_hb = time.monotonic()
 
     def _on_sync(self, can_id, data, timestamp):
+        if self.silent:
+            return
         with self.lock:
             if self.node.nmt.state != "OPERATIONAL":
                 return
@@ -165,6 +179,8 @@ class SimNode:
                     self.tpdos_sent += 1
 
     def _on_rpdo(self, can_id, data, timestamp):
+        if self.silent:
+            return
         with self.lock:
             if self.node.nmt.state != "OPERATIONAL":
                 return
@@ -193,6 +209,8 @@ class SimNode:
             self.on_poll(now)
 
     def send_emcy(self, code: int, register: int = 0x11) -> None:
+        if self.silent:
+            return
         self.emcy_sent.append(code)
         self.network.send_message(0x80 + self.node_id, struct.pack("<HB5x", code, register))
 

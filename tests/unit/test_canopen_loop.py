@@ -165,3 +165,54 @@ def test_pressctl_run_backend_canopen_closes_the_loop_over_the_three_nodes(tmp_p
           f"RMS {hil['rms_error_m'] * 1e6:.2f} vs {ref['rms_error_m'] * 1e6:.2f} um; bus timeouts {hil['bus_timeouts']}")
     assert hil["max_abs_error_m"] <= 1.5 * ref["max_abs_error_m"]
     assert hil["rms_error_m"] <= 1.5 * ref["rms_error_m"]
+
+
+def test_a_node_lost_at_run_time_latches_a_fault_naming_it_and_leaves_the_press_safe(tmp_path, capsys):
+    """The I/O node falls off the bus (a pulled connector) while the loop runs trajectory II: within its
+    consumer time the backend latches a fault naming it, the loop latches DEVICE_FAULT, the valve is
+    commanded Disabled (spool null) and the node's own reaction closed the holding valve."""
+    from presscontrol.devices import profiles as P
+
+    data = canopen_data(interface="virtual")
+    rig = SimPress(data)
+    lost_at = []
+
+    def pull():                       # at 1 s of plant time (it moves with the cycles only): in closed loop
+        while rig.plant.t_s < 1.0 and not done.is_set():
+            time.sleep(0.005)
+        if not done.is_set():
+            lost_at.append(rig.plant.t_s)
+            rig.io.silence()
+
+    done = threading.Event()
+    timer = threading.Thread(target=pull, daemon=True)
+    try:
+        cfg_path = press_config(tmp_path, dict(data, channel=rig.channel), pacing="bus", bus_timeout_s=0.5)
+        run_mod, ns = run_cmd(tmp_path, cfg_path, "canopen", "duration", 3.0)
+        timer.start()
+        rc = run_mod.run(ns)
+        summary = json.loads(capsys.readouterr().out)
+        time.sleep(0.05)
+        valve_state, spool, outputs = rig.valve.state, rig.valve.spool_raw, rig.io.outputs
+    finally:
+        done.set()
+        timer.join(2.0)
+        rig.close()
+    assert lost_at, "the node was never pulled (the run ended before 1 s)"
+    assert summary["enable_cycle"] is not None and summary["first_fault_t_s"] > 0.5   # closed loop, then the loss
+    assert rc == 1 and "DEVICE_FAULT" in summary["faults"], summary["faults"]
+    assert summary["device_fault"].startswith("node io (0x40) lost: no heartbeat for"), summary["device_fault"]
+    nodes = {n["name"]: n for n in summary["nodes"]}
+    assert nodes["io"]["lost"] and not nodes["valve"]["lost"] and not nodes["transducers"]["lost"]
+    assert valve_state == P.VALVE_DISABLED and spool == 0 and outputs & 0x01 == 0
+    cols = run_mod_columns(tmp_path / "canopen.csv")
+    assert cols["co_io_lost"][-1] == 1.0 and cols["co_valve_lost"][-1] == 0.0 and cols["co_valve_nmt"][-1] == 5.0
+
+
+def run_mod_columns(path: Path) -> dict:
+    import numpy as np
+
+    with open(path) as fh:
+        header = fh.readline().strip().split(",")
+    rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {c: rows[:, i] for i, c in enumerate(header)}
