@@ -121,7 +121,6 @@ class CanopenIO(PlantIO):
         for k in range(len(cfg.nodes)):
             self.extra_values[4 * k] = -1.0
             self.extra_values[4 * k + 1] = float("inf")
-        self._sensor_pending = False
         self._pending = []
         self._fileno = None
         self._sensor_frames = tuple({self._sig[s][0] for s in ("x1_m", "p1_pa", "p2_pa")})
@@ -330,7 +329,6 @@ class CanopenIO(PlantIO):
                 h.emcy_code = out[0]
                 if node >= 0:
                     self._emcy[node] = int(out[0])
-        self._sensor_pending = False
         ev = self.extra_values
         state = 5.0
         oldest = 0.0

@@ -36,10 +36,15 @@ RUN_TIMEOUT_S = 400.0
 
 
 def press_config(tmp_path: Path, canopen: Path) -> Path:
-    """config/press.yaml in bus pacing (bus_timeout_s 0.5 s: lock-step across stalls) on these nodes."""
+    """config/press.yaml in bus pacing (bus_timeout_s 0.5 s: lock-step across stalls) on these nodes.
+
+    ``loop.overrun_fault_slots: 0`` (overruns counted, LOOP_OVERRUN never latched): that fault protects a real
+    press that keeps moving under the held command while the loop stalls; this press waits for the next SYNC,
+    and the UML guest stalls for more than 100 slots now and then (measured: LOOP_OVERRUN at t = 1.2 s in one
+    of three runs of trajectory II). Every other fault stays armed."""
     doc = yaml.safe_load(CONFIG.read_text())
     doc["frame_map"] = str((CONFIG.parent / doc["frame_map"]).resolve())
-    doc["loop"].update(pacing="bus", bus_timeout_s=0.5)
+    doc["loop"].update(pacing="bus", bus_timeout_s=0.5, overrun_fault_slots=0)
     doc["devices"] = {"canopen": str(canopen)}
     path = tmp_path / "press-canopen.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
@@ -122,7 +127,8 @@ def test_a_node_lost_at_run_time_over_vcan_latches_a_fault_naming_it(vcan_channe
                         "--scenario", scenario(SCENARIO), "--no-rt", "--out", tmp_path / "lost.csv", "--json", name="run-lost")
     rc, hil = run_json(ctl, "pressctl run --backend canopen")
     sim = devices_summary(dev)
-    print(f"node io pulled at plant time 2.0 s: faults {hil['faults']} at t = {hil['first_fault_t_s']}; {hil['device_fault']}")
+    print(f"node io pulled at plant time 2.0 s: faults {hil['faults']} at t = {hil['first_fault_t_s']:.3f} s; "
+          f"{hil['device_fault']}; {hil['cycles']} cycles, bus timeouts {hil['bus_timeouts']}")
     assert rc == 1 and "DEVICE_FAULT" in hil["faults"], f"{hil}\n{ctl.describe()}\n{dev.describe()}\n{early_cycles(tmp_path / 'lost.csv')}"
     assert hil["device_fault"].startswith("node io (0x40) lost: no heartbeat for"), hil["device_fault"]
     assert {n["name"] for n in hil["nodes"] if n["lost"]} == {"io"}
