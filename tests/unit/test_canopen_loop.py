@@ -169,8 +169,9 @@ def test_pressctl_run_backend_canopen_closes_the_loop_over_the_three_nodes(tmp_p
 
 def test_a_node_lost_at_run_time_latches_a_fault_naming_it_and_leaves_the_press_safe(tmp_path, capsys):
     """The I/O node falls off the bus (a pulled connector) while the loop runs trajectory II: within its
-    consumer time the backend latches a fault naming it, the loop latches DEVICE_FAULT, the valve is
-    commanded Disabled (spool null) and the node's own reaction closed the holding valve."""
+    consumer time (wall clock) the backend latches a fault naming it, the loop latches DEVICE_FAULT, the valve
+    is commanded Disabled (spool null) and the node's own reaction closed the holding valve. (On this fast
+    lock-step rig the loop may see FOLLOWING_ERROR first: the holding valve closed under a moving ram.)"""
     from presscontrol.devices import profiles as P
 
     data = canopen_data(interface="virtual")
@@ -188,7 +189,7 @@ def test_a_node_lost_at_run_time_latches_a_fault_naming_it_and_leaves_the_press_
     timer = threading.Thread(target=pull, daemon=True)
     try:
         cfg_path = press_config(tmp_path, dict(data, channel=rig.channel), pacing="bus", bus_timeout_s=0.5)
-        run_mod, ns = run_cmd(tmp_path, cfg_path, "canopen", "duration", 3.0)
+        run_mod, ns = run_cmd(tmp_path, cfg_path, "canopen")       # all of trajectory II: 5 s after the pull
         timer.start()
         rc = run_mod.run(ns)
         summary = json.loads(capsys.readouterr().out)
@@ -199,8 +200,9 @@ def test_a_node_lost_at_run_time_latches_a_fault_naming_it_and_leaves_the_press_
         timer.join(2.0)
         rig.close()
     assert lost_at, "the node was never pulled (the run ended before 1 s)"
-    assert summary["enable_cycle"] is not None and summary["first_fault_t_s"] > 0.5   # closed loop, then the loss
-    assert rc == 1 and "DEVICE_FAULT" in summary["faults"], summary["faults"]
+    assert summary["enable_cycle"] is not None and summary["first_fault_t_s"] > 0.5, summary   # closed loop, then the loss
+    why = {k: summary.get(k) for k in ("faults", "first_fault_t_s", "device_fault", "cycles", "bus_timeouts", "overruns", "nodes")}
+    assert rc == 1 and "DEVICE_FAULT" in summary["faults"], (why, lost_at)
     assert summary["device_fault"].startswith("node io (0x40) lost: no heartbeat for"), summary["device_fault"]
     nodes = {n["name"]: n for n in summary["nodes"]}
     assert nodes["io"]["lost"] and not nodes["valve"]["lost"] and not nodes["transducers"]["lost"]
