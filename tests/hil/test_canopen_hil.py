@@ -2,8 +2,9 @@
 (``pressctl can simulate``) set up by SDO over a real kernel vcan channel, then the multi-node cycle backend
 (presscontrol/devices/backend.py) against them: scan, set-up, enable, permissive drop, node loss.
 
-Not yet the closed loop: the simulated transducers report constant values (the simulated press is not
-coupled to the CANopen devices); counts and states are asserted, never times.
+Here the simulated transducers report constant values; the closed loop over the same nodes with the simulated
+press coupled to them (trajectory II, node loss, pressd) is tests/hil/test_canopen_loop_hil.py. Counts and
+states are asserted, never times.
 """
 
 from __future__ import annotations

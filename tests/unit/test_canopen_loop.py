@@ -218,3 +218,25 @@ def run_mod_columns(path: Path) -> dict:
         header = fh.readline().strip().split(",")
     rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     return {c: rows[:, i] for i, c in enumerate(header)}
+
+
+def test_simulate_refuses_bad_arguments_naming_them(tmp_path):
+    from presscontrol.commands import can as can_cmd
+
+    cfg = REPO / "config" / "canopen" / "press-3nodes.yaml"
+
+    def ns(**kw):
+        base = dict(config=str(cfg), interface="virtual", channel=f"canopen-args-{next(_channels)}", json=False,
+                    duration="0.05", scenario=None, lose_node=None, lose_at_s=None)
+        base.update(kw)
+        return argparse.Namespace(**base)
+
+    with pytest.raises(ConfigError) as e:
+        can_cmd.simulate(ns(scenario=str(tmp_path / "missing.yaml")))
+    assert "--scenario" in str(e.value) and "missing.yaml" in str(e.value)
+    with pytest.raises(ConfigError) as e:
+        can_cmd.simulate(ns(lose_node="pump"))
+    assert "--lose-node" in str(e.value) and "pump" in str(e.value) and "valve" in str(e.value)
+    with pytest.raises(ConfigError) as e:
+        can_cmd.simulate(ns(lose_node="io", lose_at_s="soon"))
+    assert "--lose-at-s" in str(e.value) and "soon" in str(e.value)
