@@ -87,7 +87,7 @@ def _check_args(args) -> None:
     if out.is_dir() or not out.parent.exists():
         problems.append(("--out", args.out, "a file in an existing directory"))
     if args.clock == "fake" and args.backend in ("can", "canopen"):
-        problems.append(("--clock", "fake", "'real' with --backend can (the bus runs in real time)"))
+        problems.append(("--clock", "fake", f"'real' with --backend {args.backend} (the bus runs in real time)"))
     if problems:
         raise ConfigError(problems)
 

@@ -240,3 +240,28 @@ def test_simulate_refuses_bad_arguments_naming_them(tmp_path):
     with pytest.raises(ConfigError) as e:
         can_cmd.simulate(ns(lose_node="io", lose_at_s="soon"))
     assert "--lose-at-s" in str(e.value) and "soon" in str(e.value)
+
+
+def test_pressctl_run_backend_canopen_with_a_node_missing_exits_2_naming_it(tmp_path, capsys):
+    """No transducer node on the bus: set-up in ``open()`` fails before any cycle, naming the node."""
+    from presscontrol.cli import main
+
+    data = canopen_data(interface="virtual", boot_timeout_s=0.2, sdo_timeout_s=0.05)
+    channel = f"canopen-missing-{next(_channels)}"
+    net = Network()
+    net.connect(interface="virtual", channel=channel)
+    nodes = [sim.SimValve(net, 0x20), sim.SimIo(net, 0x40)]
+    for d in nodes:
+        d.boot()
+    try:
+        cfg_path = press_config(tmp_path, dict(data, channel=channel))
+        rc = main(["run", "--config", str(cfg_path), "--backend", "canopen", "--trajectory", "hold", "--duration", "0.1",
+                   "--no-rt", "--out", str(tmp_path / "x.csv")])
+    finally:
+        for d in nodes:
+            d.stop()
+        net.disconnect()
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "node transducers (node-id 0x30, transducer_cia404)" in err and "0x1000" in err
+    assert not (tmp_path / "x.csv").exists()
