@@ -41,7 +41,7 @@ from presscontrol.commands._args import CONTROLLER_HELP, controller_problems
 from presscontrol.errors import ConfigError
 
 TRAJECTORIES = ("paper-I", "paper-II", "hold")
-BACKENDS = ("inprocess", "can", "loopback")
+BACKENDS = ("inprocess", "can", "loopback", "canopen")
 
 
 def add_parser(sub) -> None:
@@ -86,8 +86,8 @@ def _check_args(args) -> None:
     out = Path(args.out)
     if out.is_dir() or not out.parent.exists():
         problems.append(("--out", args.out, "a file in an existing directory"))
-    if args.clock == "fake" and args.backend == "can":
-        problems.append(("--clock", "fake", "'real' with --backend can (the bus runs in real time)"))
+    if args.clock == "fake" and args.backend in ("can", "canopen"):
+        problems.append(("--clock", "fake", f"'real' with --backend {args.backend} (the bus runs in real time)"))
     if args.controller is not None:
         problems += controller_problems([args.controller])
     if problems:
@@ -167,6 +167,10 @@ def run(args) -> int:
         from presscontrol.io.loopback import LoopbackIO
 
         backend = LoopbackIO("integrator", x0_m=0.125, stroke_m=cfg.press.stroke_m, period_s=T)
+    elif args.backend == "canopen":  # the CANopen nodes of devices.canopen (docs/commissioning-canopen.md)
+        from presscontrol.devices.backend import open_backend
+
+        backend = open_backend(cfg, cfg_path, args)
     else:
         backend = _make_can_backend(cfg, cfg_path, args, lp.pacing)
     backend.open()  # IOSetupError (a PressControlError): exit 2 with its message
@@ -202,6 +206,7 @@ def run(args) -> int:
     summary = summarize(rows, cols, res, metric_start)
     summary.update({
         "backend": args.backend if args.backend != "can" else f"can ({backend.params.interface} {backend.params.channel})",
+        **({"nodes": backend.nodes_status(), "device_fault": backend.fault} if args.backend == "canopen" else {}),
         "controller": controller,
         "pacing": lp.pacing,
         "duration_s": duration,
