@@ -33,8 +33,9 @@ COMPUTE_BUCKETS = (0.00001, 0.00002, 0.00005, 0.0001, 0.0002, 0.0005, 0.001, 0.0
 TIMING = (("period_us", "presscontrol_loop_period_seconds", PERIOD_BUCKETS),
           ("lateness_us", "presscontrol_loop_lateness_seconds", LATENESS_BUCKETS),
           ("compute_us", "presscontrol_loop_compute_seconds", COMPUTE_BUCKETS))
-STATES = ("STARTING", "DISABLED", "ENABLING", "HOLDING", "MOVING", "JOGGING", "STOPPING", "FAULT")
-COMMANDS = ("status", "enable", "disable", "start", "stop", "jog", "jog_end", "reset", "capture", "sim_fault")
+STATES = ("STARTING", "DISABLED", "ENABLING", "HOLDING", "MOVING", "JOGGING", "STOPPING", "FAULT", "CYCLE", "IDENTIFY")
+COMMANDS = ("status", "enable", "disable", "start", "stop", "jog", "jog_end", "reset", "capture", "sim_fault", "cycle",
+            "identify", "sim_param")
 
 
 class ListenError(ValueError):

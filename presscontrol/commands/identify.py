@@ -49,8 +49,20 @@ def add_parser(sub) -> None:
 
     p = sub.add_parser("identify", help="fit the press model (flow gains, overlap, leakage, bulk modulus, friction, mass) to a recorded stroke",
                        description=__doc__.split("\n\n", 1)[1].strip() if __doc__ else None)
-    p.add_argument("--csv", required=True, metavar="FILE",
-                   help="recorded stroke: t_s, u_v and the measured x1_m, p1_pa, p2_pa (x1_meas_m, ... in a pressctl sim file)")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--csv", metavar="FILE",
+                      help="recorded stroke: t_s, u_v and the measured x1_m, p1_pa, p2_pa (x1_meas_m, ... in a pressctl sim file)")
+    what.add_argument("--stroke", metavar="RECIPE",
+                      help="run this identification stroke (config/recipes/identify.yaml) on the press through pressd: "
+                           "move to its window centre, run it, print the CSV pressd recorded (fit it with --csv)")
+    from presscontrol.commands.operator import DEFAULT_SOCKET
+
+    p.add_argument("--socket", default=DEFAULT_SOCKET, metavar="PATH",
+                   help=f"--stroke: pressd's socket (default {DEFAULT_SOCKET}; env PRESSD_SOCKET)")
+    p.add_argument("--speed", type=float, default=10.0, metavar="MM/S",
+                   help="--stroke: speed of the move to the window centre in mm/s (default 10)")
+    p.add_argument("--timeout", type=float, default=120.0, metavar="S",
+                   help="--stroke: longest wait for the stroke and its record in s (default 120)")
     p.add_argument("--config", metavar="FILE", default="config/press.yaml",
                    help="press configuration the fit starts from (default config/press.yaml)")
     p.add_argument("--scenario", metavar="FILE", default=None,
@@ -66,6 +78,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    if args.stroke is not None:
+        return run_stroke(args)
     from presscontrol.config import load_press_config, load_scenario
     from presscontrol.errors import ConfigError
     from presscontrol.ident.fit import BaseModel, identify, read_recording
@@ -114,6 +128,115 @@ def run(args) -> int:
     else:
         print(format_result(res, args.csv, str(out) if out else None))
     return 0
+
+
+def run_stroke(args) -> int:
+    """``--stroke RECIPE``: run the identification stroke through pressd (the daemon checks the recipe against
+    its press configuration; the axis must be enabled). A move to the window's centre first (if the ram is not
+    within a tenth of the window of it), then the stroke; the daemon records every cycle of it into a CSV in its
+    record directory, whose path is printed (``--json``: the status record of the stroke). Ctrl-C sends stop
+    (the controller takes over and holds). Exit 0 when the stroke ran to its end and its record was written."""
+    import os
+    import time
+
+    from presscontrol.commands.operator import (EXIT_OK, EXIT_REFUSED, EXIT_UNREACHABLE, EXIT_USAGE, Connection,
+                                                Unreachable)
+    from presscontrol.errors import PressControlError
+    from presscontrol.ident.stroke import load_stroke
+
+    def usage(msg):
+        print(f"pressctl identify: error: {msg}", file=sys.stderr)
+        return EXIT_USAGE
+
+    path = os.path.abspath(args.stroke)
+    if not os.path.isfile(path):
+        return usage(f"--stroke {args.stroke}: no such file")
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        return usage(f"--timeout {args.timeout}: expected a number of seconds > 0")
+    if not (math.isfinite(args.speed) and args.speed > 0):
+        return usage(f"--speed {args.speed}: expected a speed in mm/s > 0")
+    for flag in ("out", "scenario_out"):
+        if getattr(args, flag):
+            return usage(f"--{flag.replace('_', '-')}: with --csv (fit the record --stroke writes)")
+    try:
+        stroke = load_stroke(path)  # the daemon checks it against its own press configuration
+    except PressControlError as exc:
+        return usage(str(exc))
+
+    def say(msg):
+        if not args.json:
+            print(msg, file=sys.stderr)
+
+    try:
+        c = Connection(args.socket)
+    except Unreachable as exc:
+        print(f"pressctl identify: {exc}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    try:
+        st = c.request({"cmd": "status"})
+        if st.get("state") != "HOLDING":
+            print(f"pressctl identify: the axis is {st.get('state')}: enable it and let it hold first (pressctl enable)",
+                  file=sys.stderr)
+            return EXIT_REFUSED
+        seen = int((st.get("identify") or {}).get("count") or 0)
+        x = st.get("x1_m")
+        if x is None or abs(x - stroke.centre_m) > 0.1 * stroke.window_m:
+            rep = c.request({"cmd": "start", "to_m": stroke.centre_m, "speed_mps": args.speed * 1e-3})
+            if not rep.get("ok"):
+                print(f"pressctl identify: the move to the window centre {stroke.centre_m * 1e3:g} mm was refused: "
+                      f"{rep.get('error')}", file=sys.stderr)
+                return EXIT_REFUSED
+            say(f"identify: moving to the window centre {stroke.centre_m * 1e3:g} mm")
+            t_end = time.monotonic() + args.timeout
+            while True:
+                time.sleep(0.1)
+                st = c.request({"cmd": "status"})
+                if st.get("state") == "HOLDING":
+                    break
+                if st.get("state") != "MOVING" or time.monotonic() > t_end:
+                    print(f"pressctl identify: the move to the centre ended {st.get('state')}"
+                          + (f" ({', '.join(st.get('faults') or [])})" if st.get("faults") else ""), file=sys.stderr)
+                    return EXIT_REFUSED
+        rep = c.request({"cmd": "identify", "recipe": path})
+        if not rep.get("ok"):
+            err = str(rep.get("error"))
+            print(f"pressctl identify: refused: {err}", file=sys.stderr)
+            return EXIT_USAGE if err.startswith("field 'recipe'") else EXIT_REFUSED
+        say(f"identify: stroke started ({rep.get('duration_s')} s, window {rep['window_m'][0] * 1e3:g}-"
+            f"{rep['window_m'][1] * 1e3:g} mm; Ctrl-C stops it and holds)")
+        t_end = time.monotonic() + args.timeout
+        try:
+            while True:
+                time.sleep(0.2)
+                st = c.request({"cmd": "status"})
+                idn = st.get("identify") or {}
+                if int(idn.get("count") or 0) > seen:
+                    break
+                if time.monotonic() > t_end:
+                    print(f"pressctl identify: no record after {args.timeout:g} s (state {st.get('state')})", file=sys.stderr)
+                    return EXIT_REFUSED
+        except KeyboardInterrupt:
+            r = c.request({"cmd": "stop"})
+            print(f"pressctl identify: interrupted: stop {'sent (the controller holds)' if r.get('ok') else 'refused: ' + str(r.get('error'))}",
+                  file=sys.stderr)
+            return EXIT_REFUSED
+        last = idn.get("last") or {}
+        if args.json:
+            print(json.dumps({"ok": bool(last.get("done") and not last.get("error")), "cmd": "identify", **last}))
+        elif last.get("error"):
+            print(f"pressctl identify: the stroke's record was not written: {last['error']}", file=sys.stderr)
+        else:
+            print(f"stroke {'done' if last.get('done') else 'ENDED EARLY: ' + str(last.get('reason'))}: "
+                  f"{last.get('rows')} rows, {last.get('span_s')} s" + (" (TRUNCATED)" if last.get("truncated") else ""))
+            print(last.get("path"))
+            if last.get("done"):
+                print(f"fit it: pressctl identify --csv {last.get('path')} --out identified.yaml", file=sys.stderr)
+        return EXIT_OK if last.get("done") and not last.get("error") and not last.get("truncated") else EXIT_REFUSED
+    except Unreachable as exc:
+        print(f"pressctl identify: {exc}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    finally:
+        c.close()
 
 
 def _out_path(flag: str, value, inputs=()):

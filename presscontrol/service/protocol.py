@@ -25,6 +25,12 @@ Operator protocol (the UNIX stream socket, JSON lines)
                number stored with the part, at most :data:`MAX_PART_ID` characters): runs one press cycle
                (docs/cycle.md); the axis must be enabled and holding. ``stop`` during it decompresses, then
                holds; the result is stored by the supervisor in ``<record dir>/results.sqlite``
+    identify   ``recipe`` (the path of an identification-stroke recipe, ``identify:``, checked by the supervisor
+               against the press configuration): runs the stroke open loop in its position window (state
+               IDENTIFY; the ram must be within the window, enabled and holding); the supervisor writes
+               its per-cycle rows as ``<record dir>/identify-<time>.csv`` (status ``identify``)
+    sim_param  ``name`` (:data:`SIM_PARAMS`), ``value`` (a factor in [0, 100] of the scenario's value);
+               inprocess backend only (condition-monitoring tests: a valve whose leakage grows)
     capture    optional ``seconds`` (number in (0, capture_ring_s]; default 10 or the ring),
                optional ``out`` (a new file name in the record directory, or its absolute path there):
                the supervisor writes the last ``seconds`` of per-cycle rows as CSV, replies ``path``
@@ -69,8 +75,13 @@ import struct
 
 # ------------------------------------------------------------------------------------------ RT link
 C_ENABLE, C_DISABLE, C_START, C_STOP, C_JOG, C_JOG_END, C_RESET, C_SIM_FAULT, C_CYCLE = 1, 2, 3, 4, 5, 6, 7, 8, 9
+C_IDENTIFY, C_SIM_PARAM = 10, 11  # the identification stroke (pickled IdentStroke, like C_CYCLE); a plant parameter (sim)
 CMD_CODES = {"enable": C_ENABLE, "disable": C_DISABLE, "start": C_START, "stop": C_STOP, "jog": C_JOG,
-             "jog_end": C_JOG_END, "reset": C_RESET, "sim_fault": C_SIM_FAULT, "cycle": C_CYCLE}
+             "jog_end": C_JOG_END, "reset": C_RESET, "sim_fault": C_SIM_FAULT, "cycle": C_CYCLE,
+             "identify": C_IDENTIFY, "sim_param": C_SIM_PARAM}
+#: plant parameters ``sim_param`` may set (inprocess backend): factors of the scenario's value
+SIM_PARAMS = ("null_leakage_factor",)
+SIM_PARAM_MAX = 100.0
 # kind, request id, jog token, three numbers (meaning per command), deadline (time.monotonic() s)
 CMD = struct.Struct("<BxxxIIxxxxdddd")
 
@@ -99,13 +110,15 @@ REFUSALS = {
         "pid, pid_e, pid_ff runs press cycles)",
     13: "the recipe could not be compiled in the RT loop",
     14: "a press cycle is running (pressctl stop ends it: decompress, then hold)",
+    15: "the ram is outside the identification stroke's window centre_m +- window_m (move it to centre_m first)",
+    16: "the identification stroke could not be started in the RT loop",
 }
 (R_FAULT, R_FEEDBACK, R_NOT_ENABLED, R_BUSY, R_SOFT_LIMIT, R_CAUSE_PRESENT, R_NOT_SIM, R_UNKNOWN,
- R_EXPIRED, R_BAD_VALUE, R_NO_JOG, R_NO_FORCE, R_RECIPE, R_IN_CYCLE) = range(1, 15)
+ R_EXPIRED, R_BAD_VALUE, R_NO_JOG, R_NO_FORCE, R_RECIPE, R_IN_CYCLE, R_IDENT_WINDOW, R_IDENT) = range(1, 17)
 
 # RT child states
-S_DISABLED, S_ENABLING, S_HOLDING, S_MOVING, S_JOGGING, S_STOPPING, S_FAULT, S_CYCLE = range(8)
-STATE_NAMES = ("DISABLED", "ENABLING", "HOLDING", "MOVING", "JOGGING", "STOPPING", "FAULT", "CYCLE")
+S_DISABLED, S_ENABLING, S_HOLDING, S_MOVING, S_JOGGING, S_STOPPING, S_FAULT, S_CYCLE, S_IDENTIFY = range(9)
+STATE_NAMES = ("DISABLED", "ENABLING", "HOLDING", "MOVING", "JOGGING", "STOPPING", "FAULT", "CYCLE", "IDENTIFY")
 
 F_ENABLED, F_ARMED, F_FRESH, F_HOLD_OPEN, F_VALID = 1, 2, 4, 8, 16
 
@@ -202,6 +215,8 @@ SCHEMA = {
     "sim_fault": {"fault": (True, "str"), "on": (True, "bool")},
     "capture": {"seconds": (False, "num"), "out": (False, "str")},  # values checked by the supervisor (the ring)
     "cycle": {"recipe": (True, "str"), "part_id": (False, "str")},  # the recipe: checked by the supervisor
+    "identify": {"recipe": (True, "str")},  # an identification-stroke recipe: checked by the supervisor
+    "sim_param": {"name": (True, "str"), "value": (True, "num")},
 }
 
 
@@ -359,6 +374,13 @@ def validate(req: dict, lim: Limits) -> tuple[str, dict]:
             raise ProtocolError(f"field 'part_id': {show(pid)} must be 1 to {MAX_PART_ID} printable characters")
         if not out["recipe"]:
             raise ProtocolError("field 'recipe': an empty path")
+    elif cmd == "identify":
+        if not out["recipe"]:
+            raise ProtocolError("field 'recipe': an empty path")
+    elif cmd == "sim_param":
+        if out["name"] not in SIM_PARAMS:
+            raise ProtocolError(f"field 'name': unknown plant parameter {show(out['name'])} (one of " + ", ".join(SIM_PARAMS) + ")")
+        _in_range("value", out["value"], 0.0, SIM_PARAM_MAX, "(factor)")
     elif cmd == "sim_fault":
         if out["fault"] not in lim.sim_faults:
             raise ProtocolError(f"field 'fault': unknown fault {show(out['fault'])} (one of " + ", ".join(lim.sim_faults) + ")")
@@ -376,19 +398,21 @@ def encode_command(code: int, req_id: int, cmd: str, f: dict, lim: Limits, token
         a = f["velocity_mps"]
         b = f.get("lease_s", lim.jog_lease_s)
         c = f.get("distance_m", math.nan)
+    elif cmd == "sim_param":
+        a, b = float(SIM_PARAMS.index(f["name"])), f["value"]
     elif cmd == "sim_fault":
         a = float(lim.sim_faults.index(f["fault"]))
         b = 1.0 if f["on"] else 0.0
     return CMD.pack(code, req_id, token, a, b, c, deadline)
 
 
-def encode_cycle(req_id: int, recipe, deadline: float) -> bytes:
-    """The RT-link record of a press cycle: the CMD header and the pickled, validated Recipe (ValueError if
-    it would exceed MAX_CYCLE_RECORD)."""
+def encode_cycle(req_id: int, recipe, deadline: float, code: int = C_CYCLE) -> bytes:
+    """The RT-link record of a press cycle (or, ``code`` C_IDENTIFY, of an identification stroke): the CMD
+    header and the pickled, validated Recipe/IdentStroke (ValueError if it would exceed MAX_CYCLE_RECORD)."""
     import pickle
 
     body = pickle.dumps(recipe, protocol=pickle.HIGHEST_PROTOCOL)
-    rec = CMD.pack(C_CYCLE, req_id, 0, math.nan, math.nan, math.nan, deadline) + body
+    rec = CMD.pack(code, req_id, 0, math.nan, math.nan, math.nan, deadline) + body
     if len(rec) > MAX_CYCLE_RECORD:
         raise ValueError(f"the compiled recipe is {len(rec)} bytes (at most {MAX_CYCLE_RECORD}): fewer steps or windows")
     return rec

@@ -51,7 +51,7 @@ from presscontrol.service.motion import MutableHold, VelocityProfile
 
 SUPERVISOR_LOST = MONITOR_BASE  # shown as MONITOR_0 by fault_names()
 
-M_HOLD, M_MOVE, M_JOG, M_STOP, M_CYCLE = 0, 1, 2, 3, 4
+M_HOLD, M_MOVE, M_JOG, M_STOP, M_CYCLE, M_IDENT = 0, 1, 2, 3, 4, 5
 #: points of the sequencer's own curve buffer in the daemon (the stored curve comes from the shared ring)
 DAEMON_CURVE_POINTS = 16
 
@@ -140,6 +140,10 @@ class RtService:
         self._lmax = 0.0
         self._cmax = 0.0
         self._was_enabled = False
+        self.can_ident = hasattr(pipeline, "start_stroke")
+        self.idents = 0  # identification strokes ended since the start
+        plant = getattr(backend, "plant", None)
+        self._kl0 = float(getattr(plant, "_kl", 0.0))  # the scenario's null leakage (sim_param's reference)
 
     # ------------------------------------------------------------------ per cycle
     def __call__(self, loop) -> int:
@@ -166,6 +170,8 @@ class RtService:
                 self._command(loop, *P.CMD.unpack_from(rx))
             elif n > P.CMD.size and rx[0] == P.C_CYCLE:
                 self._cycle_command(loop, n)
+            elif n > P.CMD.size and rx[0] == P.C_IDENTIFY:
+                self._cycle_command(loop, n, ident=True)
             # (a record of another size is not a command of this protocol: ignored)
         self._step(loop)
         dt_us = loop.dt_s * 1e6
@@ -202,6 +208,14 @@ class RtService:
                 self._cycle_ended(loop)
                 self.mode = M_HOLD
                 self.target_m = math.nan
+        elif self.mode == M_IDENT:
+            if not pipe.stroke_running:  # a hold reaction ended it
+                self._ident_ended(loop, "held (safety reaction)")
+            elif loop.fault_bits or not loop.enabled:
+                self._ident_ended(loop, "fault: " + ", ".join(fault_names(loop.fault_bits)) if loop.fault_bits
+                                  else "disabled during the stroke")
+            elif pipe.stroke_done:
+                self._ident_ended(loop, "")
         if loop.fault_bits and loop.enabled and not (loop.fault_bits & ~loop.hold_mask):
             self.mode = M_HOLD  # a fault reacting 'hold': the safety monitor brought the reference to rest
             self.enable_pending = False
@@ -256,6 +270,8 @@ class RtService:
             return P.S_STOPPING
         if m == M_CYCLE:
             return P.S_CYCLE
+        if m == M_IDENT:
+            return P.S_IDENTIFY
         return P.S_HOLDING
 
     # ------------------------------------------------------------------ commands (when one arrives)
@@ -272,14 +288,15 @@ class RtService:
         self._ack_pending = True
         self._send_ack()
 
-    def _cycle_command(self, loop, n) -> None:
-        """A press cycle: the CMD header, then the pickled Recipe (from the supervisor, already validated)."""
+    def _cycle_command(self, loop, n, ident: bool = False) -> None:
+        """A press cycle (or an identification stroke): the CMD header, then the pickled Recipe (IdentStroke)
+        from the supervisor, already validated."""
         _, req_id, _token, _a, _b, _c, deadline = P.CMD.unpack_from(self._rx)
         if not (self.clock() <= deadline):
             self.expired += 1
             r, extra = P.R_EXPIRED, 0
         else:
-            r, extra = self._start_cycle(loop, n)
+            r, extra = self._start_ident(loop, n) if ident else self._start_cycle(loop, n)
         P.ACK.pack_into(self._ack, 0, P.M_ACK, req_id, r, extra)
         self._ack_pending = True
         self._send_ack()
@@ -292,16 +309,25 @@ class RtService:
             return P.R_NOT_ENABLED, 0
         if self.mode == M_CYCLE:
             return P.R_IN_CYCLE, 0
+        if self.mode == M_IDENT:
+            return P.R_BUSY, 0
         return None
 
-    def _start_cycle(self, loop, n):
-        if not self.can_cycle:
+    def _start_refused(self, loop, capable: bool):
+        """Why a press cycle or an identification stroke may not start now (code, extra), or None."""
+        if not capable:
             return P.R_NO_FORCE, 0
         why = self._motion_refused(loop)
         if why is not None:
             return why
         if self.mode != M_HOLD:
             return P.R_BUSY, 0
+        return None
+
+    def _start_cycle(self, loop, n):
+        why = self._start_refused(loop, self.can_cycle)
+        if why is not None:
+            return why
         import pickle
 
         from presscontrol.cycle.recipe import Recipe
@@ -321,6 +347,44 @@ class RtService:
         self.target_m = math.nan
         self.limit_hit = 0
         return P.R_OK, 0
+
+    def _start_ident(self, loop, n):
+        why = self._start_refused(loop, self.can_ident)
+        if why is not None:
+            return why
+        import pickle
+
+        from presscontrol.ident.stroke import IdentStroke, StrokeGenerator
+
+        try:
+            stroke = pickle.loads(bytes(self._rx[P.CMD.size:n]))
+            if not isinstance(stroke, IdentStroke):
+                return P.R_IDENT, 0
+            if not abs(loop.fb.x1_m - stroke.centre_m) <= stroke.window_m:
+                return P.R_IDENT_WINDOW, 0
+            gen = StrokeGenerator(stroke)
+        except Exception:  # noqa: BLE001 - a stroke that cannot run is refused; the axis keeps holding
+            return P.R_IDENT, 0
+        self.pipe.start_stroke(gen, loop.t_s)
+        self.mode = M_IDENT
+        self.target_m = math.nan
+        self.limit_hit = 0
+        return P.R_OK, 0
+
+    def _ident_ended(self, loop, reason: str) -> None:
+        """Once per identification stroke: back to the controller, holding; the record for the supervisor
+        (which writes the stroke's rows from the shared ring)."""
+        pipe = self.pipe
+        t0 = pipe.stroke_t0_s
+        pipe.end_stroke(self.hold, loop.t_s)
+        self.mode = M_HOLD
+        self.target_m = math.nan
+        self.idents += 1
+        rec = {"kind": "identify", "n": self.idents, "done": not reason, "reason": reason, "t_start_s": t0,
+               "t_end_s": loop.t_s, "fault_bits": loop.fault_bits}
+        self._result = bytes([P.M_RESULT]) + json.dumps(rec).encode()
+        self._result_pending = True
+        self._send_result()
 
     def _cycle_ended(self, loop) -> None:
         """Once per press cycle (not per control cycle): the result record for the supervisor."""
@@ -403,6 +467,9 @@ class RtService:
             if active and self.mode == M_CYCLE:
                 pipe.stop_cycle()  # decompress, then hold (the sequencer)
                 return P.R_OK, 0
+            if active and self.mode == M_IDENT:
+                self._ident_ended(loop, "stopped by the operator")  # the controller holds where the ram is
+                return P.R_OK, 0
             if active and self.mode in (M_MOVE, M_JOG):
                 self._decelerate(loop, self.move_a if self.mode == M_MOVE else self.jog_a,
                                  self.move_j if self.mode == M_MOVE else self.jog_j)
@@ -413,6 +480,12 @@ class RtService:
             if active and self.mode == M_JOG:
                 self.profile.target_v = 0.0
                 self.mode = M_STOP
+            return P.R_OK, 0
+        if code == P.C_SIM_PARAM:
+            plant = getattr(self.backend, "plant", None)
+            if plant is None or int(a) != 0 or not (0.0 <= b <= P.SIM_PARAM_MAX):
+                return P.R_NOT_SIM, 0
+            plant._kl = self._kl0 * b  # null_leakage_factor: the valve's leakage per edge (sim/plant.py integrates _kl)
             return P.R_OK, 0
         if code == P.C_SIM_FAULT:
             plant = getattr(self.backend, "plant", None)
@@ -635,7 +708,9 @@ def build(args, sock, shared_ring: bool = False):
     x0 = min(max(x0, 0.0), 10.0)
     name = cfg.control.default_controller
     if name in FORCE_CONTROLLERS:  # press cycles possible: the force-capable variant, position mode until one
-        pipe = CyclePipeline(HydraulicModel(cfg.press), cfg.control, name, None, x0, auto_start=False)
+        from presscontrol.ident.daemon import stroke_capable  # and the identification stroke
+
+        pipe = stroke_capable(CyclePipeline)(HydraulicModel(cfg.press), cfg.control, name, None, x0, auto_start=False)
     else:
         pipe = make_pipeline(cfg, None, TrajectoryParams(kind="hold", start_m=x0))
     lim = limits_of(cfg, sp)

@@ -82,6 +82,9 @@ SUN_PATH_MAX = 107        # bytes of a UNIX socket path (sun_path is 108 with it
 LINES_PER_TURN = 16       # requests served per connection before the others (and the watchdog) get a turn
 TICK_S = 0.02             # the periodic work (RT link, timeouts, watchdog) runs at least this often
 SO_PEERGROUPS = getattr(socket, "SO_PEERGROUPS", 59)
+IDENT_PRE_S = 0.2         # s of rows before the identification stroke's start in its record (the state it starts from)
+IDENT_MARGIN_S = 2.0      # s on top of the stroke's nominal duration (the guard's pauses, the supervisor's latency)
+IDENT_RING_SHARE = 0.9    # the stroke plus that margin must fit in this share of the ring
 
 
 class StartupError(Exception):
@@ -295,6 +298,8 @@ class Supervisor:
         self.cycle_req: dict[int, dict] = {}   # cycle commands waiting for their ACK (by request id)
         self.cycle_active: dict | None = None   # the press cycle the RT child runs (or ran last)
         self.results = {"db": None, "stored": 0, "failed": 0, "next_cycle": None, "error": None, "last": None}
+        self.ident_req: dict[int, dict] = {}   # identify commands waiting for their ACK (by request id)
+        self.ident = {"running": None, "count": 0, "last": None}  # the identification strokes (status 'identify')
 
     # ------------------------------------------------------------------ set-up
     def prepare(self) -> None:
@@ -665,8 +670,14 @@ class Supervisor:
             return
         cl, cmd, _deadline, req, fields = item
         cyc = self.cycle_req.pop(rid, None)
+        idn = self.ident_req.pop(rid, None)
         if code == P.R_OK:
             rep = {"ok": True, "cmd": cmd}
+            if idn is not None:
+                self.ident["running"] = idn
+                st = idn["stroke"]
+                rep.update(recipe=idn["path"], duration_s=round(st.duration_s, 6), window_m=[st.centre_m - st.window_m,
+                           st.centre_m + st.window_m], strokes=self.ident["count"])
             if cyc is not None:
                 self.cycle_active = cyc
                 rep.update(recipe=cyc["recipe"].name, recipe_version=cyc["recipe"].version,
@@ -705,7 +716,8 @@ class Supervisor:
                 cl.jog_token = 0
             self._reply(cl, rep, req)
 
-    def _send_child(self, code: int, cmd: str, fields: dict, client, req, token: int = 0, recipe=None) -> int:
+    def _send_child(self, code: int, cmd: str, fields: dict, client, req, token: int = 0, recipe=None,
+                    stroke=None) -> int:
         rid = self.next_id
         self.next_id = (self.next_id + 1) & 0x7FFFFFFF or 1
         now = time.monotonic()
@@ -713,6 +725,8 @@ class Supervisor:
         # the RT child acts only before HALF the timeout: what is answered "not in time" never runs later
         if recipe is not None:
             rec = P.encode_cycle(rid, recipe, deadline=now + 0.5 * timeout)
+        elif stroke is not None:
+            rec = P.encode_cycle(rid, stroke, deadline=now + 0.5 * timeout, code=P.C_IDENTIFY)
         else:
             rec = P.encode_command(code, rid, cmd, fields, self.lim, token=token, deadline=now + 0.5 * timeout)
         try:
@@ -956,8 +970,11 @@ class Supervisor:
         if cmd == "cycle":
             self._request_cycle(cl, fields, req)
             return
-        if cmd == "sim_fault" and self.args.backend != "inprocess":
-            self._reply(cl, {"ok": False, "cmd": cmd, "error": "field 'cmd': sim_fault is only available with --backend inprocess"}, req)
+        if cmd == "identify":
+            self._request_identify(cl, fields, req)
+            return
+        if cmd in ("sim_fault", "sim_param") and self.args.backend != "inprocess":
+            self._reply(cl, {"ok": False, "cmd": cmd, "error": f"field 'cmd': {cmd} is only available with --backend inprocess"}, req)
             return
         token = 0
         if cmd == "jog" and fields.get("renew"):
@@ -992,6 +1009,10 @@ class Supervisor:
         rep["rt_pid"] = self.child.pid if self.child else None
         rep["clients"] = len(self.clients)
         rep["results"] = {k: v for k, v in self.results.items()}
+        run = self.ident["running"]
+        rep["identify"] = {"running": None if run is None else {"recipe": run["path"],
+                                                                "duration_s": round(run["stroke"].duration_s, 6)},
+                           "count": self.ident["count"], "last": self.ident["last"]}
         cyc = self.cycle_active
         if cyc is not None:
             steps = cyc["recipe"].steps
@@ -1119,18 +1140,24 @@ class Supervisor:
             self.log.error("results_unavailable", error=str(exc))
             self.events.write("results_unavailable", error=str(exc))
 
+    def _recipe_path(self, cl, fields, req, cmd: str, what: str, sender: str) -> str | None:
+        """The recipe path of a ``cycle``/``identify`` request, or None (refused: no record directory, or a
+        relative path)."""
+        if not self.args.record_dir:
+            self._bad(cl, f"field 'cmd': {cmd} needs pressd --record-dir (where {what})", None, req, cmd)
+            return None
+        path = fields["recipe"]
+        if not os.path.isabs(path):
+            self._bad(cl, f"field 'recipe': {P.show(path)} is not an absolute path ({sender} sends one)", None, req, cmd)
+            return None
+        return path
+
     def _request_cycle(self, cl, fields, req) -> None:
         from presscontrol.cycle.recipe import load_recipe
         from presscontrol.errors import PressControlError
 
-        if not self.args.record_dir:
-            self._bad(cl, "field 'cmd': cycle needs pressd --record-dir (where each part's result is stored)",
-                      None, req, "cycle")
-            return
-        path = fields["recipe"]
-        if not os.path.isabs(path):
-            self._bad(cl, f"field 'recipe': {P.show(path)} is not an absolute path (pressctl cycle sends one)",
-                      None, req, "cycle")
+        path = self._recipe_path(cl, fields, req, "cycle", "each part's result is stored", "pressctl cycle")
+        if path is None:
             return
         try:
             recipe = load_recipe(path, self.cfg)  # the relief setting: the daemon's press configuration's
@@ -1155,6 +1182,9 @@ class Supervisor:
             self.log.error("cycle_result_unreadable", error=str(exc))
             self.events.write("cycle_result_unreadable", error=str(exc))
             return
+        if res.get("kind") == "identify":
+            self._on_ident_result(res)
+            return
         cyc = self.cycle_active
         self.log.info("cycle_ended", recipe=res.get("recipe"), nok_reason=res.get("nok_reason") or None,
                       peak_force_n=(res.get("values") or {}).get("peak_force_n"))
@@ -1162,6 +1192,82 @@ class Supervisor:
             self.events.write("cycle_result_orphan", result=res)
             return
         self._jobs.put(("result", {"res": res, "cycle": cyc}, None, None, None))
+
+    # ------------------------------------------------------------------ the identification stroke
+    def _request_identify(self, cl, fields, req) -> None:
+        """``identify``: the stroke recipe read and checked here against the daemon's press configuration (the
+        window inside the soft limits, the speed per volt; a ConfigError names the key), and against the ring
+        (the capture must hold the whole stroke); pickled to the RT child, which runs it open loop."""
+        from presscontrol.errors import PressControlError
+        from presscontrol.ident.stroke import load_stroke
+
+        path = self._recipe_path(cl, fields, req, "identify", "the stroke's record is written",
+                                 "pressctl identify --stroke")
+        if path is None:
+            return
+        if self.ring is None:
+            self._bad(cl, "field 'cmd': identify needs the RT child's shared ring (the stroke is recorded there); "
+                          "it is unavailable (see the journal: capture_unavailable)", None, req, "identify")
+            return
+        try:
+            stroke = load_stroke(path, self.cfg)
+        except (PressControlError, OSError, ValueError) as exc:
+            self._bad(cl, f"field 'recipe': {exc}"[:2000], None, req, "identify")
+            return
+        need = stroke.duration_s + IDENT_MARGIN_S
+        if need > self.ring.capacity_s * IDENT_RING_SHARE:
+            self._bad(cl, f"field 'recipe': the stroke lasts {stroke.duration_s:g} s; the per-cycle ring holds "
+                          f"{self.ring.capacity_s:g} s (service.capture_ring_s): at least {need / IDENT_RING_SHARE:.4g} s "
+                          f"are needed to record it whole", None, req, "identify")
+            return
+        if self.ident["running"] is not None:
+            self._reply(cl, {"ok": False, "cmd": "identify", "error": "an identification stroke is running"}, req)
+            return
+        rid = self._send_child(P.C_IDENTIFY, "identify", fields, cl, req, stroke=stroke)
+        if rid:
+            self.ident_req[rid] = {"stroke": stroke, "path": path, "wall": time.time()}
+
+    def _on_ident_result(self, res: dict) -> None:
+        run = self.ident["running"]
+        self.ident["running"] = None
+        self.log.info("identify_ended", done=res.get("done"), reason=res.get("reason") or None,
+                      t_start_s=res.get("t_start_s"), t_end_s=res.get("t_end_s"))
+        if run is None:
+            self.events.write("identify_result_orphan", result=res)
+            return
+        path = Path(os.path.realpath(self.args.record_dir)) / f"identify-{CAP.stamp(run['wall'])}.csv"
+        self._jobs.put(("identify", {"res": res, "run": run}, path, None, None))
+
+    def _write_ident(self, info: dict, path: Path) -> dict:
+        """(capture worker thread) The stroke's rows from the ring: from ``IDENT_PRE_S`` before its start to its
+        end, every column the loop records (``pressctl identify --csv`` reads t_s, u_v, x1_m, p1_pa, p2_pa)."""
+        res, run = info["res"], info["run"]
+        out = {"kind": "identify", "path": str(path), "done": bool(res.get("done")), "reason": res.get("reason") or "",
+               "recipe": run["path"], "n": res.get("n")}
+        ring = self.ring
+        if ring is None:
+            raise OSError("the shared ring is gone")
+        t0, t1 = float(res["t_start_s"]) - IDENT_PRE_S, float(res["t_end_s"])
+        n = int((ring.newest_t_s() - t0) * ring.rate_hz) + 100
+        rows = ring.view.snapshot(last=n)[1]
+        tt = rows[:, ring.view.index["t_s"]]
+        rows = rows[(tt >= t0 - 1e-9) & (tt <= t1 + 1e-9)]
+        out["truncated"] = bool(rows.shape[0] == 0 or rows[0, ring.view.index["t_s"]] > t0 + 1.5 / ring.rate_hz)
+        CAP.write_rows(path, ring.columns, rows)
+        out.update(CAP.summary(rows, ring))
+        out["removed"] = CAP.prune(path.parent, int(self.sp.capture_keep))
+        return out
+
+    def _on_ident_done(self, res: dict) -> None:
+        self.ident["count"] += 1
+        res = {k: v for k, v in res.items() if k != "removed"}
+        self.ident["last"] = res
+        if res.get("error"):
+            self.log.error("identify_capture_failed", **res)
+            self.events.write("identify_capture_failed", **res)
+        else:
+            self.log.info("identify_captured", **res)
+            self.events.write("identify_captured", **res)
 
     def _store_result(self, info: dict) -> dict:
         """(capture worker thread) The part's record from the result datagram and the ring's curve, stored."""
@@ -1280,6 +1386,14 @@ class Supervisor:
             if job is None:
                 return
             kind, info, path, cl, req = job
+            if kind == "identify":
+                try:
+                    res = self._write_ident(info, path)
+                except Exception as exc:  # noqa: BLE001 - reported, never fatal (the stroke has ended, holding)
+                    res = {"kind": "identify", "path": str(path), "done": bool(info["res"].get("done")),
+                           "reason": info["res"].get("reason") or "", "error": f"{type(exc).__name__}: {exc}"[:1000]}
+                self._post(res)
+                continue
             if kind == "result":
                 try:
                     res = self._store_result(info)
@@ -1289,12 +1403,7 @@ class Supervisor:
                            "result": "nok" if r.get("nok_reason") else None, "nok_reason": r.get("nok_reason"),
                            "peak_force_n": (r.get("values") or {}).get("peak_force_n"),
                            "error": f"{type(exc).__name__}: {exc}"[:1000]}
-                res.update(cl=None, req=None)
-                self._done.put(res)
-                try:
-                    self._wake_w.send(b"x")
-                except OSError:
-                    pass
+                self._post(res)
                 continue
             res = {"kind": kind, "path": str(path), "cl": cl, "req": req}
             try:
@@ -1327,6 +1436,15 @@ class Supervisor:
             except OSError:
                 pass
 
+    def _post(self, res: dict) -> None:
+        """(capture worker thread) A result without a client to answer, back to the main loop."""
+        res.update(cl=None, req=None)
+        self._done.put(res)
+        try:
+            self._wake_w.send(b"x")
+        except OSError:
+            pass
+
     def _on_capture_done(self) -> None:
         if self._wake_r is not None:
             try:
@@ -1342,6 +1460,9 @@ class Supervisor:
             cl, req = res.pop("cl"), res.pop("req")
             if res.get("kind") == "result":
                 self._on_result_done(res)
+                continue
+            if res.get("kind") == "identify":
+                self._on_ident_done(res)
                 continue
             err = res.get("error")
             if err:
