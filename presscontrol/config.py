@@ -28,6 +28,7 @@ from presscontrol.params import (
     param,
     section,
 )
+from presscontrol.ident.condition import ConditionParams
 from presscontrol.rt.params import LoopParams
 from presscontrol.safety.params import SafetyParams
 from presscontrol.service.params import ServiceParams
@@ -45,6 +46,7 @@ def _press_config_fields():
         ("service", ServiceParams, section(ServiceParams, "the daemon: operator socket, soft limits, jog, logs")),
         ("can", CanParams, section(CanParams, "the CAN backend (python-can)")),
         ("safety", SafetyParams, section(SafetyParams, "the safety monitors: limits, time filters, reaction per fault", complete=True)),
+        ("condition", ConditionParams, section(ConditionParams, "condition monitoring in pressd: leakage and friction trends against commissioning (docs/condition-monitoring.md)")),
         ("frame_map", str, param("frames/canopen-aio.yaml", "-", "CAN frame map, relative to this file (checked by pressctl config check and at pressd start-up)")),
     ]
 

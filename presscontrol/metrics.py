@@ -114,6 +114,7 @@ class PressMetrics:
         self.next_gen = None          # the ring generation the next tick starts from
         self.unobserved = 0           # cycles the ring lapped before a tick read them
         self.estimates: dict[str, float] = {}
+        self.condition: dict | None = None  # the supervisor's condition status (presscontrol.ident.condition)
         self.server = None
         self.thread = None
         self.listen = None
@@ -130,6 +131,11 @@ class PressMetrics:
             for name in fault_names(bits & ~self.prev_bits):
                 self.faults_total[name] = self.faults_total.get(name, 0) + 1
             self.prev_bits = bits
+
+    def on_condition(self, status: dict) -> None:
+        """The condition tracker's status after each of its rows (ConditionTracker.status())."""
+        with self.lock:
+            self.condition = status
 
     def on_reply(self, req, rep: dict) -> None:
         cmd = (rep.get("cmd") or (req.get("cmd") if isinstance(req, dict) else None)) or "invalid"
@@ -179,6 +185,7 @@ class PressMetrics:
             hists = {c: (h.buckets(), h.sum) for c, h in self.hists.items()}
             unobserved = self.unobserved
             est = dict(self.estimates)
+            cond = self.condition
         yield InfoMetricFamily("presscontrol", "presscontrol version and backend",
                                value={"version": __version__, "backend": self.backend})
         state = st.get("state", "STARTING")
@@ -233,6 +240,7 @@ class PressMetrics:
             if st.get(key) is not None:
                 g.add_metric([ch], float(st[key]))
         yield g
+        yield from _condition_metrics(cond)
         for key, name, doc in (("d_hat_n", "presscontrol_observer_disturbance_newtons", "the observer's d-hat"),
                                ("b_hat_nspm", "presscontrol_observer_damping_newton_seconds_per_meter", "the observer's b-hat"),
                                ("x2_est_mps", "presscontrol_velocity_meters_per_second", "velocity estimate")):
@@ -280,6 +288,41 @@ class PressMetrics:
                 except OSError:
                     pass
             self.server = None
+
+
+def _condition_metrics(cond):
+    """Condition monitoring (docs/condition-monitoring.md): trends, commissioning values, the warnings (1 while
+    in force; warnings, never faults) and the last row's estimates."""
+    from prometheus_client.core import GaugeMetricFamily
+
+    from presscontrol.ident.condition import WARNINGS
+
+    active = {w["name"] for w in (cond or {}).get("warnings", ())}
+    g = GaugeMetricFamily("presscontrol_condition_warning", "1 while the condition warning is in force (not a fault)",
+                          labels=["warning"])
+    for name in WARNINGS:
+        g.add_metric([name], 1.0 if name in active else 0.0)
+    yield g
+    if not cond:
+        return
+    last = cond.get("last") or {}
+    for key, unit, doc in (("leakage", "cubic_meters_per_second_pascal", "null leakage per valve edge"),
+                           ("friction_n", "newtons", "lumped friction at the working speed")):
+        for what, value in (("trend", (cond.get("trend") or {}).get(key)),
+                            ("commissioning", (cond.get("commissioning") or {}).get(key)),
+                            ("estimate", last.get(key))):
+            if value is not None:
+                g = GaugeMetricFamily(f"presscontrol_condition_{key.removesuffix('_n')}_{what}_{unit}",
+                                      f"condition monitoring: {doc}, {what}")
+                g.add_metric([], float(value))
+                yield g
+    for key, name, doc in (("d_hat_rest_n", "presscontrol_condition_d_hat_rest_newtons", "the observer's d-hat at rest (last interval)"),
+                           ("b_hat_nspm", "presscontrol_condition_b_hat_newton_seconds_per_meter", "the observer's b-hat in steady motion (last interval)"),
+                           ("u_hold_v", "presscontrol_condition_hold_command_volts", "the command that holds the ram still (last interval)")):
+        if last.get(key) is not None:
+            g = GaugeMetricFamily(name, doc)
+            g.add_metric([], float(last[key]))
+            yield g
 
 
 def _handler(registry):

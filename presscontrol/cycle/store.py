@@ -11,6 +11,14 @@ Schema (version 1; docs/cycle.md is the reference)::
           cycle_time_s REAL (NULL: not measured), evaluation TEXT (JSON), steps TEXT (JSON))
     curves(cycle INTEGER PRIMARY KEY REFERENCES parts(cycle), n INTEGER, t_s BLOB, x_m BLOB,
            force_n BLOB, step BLOB, truncated INTEGER)
+    condition(id INTEGER PRIMARY KEY, wall_time TEXT, t_s REAL, kind TEXT ('interval' | 'cycle'), cycle INTEGER,
+              leakage, u_hold_v, d_hat_rest_n, b_hat_nspm, friction_n, rest_s, move_s, leakage_trend,
+              friction_trend REAL (NULL: no estimate), warnings TEXT (JSON list of the warnings in force))
+
+The ``condition`` table (pressd's condition monitoring, :mod:`presscontrol.ident.condition`; docs/condition-
+monitoring.md) is created when a database is opened for writing; a database without it reads as having no
+condition rows (it is not one of the tables that make a file a results database). Learned commissioning values
+are kept in ``meta`` (``condition.commissioning.leakage``, ``condition.commissioning.friction_n``).
 
 Curves are little-endian float64 arrays (``step``: int8). The cycle counter is its own row, advanced in the
 same transaction as the part is inserted, so it survives restarts and never reuses a number (deleting parts
@@ -38,6 +46,9 @@ DB_NAME = "results.sqlite"
 VALUE_COLUMNS = ("peak_force_n", "peak_position_m", "contact_position_m", "contact_force_n", "final_position_m",
                  "hold_force_mean_n", "hold_force_min_n", "hold_force_max_n", "hold_force_error_max_n", "dwell_s",
                  "cycle_time_s")
+#: the numbers of a condition row (SI: m^3/(s Pa), V, N, N s/m, N, s, s, m^3/(s Pa), N)
+CONDITION_COLUMNS = ("leakage", "u_hold_v", "d_hat_rest_n", "b_hat_nspm", "friction_n", "rest_s", "move_s",
+                     "leakage_trend", "friction_trend")
 _SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT);
 CREATE TABLE IF NOT EXISTS counter (id INTEGER PRIMARY KEY CHECK (id = 1), next_cycle INTEGER NOT NULL);
@@ -48,6 +59,9 @@ CREATE TABLE IF NOT EXISTS parts (
 CREATE TABLE IF NOT EXISTS curves (
     cycle INTEGER PRIMARY KEY REFERENCES parts(cycle), n INTEGER NOT NULL, t_s BLOB NOT NULL, x_m BLOB NOT NULL,
     force_n BLOB NOT NULL, step BLOB NOT NULL, truncated INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS condition (
+    id INTEGER PRIMARY KEY, wall_time TEXT NOT NULL, t_s REAL, kind TEXT NOT NULL CHECK (kind IN ('interval', 'cycle')),
+    cycle INTEGER, {", ".join(c + " REAL" for c in CONDITION_COLUMNS)}, warnings TEXT NOT NULL);
 """
 _TABLES = ("meta", "counter", "parts", "curves")
 #: the most parts one read returns (``pressctl results --last``)
@@ -168,6 +182,59 @@ class ResultStore:
         except sqlite3.Error as exc:
             raise StoreError(f"results database {self.path}: part not stored: {self._why(exc)}") from None
 
+    def add_condition(self, row: dict) -> int:
+        """Store one condition row (:class:`presscontrol.ident.condition.ConditionTracker`'s); returns its id.
+        A value that is not a finite number is stored as NULL."""
+        def num(v):
+            return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
+
+        cyc = row.get("cycle")
+        vals = (time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), num(row.get("t_s")), str(row.get("kind", "interval")),
+                int(cyc) if isinstance(cyc, int) else None, *[num(row.get(k)) for k in CONDITION_COLUMNS],
+                json.dumps([str(w) for w in row.get("warnings") or []]))
+        try:
+            return self._tx(lambda: self.db.execute(
+                f"INSERT INTO condition (wall_time, t_s, kind, cycle, {', '.join(CONDITION_COLUMNS)}, warnings) "
+                f"VALUES ({', '.join('?' * (5 + len(CONDITION_COLUMNS)))})", vals).lastrowid)
+        except sqlite3.Error as exc:
+            raise StoreError(f"results database {self.path}: condition row not stored: {self._why(exc)}") from None
+
+    def condition(self, last: int | None = None) -> list[dict]:
+        """The newest ``last`` condition rows (all: None; at most MAX_READ), oldest first; [] for a database
+        without the table. Damaged values read as None."""
+        n = MAX_READ if last is None else max(0, min(int(last), MAX_READ))
+        try:
+            if not self.db.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'condition'").fetchone():
+                return []
+            cur = self.db.execute("SELECT * FROM condition ORDER BY id DESC LIMIT ?", (n,))
+            names = [d[0] for d in cur.description]
+            rows = [dict(zip(names, r)) for r in cur.fetchall()]
+        except sqlite3.Error as exc:
+            raise StoreError(f"results database {self.path}: cannot read ({exc})") from None
+        for r in rows:
+            for k in CONDITION_COLUMNS + ("t_s",):
+                v = r.get(k)
+                r[k] = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
+            try:
+                w = json.loads(r.get("warnings") or "[]")
+            except (TypeError, ValueError):
+                w = []
+            r["warnings"] = [x for x in w if isinstance(x, str)] if isinstance(w, list) else []
+        return list(reversed(rows))
+
+    def meta(self, key: str) -> str | None:
+        try:
+            r = self.db.execute("SELECT value FROM meta WHERE key = ?", (str(key),)).fetchone()
+        except sqlite3.Error as exc:
+            raise StoreError(f"results database {self.path}: cannot read ({exc})") from None
+        return None if r is None or not isinstance(r[0], str) else r[0]
+
+    def set_meta(self, key: str, value: str) -> None:
+        try:
+            self._tx(lambda: self.db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (str(key), str(value))))
+        except sqlite3.Error as exc:
+            raise StoreError(f"results database {self.path}: {key} not stored: {self._why(exc)}") from None
+
     def _why(self, exc) -> str:
         msg = str(exc)
         if "locked" in msg or "busy" in msg:
@@ -225,4 +292,4 @@ class ResultStore:
         return c
 
 
-__all__ = ["ResultStore", "StoreError", "DB_NAME", "MAX_READ", "SCHEMA_VERSION", "VALUE_COLUMNS"]
+__all__ = ["ResultStore", "StoreError", "DB_NAME", "MAX_READ", "SCHEMA_VERSION", "VALUE_COLUMNS", "CONDITION_COLUMNS"]

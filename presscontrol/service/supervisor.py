@@ -66,6 +66,7 @@ import traceback
 
 from pathlib import Path
 
+import numpy as np
 import structlog
 
 from presscontrol.journal import JournalLoggerFactory
@@ -300,6 +301,11 @@ class Supervisor:
         self.results = {"db": None, "stored": 0, "failed": 0, "next_cycle": None, "error": None, "last": None}
         self.ident_req: dict[int, dict] = {}   # identify commands waiting for their ACK (by request id)
         self.ident = {"running": None, "count": 0, "last": None}  # the identification strokes (status 'identify')
+        self.condition = None          # presscontrol.ident.condition.ConditionTracker (once the ring is attached)
+        self._cond_busy = False        # the axis was not holding under its controller since the last tick
+        self._cond_learned: dict = {}  # commissioning values learned earlier (results database meta)
+        self.cond_store = {"stored": 0, "failed": 0, "error": None}
+        self._cond_snapshot: tuple = ({}, [])  # (trends, warnings in force) for the capture worker's part rows
 
     # ------------------------------------------------------------------ set-up
     def prepare(self) -> None:
@@ -571,6 +577,8 @@ class Supervisor:
                                backlog=waiting, dropped=self.events.dropped)
         if self.metrics is not None:
             self.metrics.tick(self.ring)
+        if self.condition is not None and self.ring is not None:
+            self._condition_tick()
         if self.wd_interval and alive and self.ready and not self.stopping and now - self.last_wd >= self.wd_interval:
             if self.last_wd > 0.0:
                 self.wd_max_gap_s = max(self.wd_max_gap_s, now - self.last_wd)
@@ -652,6 +660,8 @@ class Supervisor:
             else:
                 self.events.write("faults_cleared", remaining=fault_names(st["fault_bits"]))
             self.last_faults = st["fault_bits"]
+        if st["state"] not in ("HOLDING", "MOVING", "JOGGING", "STOPPING", "CYCLE"):
+            self._cond_busy = True  # (IDENTIFY: open loop; FAULT, DISABLED, ENABLING: no controller)
         if st["state"] != self.last_state:
             self.log.info("state", state=st["state"], previous=self.last_state, x1_m=st["x1_m"])
             self.events.write("state", state=st["state"], previous=self.last_state, x1_m=st["x1_m"], loop_t_s=st["t_s"])
@@ -1009,6 +1019,10 @@ class Supervisor:
         rep["rt_pid"] = self.child.pid if self.child else None
         rep["clients"] = len(self.clients)
         rep["results"] = {k: v for k, v in self.results.items()}
+        if self.condition is not None:
+            rep["condition"] = dict(self.condition.status(), store=dict(self.cond_store))
+        else:
+            rep["condition"] = {"enabled": False}
         run = self.ident["running"]
         rep["identify"] = {"running": None if run is None else {"recipe": run["path"],
                                                                 "duration_s": round(run["stroke"].duration_s, 6)},
@@ -1135,6 +1149,12 @@ class Supervisor:
         try:
             with ResultStore(path) as st:
                 self.results["next_cycle"] = st.next_cycle()
+                for key in ("leakage", "friction_n"):
+                    v = st.meta(f"condition.commissioning.{key}")
+                    try:
+                        self._cond_learned[key] = float(v) if v is not None else None
+                    except ValueError:
+                        self.log.warning("condition_meta_unreadable", key=key, value=v[:60])
         except StoreError as exc:
             self.results["error"] = str(exc)
             self.log.error("results_unavailable", error=str(exc))
@@ -1279,6 +1299,7 @@ class Supervisor:
         t0, t1 = float(res["t_start_s"]), float(res["t_end_s"])
         t = x = f = st = ()
         truncated = True
+        cond = None
         ring = self.ring
         if ring is not None:
             rate = ring.rate_hz
@@ -1289,6 +1310,7 @@ class Supervisor:
                 tt = rows[:, cols["t_s"]]
                 m = (tt >= t0 - 1e-9) & (tt <= t1 + 1e-9) & (rows[:, cols["enabled"]] > 0.5) \
                     if "enabled" in cols else (tt >= t0 - 1e-9) & (tt <= t1 + 1e-9)
+                cond = self._cycle_condition(cols, rows[m])
                 sel = rows[m][:: int(recipe.curve_every_cycles)]
                 cap = int(recipe.curve_max_points)
                 truncated = bool(tt[0] > t0 + 1.5 / rate) or sel.shape[0] > cap
@@ -1307,9 +1329,35 @@ class Supervisor:
             with ResultStore(self.results["db"]) as db:
                 out["cycle"] = db.add(part, source="pressd", part_id=cyc["part_id"])
                 out["next_cycle"] = db.next_cycle()
+                if cond is not None:
+                    db.add_condition(dict(cond, kind="cycle", cycle=out["cycle"], t_s=t1))
         except StoreError as exc:
             out["error"] = str(exc)
         return out
+
+    def _cycle_condition(self, cols, rows) -> dict | None:
+        """(capture worker thread) The part cycle's condition estimates (leakage from its final rest, friction
+        from its steady strokes down and up; presscontrol.ident.monitor.cycle_estimates), recorded per part;
+        the trend and its warnings are of the interval rows."""
+        cp = getattr(self.cfg, "condition", None)
+        if cp is None or not cp.enabled or rows.shape[0] < 20:
+            return None
+        from presscontrol.hydraulics import HydraulicModel
+        from presscontrol.ident.monitor import MonitorParams, cycle_estimates
+
+        names = [None] * len(cols)
+        for k, i in cols.items():
+            names[i] = k
+        try:
+            est = cycle_estimates(names, rows, HydraulicModel(self.cfg.press), MonitorParams(
+                rest_s=max(cp.rest_window_s, 0.01), rest_speed_mps=cp.rest_speed_mps,
+                move_speed_min_mps=cp.move_speed_min_mps, move_settle_s=cp.move_settle_s),
+                cp.valve_gain_a_factor, cp.valve_gain_b_factor, cp.valve_overlap_v)
+        except (KeyError, ValueError, np.linalg.LinAlgError):
+            return None
+        tr, warnings = self._cond_snapshot  # (one tuple, replaced whole by the main thread)
+        return {"leakage": est["leakage"], "friction_n": est["friction_n"], "leakage_trend": tr.get("leakage"),
+                "friction_trend": tr.get("friction_n"), "warnings": warnings}
 
     def _on_result_done(self, res: dict) -> None:
         err = res.get("error")
@@ -1344,6 +1392,76 @@ class Supervisor:
             return
         self.log.info("capture_ring", name=ring["name"], capacity=self.ring.view.capacity,
                       seconds=self.ring.capacity_s, columns=len(self.ring.columns))
+        self._start_condition()
+
+    # ------------------------------------------------------------------ condition monitoring
+    def _start_condition(self) -> None:
+        """The condition tracker on the ring (``condition.enabled``); its rows go to the results database."""
+        cp = getattr(self.cfg, "condition", None)
+        if cp is None or not cp.enabled or self.ring is None:
+            return
+        from presscontrol.ident.condition import ConditionTracker
+
+        learned = {k: v for k, v in self._cond_learned.items() if v is not None}
+        self.condition = ConditionTracker(cp, self.cfg.press, self.ring.rate_hz, learned)
+        missing = [c for c in ConditionTracker.NEEDED if c not in self.ring.view.index]
+        info = {"interval_s": cp.interval_s, "commissioning": self.condition.commissioning,
+                "source": self.condition.source}
+        if missing:
+            info["missing_columns"] = missing
+        self.log.info("condition_monitoring", **info)
+        self.events.write("condition_monitoring", **info)
+
+    def _condition_tick(self) -> None:
+        busy = self._cond_busy
+        st = self.status or {}
+        self._cond_busy = st.get("state") not in ("HOLDING", "MOVING", "JOGGING", "STOPPING", "CYCLE")
+        for row in self.condition.tick(self.ring.view, busy):
+            self._condition_row(row)
+
+    def _condition_row(self, row: dict) -> None:
+        """One condition row: its warnings to the journal and the event log, the metrics, the database."""
+        for w in row.get("warnings_raised", ()):
+            self.log.warning("condition_warning", **w, kind=row.get("kind"), t_s=row.get("t_s"))
+            self.events.write("condition_warning", **w, kind=row.get("kind"), t_s=row.get("t_s"))
+        for name in row.get("warnings_cleared", ()):
+            self.log.info("condition_warning_cleared", name=name, t_s=row.get("t_s"))
+            self.events.write("condition_warning_cleared", name=name, t_s=row.get("t_s"))
+        for key, v in (row.get("learned") or {}).items():
+            self.log.info("condition_commissioning_learned", key=key, value=v)
+            self.events.write("condition_commissioning_learned", key=key, value=v)
+        status = self.condition.status()
+        self._cond_snapshot = (status["trend"], [w["name"] for w in status["warnings"]])
+        if self.metrics is not None:
+            self.metrics.on_condition(status)
+        if self.results["db"]:
+            self._jobs.put(("condition", row, None, None, None))
+
+    def _store_condition(self, row: dict) -> dict:
+        """(capture worker thread) One condition row (and learned commissioning values) into the database."""
+        from presscontrol.cycle.store import ResultStore, StoreError
+
+        out = {"kind": "condition"}
+        try:
+            with ResultStore(self.results["db"]) as db:
+                out["id"] = db.add_condition(row)
+                for key, v in (row.get("learned") or {}).items():
+                    db.set_meta(f"condition.commissioning.{key}", repr(float(v)))
+        except StoreError as exc:
+            out["error"] = str(exc)
+        return out
+
+    def _on_condition_done(self, res: dict) -> None:
+        err = res.get("error")
+        if err:
+            self.cond_store["failed"] += 1
+            if self.cond_store["error"] != err:
+                self.log.error("condition_store_failed", error=err)
+                self.events.write("condition_store_failed", error=err)
+            self.cond_store["error"] = err
+        else:
+            self.cond_store["stored"] += 1
+            self.cond_store["error"] = None
 
     def _schedule_fault_capture(self, new_bits: int, names, st) -> None:
         if self.ring is None or not self.args.record_dir:
@@ -1386,6 +1504,13 @@ class Supervisor:
             if job is None:
                 return
             kind, info, path, cl, req = job
+            if kind == "condition":
+                try:
+                    res = self._store_condition(info)
+                except Exception as exc:  # noqa: BLE001 - reported, never fatal
+                    res = {"kind": "condition", "error": f"{type(exc).__name__}: {exc}"[:1000]}
+                self._post(res)
+                continue
             if kind == "identify":
                 try:
                     res = self._write_ident(info, path)
@@ -1463,6 +1588,9 @@ class Supervisor:
                 continue
             if res.get("kind") == "identify":
                 self._on_ident_done(res)
+                continue
+            if res.get("kind") == "condition":
+                self._on_condition_done(res)
                 continue
             err = res.get("error")
             if err:
