@@ -354,9 +354,17 @@ def patch_text(res, csv_path: str, config_path: str, out_path=None) -> str:
         value = _declared_floor_or_zero(PressParams, name, v[key])
         lines.append(f"#   press.{name}: {old.get(name, '(default)')} -> {value:.6g}    # {unit}")
         press[name] = float(f"{value:.6g}")
+    # condition monitoring compares with the press as commissioned (docs/condition-monitoring.md): its valve
+    # edges and overlap for the leakage estimate, and the identified leakage as the commissioning value
+    cond = dict(data.get("condition") or {})
+    for key, name in (("plant.valve.gain_a_factor", "valve_gain_a_factor"), ("plant.valve.gain_b_factor", "valve_gain_b_factor"),
+                      ("plant.valve.overlap_v", "valve_overlap_v"), ("plant.valve.null_leakage", "commissioning_leakage")):
+        cond[name] = float(f"{max(v[key], 0.0):.6g}")
+    lines.append("#   condition.valve_gain_a_factor, valve_gain_b_factor, valve_overlap_v, commissioning_leakage: "
+                 "the commissioning values condition monitoring compares with")
     base = Path(base).resolve()
     data = {PATCH_KEY: os.path.relpath(base, Path(out_path).resolve().parent) if out_path is not None else str(base),
-            **data, "press": press}
+            **data, "press": press, "condition": cond}
     lines += ["# The valve edges and Stribeck friction have no press configuration key; for a",
               "# scenario of this press (pressctl tune, pressctl sim), its plant: section:",
               "# plant:",

@@ -173,7 +173,7 @@ class ConditionTracker:
             self.busy_rows += len(t)
         else:
             self._use(idx, c, t)
-        if t[-1] - self.t0 >= self.p.interval_s:
+        if t[-1] - self.t0 >= self.p.interval_s - 0.5 / self.rate_hz:
             return self._close(float(t[-1]))
         return None
 

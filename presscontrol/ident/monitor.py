@@ -20,8 +20,8 @@ median of the last ``trend_cycles`` estimates of each and raises a **warning** (
 go on working) when it exceeds the commissioning value times the declared ratio (:class:`MonitorParams`),
 and clears it when the trend falls below the ratio minus the hysteresis.
 
-A library module: recording these per cycle in the daemon's results database and showing the warnings in
-``status``, the journal and the metrics is for later (issue 13, item 4).
+pressd uses these estimators per interval and per part (:mod:`presscontrol.ident.condition`: the rows in the
+results database, the warnings in ``status``, the journal and the metrics; docs/condition-monitoring.md).
 """
 
 from __future__ import annotations

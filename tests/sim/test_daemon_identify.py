@@ -69,7 +69,8 @@ def test_stroke_runs_through_pressd_and_is_recorded(stroke_run):
     assert rep["done"] and not rep["truncated"] and rep["ok"]
     assert rep["span_s"] >= 16.8  # the whole stroke (16.8 s) and the rows before it
     # after the stroke the controller holds the ram; nothing latched
-    assert st["state"] == "HOLDING" and st["faults"] == []
+    faults = [e for e in stroke_run["events"] if e.get("event") in ("fault_latched", "identify_captured")]
+    assert st["state"] == "HOLDING" and st["faults"] == [], faults
     assert st["identify"]["count"] == 1 and st["identify"]["running"] is None
     names = [e.get("event") for e in stroke_run["events"]]
     assert "identify_captured" in names
@@ -101,6 +102,9 @@ def test_fit_of_the_daemon_record_recovers_the_press(fit, param):
 
 def test_fit_replay_error_falls(fit):
     res, _ = fit
+    # the figures docs/commissioning.md quotes (pytest -s shows them)
+    print("\nthrough pressd: " + ", ".join(f"{k} {res.theta[NAMES.index(k)] / v - 1.0:+.2%}" for k, v in sorted(TRUTH.items()))
+          + f"; replay x1 RMS {res.before['rms_x1_m'] * 1e6:.0f} -> {res.after['rms_x1_m'] * 1e6:.2f} um")
     assert res.after["rms_x1_m"] < 0.05 * res.before["rms_x1_m"]
 
 
