@@ -147,8 +147,30 @@ def cmd_status(args) -> int:
         lines.append(f"results    {res.get('stored', 0)} stored, {res.get('failed', 0)} failed, next cycle {res.get('next_cycle')}"
                      + (f"; last: cycle {last.get('cycle') or '-'} {str(last.get('result') or '?').upper()}" if last else "")
                      + (f"; STORE ERROR: {res['error']}" if res.get("error") else ""))
+    lines += _condition_lines(rep)
     print("\n".join(lines))
     return EXIT_OK
+
+
+def _condition_lines(rep: dict) -> list[str]:
+    """Condition monitoring (warnings, never faults; docs/condition-monitoring.md) and the identification stroke."""
+    out = []
+    cond = rep.get("condition") or {}
+    if cond.get("enabled"):
+        tr, com = cond.get("trend") or {}, cond.get("commissioning") or {}
+        out.append(f"condition  leakage {_fmt(tr.get('leakage'), 1e13, 3, 'e-13')} (commissioning {_fmt(com.get('leakage'), 1e13, 3, 'e-13')}"
+                   f" m^3/(s Pa))   friction {_fmt(tr.get('friction_n'), 1.0, 0, ' N')} (commissioning {_fmt(com.get('friction_n'), 1.0, 0, ' N')})"
+                   f"   rows {cond.get('intervals', 0)}")
+        for w in cond.get("warnings") or []:
+            out.append(f"WARNING    {w.get('text')}")
+    idn = rep.get("identify") or {}
+    if idn.get("running"):
+        out.append(f"identify   running {idn['running'].get('recipe')}")
+    elif idn.get("last"):
+        last = idn["last"]
+        out.append(f"identify   last stroke {'done' if last.get('done') else 'ended: ' + str(last.get('reason'))}: {last.get('path')}"
+                   + (f" (NOT WRITTEN: {last['error']})" if last.get("error") else ""))
+    return out
 
 
 def cmd_simple(args) -> int:

@@ -17,6 +17,8 @@ pressd's press is lock-step and paced (the loop in bus pacing on it): every wait
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import subprocess
 import sys
@@ -24,6 +26,7 @@ import urllib.request
 
 import pytest
 
+from presscontrol.cli import main
 from presscontrol.cycle.store import DB_NAME, ResultStore
 
 import test_daemon as TD
@@ -78,7 +81,8 @@ def _series(d, factors):
         assert d.request({"cmd": "sim_param", "name": "null_leakage_factor", "value": f})["ok"]
         n0 = d.status()["condition"]["intervals"]
         for x in (0.14, 0.10):
-            assert d.request({"cmd": "start", "to_m": x, "speed_mps": 0.04})["ok"]
+            r = d.request({"cmd": "start", "to_m": x, "speed_mps": 0.04})
+            assert r["ok"], (r, d.status(), [e for e in d.events() if e.get("event") == "fault_latched"])
             _holding_at(d, x)
         st = wait_for(lambda: (lambda s: s if s["condition"]["intervals"] >= n0 + 2 else None)(d.status()), 60.0,
                       "two condition rows", poll_s=0.1)
@@ -98,12 +102,16 @@ def _run(tmp_path, factors):
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=10) as r:
             fams = families(r.read().decode())
         st = d.status()
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            assert main(["status", "--socket", d.sock_path]) == 0
         wait_for(lambda: st["condition"]["store"]["stored"] >= st["condition"]["intervals"] or
                  d.status()["condition"]["store"]["stored"] >= st["condition"]["intervals"], 10, "the rows stored")
         with ResultStore(d.record / DB_NAME, readonly=True) as db:
             rows = db.condition()
         return {"steps": steps, "status": st, "metrics": fams, "rows": rows, "events": d.events(),
-                "journal": d.stderr_text()}
+                "journal": d.stderr_text(),
+                "status_text": buf.getvalue()}
     finally:
         _down(d)
 
@@ -136,6 +144,7 @@ def test_growing_leakage_warns_before_3x_in_status_journal_events_and_metrics(we
     assert first[0] < 3.0
     st = wearing["status"]
     assert [w["name"] for w in st["condition"]["warnings"]] == ["LEAKAGE_HIGH"]
+    assert "WARNING    LEAKAGE_HIGH: null leakage" in wearing["status_text"]
     assert st["state"] == "HOLDING" and st["faults"] == []  # a warning, not a fault
     ev = [e for e in wearing["events"] if e.get("event") == "condition_warning"]
     assert ev and ev[0]["name"] == "LEAKAGE_HIGH" and ev[0]["ratio"] > 2.0
@@ -151,6 +160,7 @@ def test_growing_leakage_warns_before_3x_in_status_journal_events_and_metrics(we
 def test_healthy_press_raises_no_warning(healthy):
     st = healthy["status"]
     assert st["condition"]["warnings"] == [] and st["faults"] == []
+    assert "WARNING" not in healthy["status_text"] and "condition  leakage" in healthy["status_text"]
     assert not [e for e in healthy["events"] if e.get("event") == "condition_warning"]
     assert not _journal(healthy["journal"], "condition_warning")
     assert sample(healthy["metrics"], "presscontrol_condition_warning", {"warning": "LEAKAGE_HIGH"}) == 0.0
