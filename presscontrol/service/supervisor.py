@@ -554,6 +554,7 @@ class Supervisor:
         for rid, (cl, cmd, deadline, req, _f) in list(self.pending.items()):
             if now > deadline:
                 del self.pending[rid]
+                self.ident_req.pop(rid, None)  # (never started: its deadline in the RT child has passed)
                 self._reply(cl, {"ok": False, "cmd": cmd, "error": "the RT loop did not answer in time (stalled?); "
                                  "the command was not carried out and will not be (its deadline has passed)"}, req)
         alive = self.status_mono > 0 and now - self.status_mono < self.sp.stall_timeout_s
