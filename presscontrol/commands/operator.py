@@ -158,9 +158,10 @@ def _condition_lines(rep: dict) -> list[str]:
     cond = rep.get("condition") or {}
     if cond.get("enabled"):
         tr, com = cond.get("trend") or {}, cond.get("commissioning") or {}
-        out.append(f"condition  leakage {_fmt(tr.get('leakage'), 1e13, 3, 'e-13')} (commissioning {_fmt(com.get('leakage'), 1e13, 3, 'e-13')}"
-                   f" m^3/(s Pa))   friction {_fmt(tr.get('friction_n'), 1.0, 0, ' N')} (commissioning {_fmt(com.get('friction_n'), 1.0, 0, ' N')})"
-                   f"   rows {cond.get('intervals', 0)}")
+        lpm = 1e7 * 6e4  # m^3/(s Pa) -> L/min through one edge at a 100 bar drop (the operator's units)
+        out.append(f"condition  leakage {_fmt(tr.get('leakage'), lpm, 3, ' L/min')} per edge at a 100-bar drop (commissioning "
+                   f"{_fmt(com.get('leakage'), lpm, 3, ' L/min')})   friction {_fmt(tr.get('friction_n'), 1.0, 0, ' N')} "
+                   f"(commissioning {_fmt(com.get('friction_n'), 1.0, 0, ' N')})   rows {cond.get('intervals', 0)}")
         for w in cond.get("warnings") or []:
             out.append(f"WARNING    {w.get('text')}")
     idn = rep.get("identify") or {}
