@@ -66,6 +66,7 @@ import traceback
 
 from pathlib import Path
 
+import numpy as np
 import structlog
 
 from presscontrol.hydraulics import hydraulic_force_n
@@ -83,6 +84,9 @@ SUN_PATH_MAX = 107        # bytes of a UNIX socket path (sun_path is 108 with it
 LINES_PER_TURN = 16       # requests served per connection before the others (and the watchdog) get a turn
 TICK_S = 0.02             # the periodic work (RT link, timeouts, watchdog) runs at least this often
 SO_PEERGROUPS = getattr(socket, "SO_PEERGROUPS", 59)
+IDENT_PRE_S = 0.2         # s of rows before the identification stroke's start in its record (the state it starts from)
+IDENT_MARGIN_S = 2.0      # s on top of the stroke's nominal duration (the guard's pauses, the supervisor's latency)
+IDENT_RING_SHARE = 0.9    # the stroke plus that margin must fit in this share of the ring
 
 
 class StartupError(Exception):
@@ -301,6 +305,13 @@ class Supervisor:
         self.cycle_req: dict[int, dict] = {}   # cycle commands waiting for their ACK (by request id)
         self.cycle_active: dict | None = None   # the press cycle the RT child runs (or ran last)
         self.results = {"db": None, "stored": 0, "failed": 0, "next_cycle": None, "error": None, "last": None}
+        self.ident_req: dict[int, dict] = {}   # identify commands waiting for their ACK (by request id)
+        self.ident = {"running": None, "count": 0, "last": None}  # the identification strokes (status 'identify')
+        self.condition = None          # presscontrol.ident.condition.ConditionTracker (once the ring is attached)
+        self._cond_busy = False        # the axis was not holding under its controller since the last tick
+        self._cond_learned: dict = {}  # commissioning values learned earlier (results database meta)
+        self.cond_store = {"stored": 0, "failed": 0, "error": None}
+        self._cond_snapshot: tuple = ({}, [])  # (trends, warnings in force) for the capture worker's part rows
 
     # ------------------------------------------------------------------ set-up
     def prepare(self) -> None:
@@ -549,6 +560,7 @@ class Supervisor:
         for rid, (cl, cmd, deadline, req, _f) in list(self.pending.items()):
             if now > deadline:
                 del self.pending[rid]
+                self.ident_req.pop(rid, None)  # (never started: its deadline in the RT child has passed)
                 self._reply(cl, {"ok": False, "cmd": cmd, "error": "the RT loop did not answer in time (stalled?); "
                                  "the command was not carried out and will not be (its deadline has passed)"}, req)
         alive = self.status_mono > 0 and now - self.status_mono < self.sp.stall_timeout_s
@@ -572,6 +584,8 @@ class Supervisor:
                                backlog=waiting, dropped=self.events.dropped)
         if self.metrics is not None:
             self.metrics.tick(self.ring)
+        if self.condition is not None and self.ring is not None:
+            self._condition_tick()
         if self.wd_interval and alive and self.ready and not self.stopping and now - self.last_wd >= self.wd_interval:
             if self.last_wd > 0.0:
                 self.wd_max_gap_s = max(self.wd_max_gap_s, now - self.last_wd)
@@ -653,6 +667,8 @@ class Supervisor:
             else:
                 self.events.write("faults_cleared", remaining=fault_names(st["fault_bits"]))
             self.last_faults = st["fault_bits"]
+        if st["state"] not in ("HOLDING", "MOVING", "JOGGING", "STOPPING", "CYCLE"):
+            self._cond_busy = True  # (IDENTIFY: open loop; FAULT, DISABLED, ENABLING: no controller)
         if st["state"] != self.last_state:
             self.log.info("state", state=st["state"], previous=self.last_state, x1_m=st["x1_m"])
             self.events.write("state", state=st["state"], previous=self.last_state, x1_m=st["x1_m"], loop_t_s=st["t_s"])
@@ -671,8 +687,14 @@ class Supervisor:
             return
         cl, cmd, _deadline, req, fields = item
         cyc = self.cycle_req.pop(rid, None)
+        idn = self.ident_req.pop(rid, None)
         if code == P.R_OK:
             rep = {"ok": True, "cmd": cmd}
+            if idn is not None:
+                self.ident["running"] = idn
+                st = idn["stroke"]
+                rep.update(recipe=idn["path"], duration_s=round(st.duration_s, 6), window_m=[st.centre_m - st.window_m,
+                           st.centre_m + st.window_m], strokes=self.ident["count"])
             if cyc is not None:
                 self.cycle_active = cyc
                 rep.update(recipe=cyc["recipe"].name, recipe_version=cyc["recipe"].version,
@@ -711,7 +733,8 @@ class Supervisor:
                 cl.jog_token = 0
             self._reply(cl, rep, req)
 
-    def _send_child(self, code: int, cmd: str, fields: dict, client, req, token: int = 0, recipe=None) -> int:
+    def _send_child(self, code: int, cmd: str, fields: dict, client, req, token: int = 0, recipe=None,
+                    stroke=None) -> int:
         rid = self.next_id
         self.next_id = (self.next_id + 1) & 0x7FFFFFFF or 1
         now = time.monotonic()
@@ -719,6 +742,8 @@ class Supervisor:
         # the RT child acts only before HALF the timeout: what is answered "not in time" never runs later
         if recipe is not None:
             rec = P.encode_cycle(rid, recipe, deadline=now + 0.5 * timeout)
+        elif stroke is not None:
+            rec = P.encode_cycle(rid, stroke, deadline=now + 0.5 * timeout, code=P.C_IDENTIFY)
         else:
             rec = P.encode_command(code, rid, cmd, fields, self.lim, token=token, deadline=now + 0.5 * timeout)
         try:
@@ -962,8 +987,11 @@ class Supervisor:
         if cmd == "cycle":
             self._request_cycle(cl, fields, req)
             return
-        if cmd == "sim_fault" and self.args.backend != "inprocess":
-            self._reply(cl, {"ok": False, "cmd": cmd, "error": "field 'cmd': sim_fault is only available with --backend inprocess"}, req)
+        if cmd == "identify":
+            self._request_identify(cl, fields, req)
+            return
+        if cmd in ("sim_fault", "sim_param") and self.args.backend != "inprocess":
+            self._reply(cl, {"ok": False, "cmd": cmd, "error": f"field 'cmd': {cmd} is only available with --backend inprocess"}, req)
             return
         token = 0
         if cmd == "jog" and fields.get("renew"):
@@ -998,6 +1026,14 @@ class Supervisor:
         rep["rt_pid"] = self.child.pid if self.child else None
         rep["clients"] = len(self.clients)
         rep["results"] = {k: v for k, v in self.results.items()}
+        if self.condition is not None:
+            rep["condition"] = dict(self.condition.status(), store=dict(self.cond_store))
+        else:
+            rep["condition"] = {"enabled": False}
+        run = self.ident["running"]
+        rep["identify"] = {"running": None if run is None else {"recipe": run["path"],
+                                                                "duration_s": round(run["stroke"].duration_s, 6)},
+                           "count": self.ident["count"], "last": self.ident["last"]}
         cyc = self.cycle_active
         if cyc is not None:
             steps = cyc["recipe"].steps
@@ -1120,23 +1156,35 @@ class Supervisor:
         try:
             with ResultStore(path) as st:
                 self.results["next_cycle"] = st.next_cycle()
+                for key in ("leakage", "friction_n"):
+                    v = st.meta(f"condition.commissioning.{key}")
+                    try:
+                        self._cond_learned[key] = float(v) if v is not None else None
+                    except ValueError:
+                        self.log.warning("condition_meta_unreadable", key=key, value=v[:60])
         except StoreError as exc:
             self.results["error"] = str(exc)
             self.log.error("results_unavailable", error=str(exc))
             self.events.write("results_unavailable", error=str(exc))
 
+    def _recipe_path(self, cl, fields, req, cmd: str, what: str, sender: str) -> str | None:
+        """The recipe path of a ``cycle``/``identify`` request, or None (refused: no record directory, or a
+        relative path)."""
+        if not self.args.record_dir:
+            self._bad(cl, f"field 'cmd': {cmd} needs pressd --record-dir (where {what})", None, req, cmd)
+            return None
+        path = fields["recipe"]
+        if not os.path.isabs(path):
+            self._bad(cl, f"field 'recipe': {P.show(path)} is not an absolute path ({sender} sends one)", None, req, cmd)
+            return None
+        return path
+
     def _request_cycle(self, cl, fields, req) -> None:
         from presscontrol.cycle.recipe import load_recipe
         from presscontrol.errors import PressControlError
 
-        if not self.args.record_dir:
-            self._bad(cl, "field 'cmd': cycle needs pressd --record-dir (where each part's result is stored)",
-                      None, req, "cycle")
-            return
-        path = fields["recipe"]
-        if not os.path.isabs(path):
-            self._bad(cl, f"field 'recipe': {P.show(path)} is not an absolute path (pressctl cycle sends one)",
-                      None, req, "cycle")
+        path = self._recipe_path(cl, fields, req, "cycle", "each part's result is stored", "pressctl cycle")
+        if path is None:
             return
         try:
             recipe = load_recipe(path, self.cfg)  # the relief setting: the daemon's press configuration's
@@ -1161,6 +1209,9 @@ class Supervisor:
             self.log.error("cycle_result_unreadable", error=str(exc))
             self.events.write("cycle_result_unreadable", error=str(exc))
             return
+        if res.get("kind") == "identify":
+            self._on_ident_result(res)
+            return
         cyc = self.cycle_active
         self.log.info("cycle_ended", recipe=res.get("recipe"), nok_reason=res.get("nok_reason") or None,
                       peak_force_n=(res.get("values") or {}).get("peak_force_n"))
@@ -1168,6 +1219,82 @@ class Supervisor:
             self.events.write("cycle_result_orphan", result=res)
             return
         self._jobs.put(("result", {"res": res, "cycle": cyc}, None, None, None))
+
+    # ------------------------------------------------------------------ the identification stroke
+    def _request_identify(self, cl, fields, req) -> None:
+        """``identify``: the stroke recipe read and checked here against the daemon's press configuration (the
+        window inside the soft limits, the speed per volt; a ConfigError names the key), and against the ring
+        (the capture must hold the whole stroke); pickled to the RT child, which runs it open loop."""
+        from presscontrol.errors import PressControlError
+        from presscontrol.ident.stroke import load_stroke
+
+        path = self._recipe_path(cl, fields, req, "identify", "the stroke's record is written",
+                                 "pressctl identify --stroke")
+        if path is None:
+            return
+        if self.ring is None:
+            self._bad(cl, "field 'cmd': identify needs the RT child's shared ring (the stroke is recorded there); "
+                          "it is unavailable (see the journal: capture_unavailable)", None, req, "identify")
+            return
+        try:
+            stroke = load_stroke(path, self.cfg)
+        except (PressControlError, OSError, ValueError) as exc:
+            self._bad(cl, f"field 'recipe': {exc}"[:2000], None, req, "identify")
+            return
+        need = stroke.duration_s + IDENT_MARGIN_S
+        if need > self.ring.capacity_s * IDENT_RING_SHARE:
+            self._bad(cl, f"field 'recipe': the stroke lasts {stroke.duration_s:g} s; the per-cycle ring holds "
+                          f"{self.ring.capacity_s:g} s (service.capture_ring_s): at least {need / IDENT_RING_SHARE:.4g} s "
+                          f"are needed to record it whole", None, req, "identify")
+            return
+        if self.ident["running"] is not None:
+            self._reply(cl, {"ok": False, "cmd": "identify", "error": "an identification stroke is running"}, req)
+            return
+        rid = self._send_child(P.C_IDENTIFY, "identify", fields, cl, req, stroke=stroke)
+        if rid:
+            self.ident_req[rid] = {"stroke": stroke, "path": path, "wall": time.time()}
+
+    def _on_ident_result(self, res: dict) -> None:
+        run = self.ident["running"]
+        self.ident["running"] = None
+        self.log.info("identify_ended", done=res.get("done"), reason=res.get("reason") or None,
+                      t_start_s=res.get("t_start_s"), t_end_s=res.get("t_end_s"))
+        if run is None:
+            self.events.write("identify_result_orphan", result=res)
+            return
+        path = Path(os.path.realpath(self.args.record_dir)) / f"identify-{CAP.stamp(run['wall'])}.csv"
+        self._jobs.put(("identify", {"res": res, "run": run}, path, None, None))
+
+    def _write_ident(self, info: dict, path: Path) -> dict:
+        """(capture worker thread) The stroke's rows from the ring: from ``IDENT_PRE_S`` before its start to its
+        end, every column the loop records (``pressctl identify --csv`` reads t_s, u_v, x1_m, p1_pa, p2_pa)."""
+        res, run = info["res"], info["run"]
+        out = {"kind": "identify", "path": str(path), "done": bool(res.get("done")), "reason": res.get("reason") or "",
+               "recipe": run["path"], "n": res.get("n")}
+        ring = self.ring
+        if ring is None:
+            raise OSError("the shared ring is gone")
+        t0, t1 = float(res["t_start_s"]) - IDENT_PRE_S, float(res["t_end_s"])
+        n = int((ring.newest_t_s() - t0) * ring.rate_hz) + 100
+        rows = ring.view.snapshot(last=n)[1]
+        tt = rows[:, ring.view.index["t_s"]]
+        rows = rows[(tt >= t0 - 1e-9) & (tt <= t1 + 1e-9)]
+        out["truncated"] = bool(rows.shape[0] == 0 or rows[0, ring.view.index["t_s"]] > t0 + 1.5 / ring.rate_hz)
+        CAP.write_rows(path, ring.columns, rows)
+        out.update(CAP.summary(rows, ring))
+        out["removed"] = CAP.prune(path.parent, int(self.sp.capture_keep))
+        return out
+
+    def _on_ident_done(self, res: dict) -> None:
+        self.ident["count"] += 1
+        res = {k: v for k, v in res.items() if k != "removed"}
+        self.ident["last"] = res
+        if res.get("error"):
+            self.log.error("identify_capture_failed", **res)
+            self.events.write("identify_capture_failed", **res)
+        else:
+            self.log.info("identify_captured", **res)
+            self.events.write("identify_captured", **res)
 
     def _store_result(self, info: dict) -> dict:
         """(capture worker thread) The part's record from the result datagram and the ring's curve, stored."""
@@ -1179,6 +1306,7 @@ class Supervisor:
         t0, t1 = float(res["t_start_s"]), float(res["t_end_s"])
         t = x = f = st = ()
         truncated = True
+        cond = None
         ring = self.ring
         if ring is not None:
             rate = ring.rate_hz
@@ -1189,6 +1317,7 @@ class Supervisor:
                 tt = rows[:, cols["t_s"]]
                 m = (tt >= t0 - 1e-9) & (tt <= t1 + 1e-9) & (rows[:, cols["enabled"]] > 0.5) \
                     if "enabled" in cols else (tt >= t0 - 1e-9) & (tt <= t1 + 1e-9)
+                cond = self._cycle_condition(cols, rows[m])
                 sel = rows[m][:: int(recipe.curve_every_cycles)]
                 cap = int(recipe.curve_max_points)
                 truncated = bool(tt[0] > t0 + 1.5 / rate) or sel.shape[0] > cap
@@ -1207,9 +1336,35 @@ class Supervisor:
             with ResultStore(self.results["db"]) as db:
                 out["cycle"] = db.add(part, source="pressd", part_id=cyc["part_id"])
                 out["next_cycle"] = db.next_cycle()
+                if cond is not None:
+                    db.add_condition(dict(cond, kind="cycle", cycle=out["cycle"], t_s=t1))
         except StoreError as exc:
             out["error"] = str(exc)
         return out
+
+    def _cycle_condition(self, cols, rows) -> dict | None:
+        """(capture worker thread) The part cycle's condition estimates (leakage from its final rest, friction
+        from its steady strokes down and up; presscontrol.ident.monitor.cycle_estimates), recorded per part;
+        the trend and its warnings are of the interval rows."""
+        cp = getattr(self.cfg, "condition", None)
+        if cp is None or not cp.enabled or rows.shape[0] < 20:
+            return None
+        from presscontrol.hydraulics import HydraulicModel
+        from presscontrol.ident.monitor import MonitorParams, cycle_estimates
+
+        names = [None] * len(cols)
+        for k, i in cols.items():
+            names[i] = k
+        try:
+            est = cycle_estimates(names, rows, HydraulicModel(self.cfg.press), MonitorParams(
+                rest_s=max(cp.rest_window_s, 0.01), rest_speed_mps=cp.rest_speed_mps,
+                move_speed_min_mps=cp.move_speed_min_mps, move_settle_s=cp.move_settle_s),
+                cp.valve_gain_a_factor, cp.valve_gain_b_factor, cp.valve_overlap_v)
+        except (KeyError, ValueError, np.linalg.LinAlgError):
+            return None
+        tr, warnings = self._cond_snapshot  # (one tuple, replaced whole by the main thread)
+        return {"leakage": est["leakage"], "friction_n": est["friction_n"], "leakage_trend": tr.get("leakage"),
+                "friction_trend": tr.get("friction_n"), "warnings": warnings}
 
     def _on_result_done(self, res: dict) -> None:
         err = res.get("error")
@@ -1244,6 +1399,76 @@ class Supervisor:
             return
         self.log.info("capture_ring", name=ring["name"], capacity=self.ring.view.capacity,
                       seconds=self.ring.capacity_s, columns=len(self.ring.columns))
+        self._start_condition()
+
+    # ------------------------------------------------------------------ condition monitoring
+    def _start_condition(self) -> None:
+        """The condition tracker on the ring (``condition.enabled``); its rows go to the results database."""
+        cp = getattr(self.cfg, "condition", None)
+        if cp is None or not cp.enabled or self.ring is None:
+            return
+        from presscontrol.ident.condition import ConditionTracker
+
+        learned = {k: v for k, v in self._cond_learned.items() if v is not None}
+        self.condition = ConditionTracker(cp, self.cfg.press, self.ring.rate_hz, learned)
+        missing = [c for c in ConditionTracker.NEEDED if c not in self.ring.view.index]
+        info = {"interval_s": cp.interval_s, "commissioning": self.condition.commissioning,
+                "source": self.condition.source}
+        if missing:
+            info["missing_columns"] = missing
+        self.log.info("condition_monitoring", **info)
+        self.events.write("condition_monitoring", **info)
+
+    def _condition_tick(self) -> None:
+        busy = self._cond_busy
+        st = self.status or {}
+        self._cond_busy = st.get("state") not in ("HOLDING", "MOVING", "JOGGING", "STOPPING", "CYCLE")
+        for row in self.condition.tick(self.ring.view, busy):
+            self._condition_row(row)
+
+    def _condition_row(self, row: dict) -> None:
+        """One condition row: its warnings to the journal and the event log, the metrics, the database."""
+        for w in row.get("warnings_raised", ()):
+            self.log.warning("condition_warning", **w, kind=row.get("kind"), t_s=row.get("t_s"))
+            self.events.write("condition_warning", **w, kind=row.get("kind"), t_s=row.get("t_s"))
+        for name in row.get("warnings_cleared", ()):
+            self.log.info("condition_warning_cleared", name=name, t_s=row.get("t_s"))
+            self.events.write("condition_warning_cleared", name=name, t_s=row.get("t_s"))
+        for key, v in (row.get("learned") or {}).items():
+            self.log.info("condition_commissioning_learned", key=key, value=v)
+            self.events.write("condition_commissioning_learned", key=key, value=v)
+        status = self.condition.status()
+        self._cond_snapshot = (status["trend"], [w["name"] for w in status["warnings"]])
+        if self.metrics is not None:
+            self.metrics.on_condition(status)
+        if self.results["db"]:
+            self._jobs.put(("condition", row, None, None, None))
+
+    def _store_condition(self, row: dict) -> dict:
+        """(capture worker thread) One condition row (and learned commissioning values) into the database."""
+        from presscontrol.cycle.store import ResultStore, StoreError
+
+        out = {"kind": "condition"}
+        try:
+            with ResultStore(self.results["db"]) as db:
+                out["id"] = db.add_condition(row)
+                for key, v in (row.get("learned") or {}).items():
+                    db.set_meta(f"condition.commissioning.{key}", repr(float(v)))
+        except StoreError as exc:
+            out["error"] = str(exc)
+        return out
+
+    def _on_condition_done(self, res: dict) -> None:
+        err = res.get("error")
+        if err:
+            self.cond_store["failed"] += 1
+            if self.cond_store["error"] != err:
+                self.log.error("condition_store_failed", error=err)
+                self.events.write("condition_store_failed", error=err)
+            self.cond_store["error"] = err
+        else:
+            self.cond_store["stored"] += 1
+            self.cond_store["error"] = None
 
     def _schedule_fault_capture(self, new_bits: int, names, st) -> None:
         if self.ring is None or not self.args.record_dir:
@@ -1286,6 +1511,21 @@ class Supervisor:
             if job is None:
                 return
             kind, info, path, cl, req = job
+            if kind == "condition":
+                try:
+                    res = self._store_condition(info)
+                except Exception as exc:  # noqa: BLE001 - reported, never fatal
+                    res = {"kind": "condition", "error": f"{type(exc).__name__}: {exc}"[:1000]}
+                self._post(res)
+                continue
+            if kind == "identify":
+                try:
+                    res = self._write_ident(info, path)
+                except Exception as exc:  # noqa: BLE001 - reported, never fatal (the stroke has ended, holding)
+                    res = {"kind": "identify", "path": str(path), "done": bool(info["res"].get("done")),
+                           "reason": info["res"].get("reason") or "", "error": f"{type(exc).__name__}: {exc}"[:1000]}
+                self._post(res)
+                continue
             if kind == "result":
                 try:
                     res = self._store_result(info)
@@ -1295,12 +1535,7 @@ class Supervisor:
                            "result": "nok" if r.get("nok_reason") else None, "nok_reason": r.get("nok_reason"),
                            "peak_force_n": (r.get("values") or {}).get("peak_force_n"),
                            "error": f"{type(exc).__name__}: {exc}"[:1000]}
-                res.update(cl=None, req=None)
-                self._done.put(res)
-                try:
-                    self._wake_w.send(b"x")
-                except OSError:
-                    pass
+                self._post(res)
                 continue
             res = {"kind": kind, "path": str(path), "cl": cl, "req": req}
             try:
@@ -1333,6 +1568,15 @@ class Supervisor:
             except OSError:
                 pass
 
+    def _post(self, res: dict) -> None:
+        """(capture worker thread) A result without a client to answer, back to the main loop."""
+        res.update(cl=None, req=None)
+        self._done.put(res)
+        try:
+            self._wake_w.send(b"x")
+        except OSError:
+            pass
+
     def _on_capture_done(self) -> None:
         if self._wake_r is not None:
             try:
@@ -1348,6 +1592,12 @@ class Supervisor:
             cl, req = res.pop("cl"), res.pop("req")
             if res.get("kind") == "result":
                 self._on_result_done(res)
+                continue
+            if res.get("kind") == "identify":
+                self._on_ident_done(res)
+                continue
+            if res.get("kind") == "condition":
+                self._on_condition_done(res)
                 continue
             err = res.get("error")
             if err:
