@@ -53,33 +53,17 @@ def _check(args):
         raise ConfigError(problems)
 
 
-def build_pipeline(cfg, controller):
-    """A real controller pipeline on the paper's trajectory I, or the sim's P stand-in without the control
-    package. Returns (pipeline, description)."""
-    from presscontrol.params import TrajectoryParams
-
-    tp = TrajectoryParams(kind="paper")
-    try:
-        from presscontrol.control.pipeline import make_pipeline
-    except ImportError:
-        make_pipeline = None
-    if make_pipeline is not None and hasattr(cfg, "control"):
-        pipe = make_pipeline(cfg, controller, tp)
-        return pipe, f"{pipe.controller.name} (presscontrol.control.pipeline)"
-    from presscontrol.sim.runner import PController
-
-    return PController(tp, u_max_v=cfg.press.valve_max_v), "p (stand-in: no control package)"
-
-
 def run(args) -> int:
     _check(args)
     from presscontrol.config import load_press_config
-    from presscontrol.io.loopback import LoopbackIO
-    from presscontrol.rt.loop import RtLoop, install_stop_handlers
+    from presscontrol.params import TrajectoryParams
+    from presscontrol.rt import assemble
+    from presscontrol.rt.loop import install_stop_handlers
     from presscontrol.rt.params import LoopParams
     from presscontrol.rt.setup import apply_rt, restore_rt
 
-    cfg = load_press_config(args.config or DEFAULT_CONFIG)
+    cfg_path = Path(args.config or DEFAULT_CONFIG)
+    cfg = load_press_config(cfg_path)
     lp = getattr(cfg, "loop", None) or LoopParams()
     changes = {"pacing": "timer"}
     if args.rate is not None:
@@ -87,24 +71,16 @@ def run(args) -> int:
     if args.spin_us is not None:
         changes["spin_us"] = float(args.spin_us)
     lp = dataclasses.replace(lp, **changes)
-    T = 1.0 / lp.rate_hz
-    pipe, pipe_name = build_pipeline(cfg, args.controller)
-    fmap = None
-    try:
-        from presscontrol.frames import load_frame_map
-
-        cfg_path = Path(args.config or DEFAULT_CONFIG)
-        fmap = load_frame_map(cfg_path.parent / cfg.frame_map)
-    except Exception:  # noqa: BLE001 - the loopback falls back to plain struct codecs
-        fmap = None
-    backend = LoopbackIO("integrator", x0_m=0.125, stroke_m=cfg.press.stroke_m, period_s=T, frame_map=fmap)
+    # the production cycle (rt/assemble.py, as pressd and pressctl run build it): a real controller on the
+    # paper's trajectory I, the safety monitors in the supervise stage, the validity ranges of the sensors; the
+    # loopback backend speaks the configuration's frame map (a frame map that does not load is an error)
+    pipe = assemble.make_pipeline(cfg, args.controller, TrajectoryParams(kind="paper"))
+    pipe_name = f"{pipe.controller.name} (presscontrol.control.pipeline)"
+    backend, lp = assemble.make_backend("loopback", assemble.context(cfg, cfg_path, lp))
     backend.open()
     n = int(args.seconds * lp.rate_hz) + lp.settle_cycles + 10
-    from presscontrol.safety.monitor import safety_loop_kwargs
-
-    # the production cycle: the safety monitors run in the supervise stage as they do in pressd and run
-    loop = RtLoop(backend, pipe, lp, auto_enable=True, ring_capacity=min(n, lp.ring_capacity_cycles),
-                  **safety_loop_kwargs(cfg, pipe))
+    loop = assemble.assemble_loop(cfg, backend, pipe, lp, auto_enable=True,
+                                  ring_capacity=min(n, lp.ring_capacity_cycles))
     report = apply_rt(lp, enabled=not args.no_rt)
     restore_handlers = install_stop_handlers(loop)
     try:

@@ -41,14 +41,16 @@ from pathlib import Path
 from presscontrol.errors import ConfigError
 
 TRAJECTORIES = ("paper-I", "paper-II", "hold")
-BACKENDS = ("inprocess", "can", "loopback")
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("run", help="run the real-time loop against a backend and record every cycle",
                        description=__doc__.split("\n\n", 1)[1].strip())
     p.add_argument("--config", required=True, metavar="FILE", help="press configuration (config/press.yaml)")
-    p.add_argument("--backend", choices=BACKENDS, default="inprocess", help="plant I/O (default inprocess)")
+    from presscontrol.rt.backends import BACKENDS
+
+    p.add_argument("--backend", choices=tuple(BACKENDS), default="inprocess",
+                   help="plant I/O (default inprocess): " + "; ".join(f"{n}: {d}" for n, (_, d) in BACKENDS.items()))
     src = p.add_mutually_exclusive_group()
     src.add_argument("--scenario", metavar="FILE", default=None, help="scenario YAML: reference (and, inprocess, the plant)")
     src.add_argument("--trajectory", choices=TRAJECTORIES, default=None, help="a built-in reference instead of a scenario")
@@ -92,31 +94,13 @@ def _check_args(args) -> None:
         raise ConfigError(problems)
 
 
-def _make_can_backend(cfg, cfg_path: Path, args, pacing: str):
-    try:
-        from presscontrol.io import can as can_mod
-    except ImportError as exc:
-        raise ConfigError([("--backend", "can", f"the CAN backend (presscontrol.io.can could not be imported: {exc})")]) from None
-    from presscontrol.frames import load_frame_map
-
-    params = getattr(cfg, "can", None) or can_mod.CanParams()
-    changes = {}
-    if args.channel is not None:
-        changes["channel"] = args.channel
-    if args.interface is not None:
-        changes["interface"] = args.interface
-    params = dataclasses.replace(params, **changes)
-    fmap = load_frame_map((cfg_path.parent / cfg.frame_map).resolve())
-    return can_mod.CanIO(fmap, params, pacing=pacing)
-
-
 def run(args) -> int:
     _check_args(args)
 
     from presscontrol.config import load_press_config, load_scenario
     from presscontrol.record import write_csv
     from presscontrol.rt.clock import FakeClock
-    from presscontrol.rt.loop import RtLoop, install_stop_handlers
+    from presscontrol.rt.loop import install_stop_handlers
     from presscontrol.rt.params import LoopParams
     from presscontrol.rt.setup import apply_rt, restore_rt
 
@@ -135,13 +119,10 @@ def run(args) -> int:
     lp = getattr(cfg, "loop", None) or LoopParams()
     if args.pacing is not None:
         lp = dataclasses.replace(lp, pacing=args.pacing)
-    T = 1.0 / lp.rate_hz
 
-    # the pipeline
-    try:
-        from presscontrol.control.pipeline import make_pipeline
-    except ImportError:
-        raise ConfigError([("--controller", args.controller, "a controller (the control package is missing)")]) from None
+    # the pipeline, the backend (from the registry), the loop (rt/assemble.py: the same as pressd's)
+    from presscontrol.rt import assemble
+
     try:
         from presscontrol.control import controller_names
 
@@ -150,46 +131,19 @@ def run(args) -> int:
         names = ()
     if args.controller is not None and names and args.controller not in names:
         raise ConfigError([("--controller", args.controller, "one of " + ", ".join(names))])
-    pipe = None
-    if loaded is not None:  # a scenario with a recipe runs the press cycle (docs/cycle.md)
-        from presscontrol.cycle.pipeline import scenario_cycle_pipeline
-
-        pipe = scenario_cycle_pipeline(loaded, cfg, args.controller)
-    if pipe is None:
-        pipe = make_pipeline(cfg, args.controller, tp)
+    pipe = assemble.make_pipeline(cfg, args.controller, tp, scenario=loaded)
     controller = pipe.controller.name
 
-    # the backend
-    if args.backend == "inprocess":
-        from presscontrol.sim.inprocess import InProcessIO
-        from presscontrol.sim.plant import Plant, reference_start
-
-        if loaded is not None:
-            plant = Plant.from_scenario(loaded, dt_s=T)
-        else:
-            plant = Plant(cfg.press, None, cfg.sensors, seed=1, dt_s=T)
-            plant.reset(reference_start(tp))
-        backend = InProcessIO(plant, follow_clock=args.clock == "real")
-    elif args.backend == "loopback":
-        from presscontrol.io.loopback import LoopbackIO
-
-        backend = LoopbackIO("integrator", x0_m=0.125, stroke_m=cfg.press.stroke_m, period_s=T)
-    else:
-        backend = _make_can_backend(cfg, cfg_path, args, lp.pacing)
+    ctx = assemble.context(cfg, cfg_path, lp, scenario=loaded, trajectory=tp, channel=args.channel,
+                           interface=args.interface, plant_clock="wall" if args.clock == "real" else "lockstep")
+    backend, lp = assemble.make_backend(args.backend, ctx)
     backend.open()  # IOSetupError (a PressControlError): exit 2 with its message
 
-    sens = cfg.sensors
-    pr = sens.pressure
-    p_lo = (pr.current_min_ma - 4.0) / 16.0 * pr.range_pa
-    p_hi = (pr.current_max_ma - 4.0) / 16.0 * pr.range_pa
     n_cycles = int(math.ceil((duration + lp.startup_timeout_s) * lp.rate_hz)) + lp.settle_cycles + 10
     hold = (lambda loop: loop.pipeline.hold()) if (loaded is None and args.trajectory == "hold") else None
     clock = FakeClock() if args.clock == "fake" else None
-    from presscontrol.safety.monitor import safety_loop_kwargs
-
-    loop = RtLoop(backend, pipe, lp, clock=clock, auto_enable=True, ring_capacity=max(n_cycles, 1000),
-                  x1_range_m=(sens.position.range_min_m, sens.position.range_max_m), p_range_pa=(p_lo, p_hi),
-                  on_enable=hold, **safety_loop_kwargs(cfg, pipe))
+    loop = assemble.assemble_loop(cfg, backend, pipe, lp, clock=clock, auto_enable=True,
+                                  ring_capacity=max(n_cycles, 1000), on_enable=hold)
     report = apply_rt(lp, enabled=not args.no_rt and args.clock == "real")
     restore_handlers = install_stop_handlers(loop)
     try:

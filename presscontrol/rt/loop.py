@@ -24,17 +24,37 @@ Overruns (the ros2_control policy)
     advanced by whole periods to the first one still ahead (``missed_slots`` counts them), so the loop never
     bursts to catch up. The controller always integrates with the MEASURED period (wake-up to wake-up).
 
-Fail safe
-    The loop comes up disabled: valve null, holding valve closed (``write(0.0, False)``) every cycle. Once the
-    feedback is armed (the first valid, fresh sample) and has been valid and fresh for ``settle_cycles``,
-    an enable (``enable()`` or ``auto_enable``) resets the pipeline from the measured sample (bumpless) and
-    opens the holding valve. The supervise stage checks, every cycle: feedback freshness
+Lifecycle (``loop.state``, one of :data:`LIFECYCLE`; the ``enabled``/``armed`` attributes are derived from it)
+    ``DISABLED``  outputs safe (valve null, holding valve closed) every cycle; no enable asked. The loop comes
+                  up here.
+    ``ENABLING``  an enable was asked (``enable()``, ``auto_enable``); outputs still safe until the feedback is
+                  armed (the first live, valid sample: ``arm_cycle``) and has been valid and fresh for more than
+                  ``settle_cycles``; then, in that cycle's supervise stage, the pipeline is reset from the
+                  measured sample (bumpless), the holding valve opens -> ``ACTIVE``.
+    ``ACTIVE``    closed loop, no fault latched.
+    ``HOLDING``   closed loop holding the position after a fault whose reaction is ``hold`` (only ``hold_mask``
+                  bits latched): the loop asked the pipeline to ``hold()`` in the cycle the fault latched.
+    ``FAULT``     a fault is latched and the outputs are safe (a forcing fault, or any fault while not in
+                  closed loop). ``reset_faults()`` clears the faults whose cause is gone; with none left the
+                  loop is ``DISABLED`` and must be enabled again (an ``enable()`` in ``FAULT`` is ignored).
+    ``disable()`` -> ``DISABLED`` (or ``FAULT`` while a fault is latched). Operator state above this (moves,
+    jogs, press cycles) belongs to a mode manager: a ``boundary`` hook, ``hook(loop)``, called at the cycle
+    boundary (after write and record, before the next read), never inside a stage. The supervise stage checks, every cycle: feedback freshness
     (``feedback_timeout_cycles`` consecutive cycles without a fresh sample, or the backend's ST_STALE ->
     FEEDBACK_LOST), the measurement (not valid, non-finite or outside the transducer range ->
     MEASUREMENT_INVALID), the backend's status bits and health (bus-off, error-passive, device fault, closed, the I/O
     node's permissive input open), failed sends
     (COMMAND_LOST), a broken controller (CONTROL_INVALID: a non-finite command, before or after the limit
-    stage, or the controller's ``input_fault``; outputs safe in that very cycle) and any extra ``monitors``. Every fault LATCHES:
+    stage, or the controller's ``input_fault``; outputs safe in that very cycle) and the ``monitors``.
+
+Monitors
+    A monitor never gets the loop. It declares ``inputs`` (the names of the signals it reads, from
+    :data:`LOOP_SIGNALS`, the pipeline's columns and the ``io_*`` health names), ``bits`` (the fault bits it
+    may set, monitor bits >= MONITOR_BASE, no two monitors the same) and ``names`` ({bit: NAME}); the loop
+    binds the inputs when it is built -- ``monitor.bind(slots)``, one index into the signal vector per input,
+    a name that is not there raises ConfigError naming it -- and calls ``monitor.check(sig) -> bits`` every
+    cycle in the supervise stage with the preallocated signal vector ``sig``; bits outside ``bits`` are
+    dropped. (presscontrol.safety.monitor.SafetyMonitor; FunctionMonitor for small ones.) Every fault LATCHES:
     the limit stage then forces ``write(0.0, False)`` and the loop keeps running and writing safe outputs
     (so that devices do not time out into unknown states) until stopped; :meth:`RtLoop.reset_faults` clears
     only faults whose cause is gone, and the loop must then be enabled again.
@@ -118,10 +138,13 @@ MONITOR_NAMES: dict[int, str] = {}
 
 
 def register_fault_names(names) -> None:
-    """Name monitor bits (``{bit: NAME}``) for :func:`fault_names`; bits below MONITOR_BASE are refused."""
+    """Name monitor bits (``{bit: NAME}``) for :func:`fault_names`; bits below MONITOR_BASE are refused, and so
+    is a second name for a bit already named (a monitor must not rename, e.g., a safety monitor's bit)."""
     for b, n in dict(names).items():
         if int(b) < MONITOR_BASE or FAULT_NAMES.get(int(b), n) != n:
             raise ValueError(f"monitor fault bit {b:#x} ({n}) is not a free monitor bit (>= MONITOR_BASE)")
+        if MONITOR_NAMES.get(int(b), str(n)) != str(n):
+            raise ValueError(f"monitor fault bit {b:#x} is named {MONITOR_NAMES[int(b)]} already, not {n}")
         MONITOR_NAMES[int(b)] = str(n)
 
 
@@ -150,15 +173,25 @@ FAULT_BITS = tuple(sorted(FAULT_NAMES))
 FAULT_COLUMNS = tuple("fault_" + FAULT_NAMES[b].lower() for b in FAULT_BITS)
 IO_COLUMNS = tuple("io_" + n for n in Health.NAMES)
 
-Monitor = Callable[["RtLoop"], int]
+# ---- lifecycle states (``RtLoop.state``; see the module docstring)
+DISABLED, ENABLING, ACTIVE, HOLDING, FAULT = range(5)
+LIFECYCLE = ("DISABLED", "ENABLING", "ACTIVE", "HOLDING", "FAULT")
+
+#: the loop's own signals a monitor may read (the first entries of the signal vector), this cycle's unless
+#: said otherwise: loop time [s], cycle number, the measurement (x1 [m], p1/p2 [Pa]), fresh and valid (0/1),
+#: closed loop (enabled, 0/1: ACTIVE or HOLDING at the start of the cycle), the previous cycle's command u_v [V]
+#: and the faults latched before this cycle's supervise stage (fault_bits)
+LOOP_SIGNALS = ("t_s", "cycle", "x1_m", "p1_pa", "p2_pa", "fresh", "valid", "enabled", "u_v", "fault_bits")
+BoundaryHook = Callable[["RtLoop"], None]
 
 
 class RtLoop:
     """The cycle. Build it, then :meth:`run` it in the one thread of the RT process.
 
-    ``monitors``: callables ``monitor(loop) -> fault bits`` (0 = fine) run in the supervise stage after the
-    loop's own checks; they read ``loop.fb``, ``loop.t_s``, ``loop.dt_s``, ``loop.u_v``, ... and must follow
-    the cycle's rules (no allocation, no I/O). ``x1_range_m``/``p_range_pa``: what a valid reading may be.
+    ``monitors``: declared monitors (module docstring, Monitors), run in the supervise stage after the loop's
+    own checks; they follow the cycle's rules (no allocation, no I/O). ``boundary``: hooks ``hook(loop)`` run
+    at the cycle boundary (the mode manager: operator commands, reference changes, status).
+    ``x1_range_m``/``p_range_pa``: what a valid reading may be.
     ``recorder``: a RingBuffer with :meth:`columns` (or None: one with ``ring_capacity_cycles`` rows).
     ``on_enable(loop)``: called once in the enable cycle right after ``pipeline.reset`` (e.g. ``hold()``).
     """
@@ -172,7 +205,7 @@ class RtLoop:
         clock=None,
         recorder: RingBuffer | None = None,
         ring_capacity: int | None = None,
-        monitors: Sequence[Monitor] = (),
+        monitors: Sequence = (),
         auto_enable: bool = False,
         x1_range_m: tuple[float, float] = (-math.inf, math.inf),
         p_range_pa: tuple[float, float] = (-math.inf, math.inf),
@@ -180,19 +213,22 @@ class RtLoop:
         on_enable: Callable[["RtLoop"], None] | None = None,
         monitor_names: dict[int, str] | None = None,
         hold_mask: int = 0,
+        boundary: Sequence[BoundaryHook] = (),
     ):
         p = params or LoopParams()
         self.params = p
         self.backend = backend
         self.pipeline = pipeline
         self.clock = clock if clock is not None else MonotonicClock(spin_s=p.spin_us * 1e-6)
-        self.monitors = tuple(monitors)
         self.auto_enable = bool(auto_enable)
+        self.boundary = tuple(boundary)
         self.close_backend = bool(close_backend)
         self.on_enable = on_enable
         # monitor bits with names get their own fault_<name> column; bits in hold_mask latch without forcing
         # safe outputs (the monitor asked the pipeline to hold): closed loop goes on while no other bit is latched
         mnames = dict(monitor_names or {})
+        for mon in monitors:
+            mnames.update(getattr(mon, "names", {}) or {})
         register_fault_names(mnames)
         self._mon_bits = tuple(sorted(mnames))
         self._mon_cols = tuple("fault_" + mnames[b].lower() for b in self._mon_bits)
@@ -240,6 +276,8 @@ class RtLoop:
         # the pipeline updates ``values`` in its step(); calling the stages one by one, the loop asks it to
         # publish them after limit (``publish(u_ctrl, u_v)``)
         self._publish = getattr(pipeline, "publish", None)
+        self._pipe_columns = pcols
+        self.monitors = monitors
 
         self.stats = {s: TimingStat(s) for s in STAGES}
         self.lateness = TimingStat("lateness")
@@ -255,13 +293,13 @@ class RtLoop:
         self.dt_s = self.period_s
         self.u_v = 0.0
         self.hold_open = False
-        self.enabled = False
-        self.armed = False            # the first valid, fresh sample has arrived
+        self.state = ENABLING if self.auto_enable else DISABLED
+        self.arm_cycle = -1           # the cycle the feedback armed (the first live, valid sample); -1: not yet
         self.fault_bits = 0           # latched
         self.active_bits = 0          # conditions present this cycle
         self.first_fault_cycle = -1
         self.first_fault_t_s = math.nan
-        self.settle_count = 0
+        self.settle_count = 0         # consecutive cycles of valid, fresh feedback without a condition
         self.stale_cycles = 0
         self.tx_fail_cycles = 0
         self.overruns = 0
@@ -274,7 +312,6 @@ class RtLoop:
         self.error_text = ""
         self.error_stage = ""
         self.stage = ""
-        self._enable_request = self.auto_enable
         self._stop = False
         self._t_record_prev_us = 0.0
         self._row_fault_bits = -1
@@ -284,37 +321,122 @@ class RtLoop:
         self._seq_prev = self.fb.seq
 
     @property
+    def enabled(self) -> bool:
+        """Closed loop: ``ACTIVE`` or ``HOLDING``."""
+        return self.state == ACTIVE or self.state == HOLDING
+
+    @property
+    def armed(self) -> bool:
+        """The feedback has armed (the first live, valid, fresh sample has arrived)."""
+        return self.arm_cycle >= 0
+
+    @property
+    def state_name(self) -> str:
+        return LIFECYCLE[self.state]
+
+    @property
     def active(self) -> bool:
         """Closed loop: enabled and no latched fault."""
-        return self.enabled and not self.fault_bits
+        return self.state == ACTIVE
 
     @property
     def holding_fault(self) -> bool:
         """Closed loop holding after a fault whose reaction is ``hold`` (only hold_mask bits latched)."""
-        return self.enabled and bool(self.fault_bits) and not (self.fault_bits & self._force_mask)
+        return self.state == HOLDING
+
+    # ------------------------------------------------------------------ monitors (bound when built)
+    @property
+    def monitors(self) -> tuple:
+        """The declared monitors, in the order they run. Setting it (outside the cycle) binds them again."""
+        return self.monitor_objects
+
+    @monitors.setter
+    def monitors(self, monitors) -> None:
+        self._bind_monitors(tuple(monitors), self._pipe_columns)
+
+    def _bind_monitors(self, monitors, pcols) -> None:
+        """The signal vector and each monitor's slots in it; a missing input name fails here, naming it."""
+        from presscontrol.errors import ConfigError
+
+        names = list(LOOP_SIGNALS)
+        pipe_sig = [(i, c) for i, c in enumerate(pcols) if c not in LOOP_SIGNALS]
+        self._sig_pipe_at = len(names)
+        names += [c for _, c in pipe_sig]
+        self._sig_pipe_idx = tuple(i for i, _ in pipe_sig)
+        self._sig_pipe_slice = len(pipe_sig) == len(pcols)
+        io_at = len(names)
+        names += list(IO_COLUMNS)
+        index = {n: k for k, n in enumerate(names)}
+        self.signal_names = tuple(names)
+        self.sig = [0.0] * len(names)
+        mons = []
+        claimed = 0
+        io_used = set()
+        pipe_used = False
+        for mon in monitors:
+            who = getattr(mon, "name", None) or type(mon).__name__
+            inputs = tuple(getattr(mon, "inputs", None) or ())
+            if not hasattr(mon, "check") or not hasattr(mon, "bind"):
+                raise TypeError(f"monitor {who!r} must declare inputs and bits and offer bind(slots) and check(sig) "
+                                "(a monitor never gets the loop: presscontrol.safety.FunctionMonitor wraps a function)")
+            missing = [n for n in inputs if n not in index]
+            if missing:
+                raise ConfigError([(f"monitor {who} input", n, "a signal of the loop: " + ", ".join(names))
+                                   for n in missing])
+            bits = int(getattr(mon, "bits", 0))
+            if bits & (MONITOR_BASE - 1):
+                raise ValueError(f"monitor {who!r} declares loop bits {bits & (MONITOR_BASE - 1):#x}: a monitor may set bits >= MONITOR_BASE only")
+            if bits & claimed:
+                raise ValueError(f"monitor {who!r} declares fault bits {fault_names(bits & claimed)} another monitor sets")
+            claimed |= bits
+            slots = tuple(index[n] for n in inputs)
+            mon.bind(slots)
+            for k in slots:
+                if k >= io_at:
+                    io_used.add(k)
+                elif k >= self._sig_pipe_at:
+                    pipe_used = True
+            mons.append((mon.check, bits))
+        self._checks = tuple(mons)
+        self.monitor_objects = tuple(monitors)
+        self._sig_io = tuple((k, Health.NAMES[k - io_at]) for k in sorted(io_used))
+        self._sig_pipe_on = pipe_used and bool(pipe_sig)
+        self._sig_pipe_end = self._sig_pipe_at + len(pipe_sig)
 
     # ------------------------------------------------------------------ operator-side calls (outside the cycle)
     def stop(self) -> None:
         """Ask the loop to stop after the current cycle (safe to call from a signal handler)."""
         self._stop = True
 
-    def enable(self) -> None:
-        """Request closed loop: taken at the first cycle where the feedback is armed, settled and no fault is
-        latched (the pipeline is reset from that cycle's sample; the holding valve opens)."""
-        self._enable_request = True
+    def enable(self) -> bool:
+        """Request closed loop (``DISABLED`` -> ``ENABLING``): taken at the first cycle where the feedback is
+        armed, settled and no fault is latched (the pipeline is reset from that cycle's sample; the holding
+        valve opens). Ignored (False) while a fault is latched; True when enabling or enabled."""
+        if self.state == DISABLED:
+            self.state = ENABLING
+        return self.state != FAULT
 
     def disable(self) -> None:
-        self._enable_request = False
-        self.enabled = False
+        """Outputs safe from the next cycle on: ``DISABLED`` (``FAULT`` while a fault is latched)."""
+        self.state = FAULT if self.fault_bits else DISABLED
 
     def reset_faults(self) -> int:
         """Clear the latched faults whose cause is gone (``active_bits`` of the last cycle). Returns the bits
-        still latched. The loop stays disabled until enabled again."""
+        still latched. With none left the loop is ``DISABLED`` (from ``FAULT``) until enabled again."""
         self.fault_bits &= self.active_bits
         if not self.fault_bits:
             self.first_fault_cycle = -1
             self.first_fault_t_s = math.nan
+            if self.state == HOLDING:
+                self.state = ACTIVE       # the hold reaction's faults are gone: closed loop without a fault
+            elif self.state == FAULT:
+                self.state = DISABLED
         return self.fault_bits
+
+    def latch_now(self, bits: int) -> None:
+        """Latch faults found outside the stages (the mode manager's, e.g. pressd's SUPERVISOR_LOST) with the
+        same effect as between cycles: forcing ones write valve null + holding valve closed at once."""
+        self._latch_between_cycles(int(bits))
 
     def _latch(self, bits: int) -> None:
         if bits & ~self.fault_bits:
@@ -322,9 +444,11 @@ class RtLoop:
                 self.first_fault_cycle = self.cycle
                 self.first_fault_t_s = self.t_s
             self.fault_bits |= bits
-            if self.fault_bits & self._force_mask:
-                self.enabled = False
-            self._enable_request = False
+            st = self.state
+            if (st == ACTIVE or st == HOLDING) and not (self.fault_bits & self._force_mask):
+                self.state = HOLDING      # every latched bit reacts 'hold': closed loop goes on
+            else:
+                self.state = FAULT        # outputs safe; a pending enable is dropped
 
     def _latch_between_cycles(self, bits: int) -> None:
         """Latch a fault found outside the cycle (the pacing's missed-slot check) and, when its
@@ -457,7 +581,7 @@ class RtLoop:
         x1 = fb.x1_m
         p1 = fb.p1_pa
         p2 = fb.p2_pa
-        if fresh and self.enabled and not (self.fault_bits & self._force_mask):
+        if fresh and (self.state == ACTIVE or self.state == HOLDING):
             pipe.estimate(t_s, dt_ctrl, x1, p1, p2)
         t2 = now()
 
@@ -489,44 +613,68 @@ class RtLoop:
             cond |= PERMISSIVE_LOST
         if self.tx_fail_cycles >= self.command_fail_cycles:
             cond |= COMMAND_LOST
-        for mon in self.monitors:
-            cond |= mon(self)
+        state = self.state
+        closed = state == ACTIVE or state == HOLDING
+        if self._checks:
+            sig = self.sig
+            sig[0] = t_s
+            sig[1] = self.cycle
+            sig[2] = x1
+            sig[3] = p1
+            sig[4] = p2
+            sig[5] = 1.0 if fresh else 0.0
+            sig[6] = 1.0 if fb.valid else 0.0
+            sig[7] = 1.0 if closed else 0.0
+            sig[8] = self.u_v
+            sig[9] = self.fault_bits
+            if self._sig_pipe_on:
+                if self._sig_pipe_slice:
+                    sig[self._sig_pipe_at : self._sig_pipe_end] = pipe.values
+                else:
+                    vals = pipe.values
+                    k = self._sig_pipe_at
+                    for i in self._sig_pipe_idx:
+                        sig[k] = vals[i]
+                        k += 1
+            for k, attr in self._sig_io:
+                sig[k] = getattr(health, attr)
+            for check, mbits in self._checks:
+                cond |= check(sig) & mbits
         self.active_bits = cond
-        if not self.armed:
+        if self.arm_cycle < 0:
             # arm on a live sample only: one that arrived before the loop started (e.g. the device's
             # answer to NMT start) can be older than the feedback timeout, and arming on it would judge
             # the very next cycle stale and latch FEEDBACK_LOST before anything was ever commanded
             if fresh and valid and not cond and fb.age_s <= self._arm_age_s:
-                self.armed = True
+                self.arm_cycle = self.cycle
             elif t_s >= self.startup_timeout_s:
                 self._latch(FEEDBACK_LOST | (cond & ~MEASUREMENT_INVALID))
-        if self.armed and cond:
+        if cond and self.arm_cycle >= 0:
+            new = cond & ~self.fault_bits
+            if new and closed and new & self.hold_mask and not ((cond | self.fault_bits) & self._force_mask):
+                # a fault reacting 'hold' latches: bring the reference to rest (once, on its edge)
+                pipe.hold()
             self._latch(cond)
         # settle and enable
         if fresh and valid and not cond:
             self.settle_count += 1
         else:
             self.settle_count = 0
-        if (
-            not self.enabled
-            and self._enable_request
-            and self.armed
-            and not self.fault_bits
-            and self.settle_count > self.settle_cycles
-        ):
+        if self.state == ENABLING and self.arm_cycle >= 0 and self.settle_count > self.settle_cycles:
             pipe.reset(t_s, x1, p1, p2)
             self._t_used = t_s
             dt_ctrl = self.period_s
             self._u_last = 0.0
             if self.on_enable is not None:
                 self.on_enable(self)
-            self.enabled = True
+            self.state = ACTIVE
             self.enable_t_s = t_s
             self.enable_cycle = self.cycle
         t3 = now()
 
         # ---- reference, control
-        run = self.enabled and not (self.fault_bits & self._force_mask)
+        state = self.state
+        run = state == ACTIVE or state == HOLDING
         compute = run and fresh
         self.stage = "reference"
         if compute:
@@ -652,6 +800,12 @@ class RtLoop:
         t8 = now()
         self._t_record_prev_us = (t8 - t7) * 1e6
         stats["record"].add(self._t_record_prev_us)
+        # ---- the cycle boundary: the mode manager (operator commands, reference changes) acts here, after
+        # write and record and before the next read, never inside a stage
+        if self.boundary:
+            self.stage = "boundary"
+            for hook in self.boundary:
+                hook(self)
         self.stage = ""
 
     # ------------------------------------------------------------------ results (off the hot path)
@@ -678,11 +832,11 @@ class RtLoop:
 
 
 # the safety monitors' bits are named wherever fault_names() is used (the supervisor too)
-try:
-    from presscontrol.safety.faults import SAFETY_FAULT_NAMES as _SAFETY_NAMES
-except ImportError:  # pragma: no cover - only while the package is being written
-    _SAFETY_NAMES = {}
+from presscontrol.safety.faults import DAEMON_FAULT_NAMES as _DAEMON_NAMES  # noqa: E402
+from presscontrol.safety.faults import SAFETY_FAULT_NAMES as _SAFETY_NAMES  # noqa: E402
+
 register_fault_names(_SAFETY_NAMES)
+register_fault_names(_DAEMON_NAMES)
 
 
 def install_stop_handlers(loop: RtLoop, signals=(signal.SIGINT, signal.SIGTERM)) -> Callable[[], None]:

@@ -28,6 +28,10 @@ HEARTBEAT_LOST = 1 << 28      # the I/O node's heartbeat stopped for the frame m
 STATUS_PDO_LOST = 1 << 29     # the I/O node's status PDO stopped for its timeout (Health.status_lost = node-id)
 PRESSURE_IMPLAUSIBLE = 1 << 30  # at rest, A1 p1 - A2 p2 + m g - F_known outside +-tolerance: a transducer offset
 
+SUPERVISOR_LOST = 1 << 16     # pressd: the supervisor process is gone (the socketpair's EOF); outputs safe, the RT child exits
+#: the daemon's own monitor bit (not a safety monitor's: no reaction key, always 'safe')
+DAEMON_FAULT_NAMES = {SUPERVISOR_LOST: "SUPERVISOR_LOST"}
+
 #: bit -> name, in the order of the config keys (``<name lower>_reaction``)
 SAFETY_FAULT_NAMES = {
     FOLLOWING_ERROR: "FOLLOWING_ERROR",

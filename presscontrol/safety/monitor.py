@@ -1,50 +1,51 @@
-"""``SafetyMonitor``: the safety monitors as one ``RtLoop(monitors=...)`` callable.
+"""``SafetyMonitor``: the safety monitors as one declared RtLoop monitor.
 
-Each cycle (supervise stage) it reads the loop's feedback (``loop.fb``: x1, p1, p2, fresh), the loop's last
-command (``loop.u_v``), whether it is enabled, and the pipeline's values named by ``pipeline.columns``
-(``e_m`` or ``x1d_m``, ``v1d_mps``, ``x2_est_mps``: the values of the last computed cycle, published after
-the previous limit stage), updates every monitor and returns the bits whose condition is present. The loop
-latches them. A fault whose reaction is ``hold`` (:class:`~presscontrol.safety.table.FaultTable`) asks the
-pipeline to ``hold()`` on its rising edge; the loop, given ``hold_mask=monitor.hold_mask``, does not force
-safe outputs for those bits while the feedback stays valid.
+It never gets the loop. It declares the signals it reads (:attr:`SafetyMonitor.inputs`: the measurement x1,
+p1, p2 and whether it is fresh, whether the loop is in closed loop, the last command ``u_v``, the pipeline's
+``e_m``, ``v1d_mps``, ``x2_est_mps`` -- the values of the last computed cycle, published after the previous
+limit stage -- and the backend's ``io_emcy_code``, ``io_heartbeat_lost``, ``io_status_lost``) and the bits it
+may set (:data:`~presscontrol.safety.faults.SAFETY_BITS`). The loop binds the names when it is built: a
+renamed pipeline column fails there, naming it (before, a missing name fell back to -1 and silently switched
+the following-error, over-speed and frozen-sensor checks off). Each cycle ``check(sig)`` updates every monitor
+and returns the bits whose condition is present; the loop latches them, and on the edge of a fault whose
+reaction is ``hold`` (:class:`~presscontrol.safety.table.FaultTable`, the loop's ``hold_mask``) asks the
+pipeline to ``hold()`` (the loop's business, not the monitor's).
 
-Still pure numbers: no I/O, no clock, no logging; plain attribute reads and float arithmetic per call.
+Still pure numbers: no I/O, no clock, no logging; list reads and float arithmetic per call.
 """
 
 from __future__ import annotations
 
 import math
 
+from presscontrol.errors import ConfigError
 from presscontrol.safety import faults as F
 from presscontrol.safety.monitors import FollowingError, ForceBalance, Frozen, HighLimit, Window
 from presscontrol.safety.table import FaultTable
 
 
 class SafetyMonitor:
-    """Build once from the safety params, the press and sensor records and the pipeline; pass it to
-    ``RtLoop(monitors=(..., monitor), monitor_names=monitor.names, hold_mask=monitor.hold_mask)``."""
+    """Build once from the safety params and the press and sensor records; pass it to
+    ``RtLoop(monitors=(..., monitor), hold_mask=monitor.hold_mask)`` (the loop binds its inputs)."""
 
+    name = "safety"
     names = dict(F.SAFETY_FAULT_NAMES)
+    bits = F.SAFETY_BITS
+    #: the signals read, in the order of ``bind``'s slots
+    inputs = ("x1_m", "p1_pa", "p2_pa", "fresh", "enabled", "u_v", "e_m", "v1d_mps", "x2_est_mps",
+              "io_emcy_code", "io_heartbeat_lost", "io_status_lost")
 
-    __slots__ = ("table", "hold_mask", "on", "a1", "a2", "i_e", "i_x1d", "i_v1d", "i_x2", "fe", "op1", "op2",
+    __slots__ = ("table", "hold_mask", "on", "a1", "a2", "fe", "op1", "op2",
                  "force", "speed", "tp1", "tp2", "tx1", "fz1", "fz2", "fzx", "v_min", "u_min", "last", "emcy_x1", "emcy_p1", "emcy_p2",
-                 "plaus", "residual_n")
+                 "plaus", "residual_n", "s_x1", "s_p1", "s_p2", "s_fresh", "s_en", "s_u", "s_e", "s_v1d", "s_x2",
+                 "s_emcy", "s_hb", "s_st")
 
-    def __init__(self, params, press, sensors, pipeline=None, columns=None):
+    def __init__(self, params, press, sensors, columns=None):
         self.table = FaultTable(params)
         self.hold_mask = self.table.hold_mask
         self.on = bool(params.enabled)
         self.a1 = float(press.area_cap_m2)
         self.a2 = float(press.area_rod_m2)
-        cols = tuple(columns if columns is not None else getattr(pipeline, "columns", ()))
-
-        def idx(name):
-            return cols.index(name) if name in cols else -1
-
-        self.i_e = idx("e_m")
-        self.i_x1d = idx("x1d_m")
-        self.i_v1d = idx("v1d_mps")
-        self.i_x2 = idx("x2_est_mps")
         sp = params
         self.fe = FollowingError(sp.following_error_m, sp.following_error_per_speed_s, sp.following_error_delay_cycles)
         self.op1 = HighLimit(sp.p1_max_pa, sp.pressure_delay_cycles)
@@ -73,17 +74,37 @@ class SafetyMonitor:
         self.plaus = ForceBalance(self.a1, self.a2, float(press.mass_kg) * float(press.gravity_mps2), sp)
         self.residual_n = 0.0
         self.last = 0
+        # not bound yet (bind() is the loop's, when it is built): check() fails rather than read a wrong slot
+        self.s_x1 = self.s_p1 = self.s_p2 = self.s_fresh = self.s_en = self.s_u = None
+        self.s_e = self.s_v1d = self.s_x2 = self.s_emcy = self.s_hb = self.s_st = None
+        if columns is not None:  # stand-alone use (tests): the signal vector is given by its names
+            self.bind_names(columns)
 
-    def __call__(self, loop) -> int:
+    def bind(self, slots) -> None:
+        """The index of each of :attr:`inputs` in the loop's signal vector (RtLoop calls it when built)."""
+        slots = tuple(int(k) for k in slots)
+        if len(slots) != len(self.inputs):
+            raise ValueError(f"SafetyMonitor.bind: {len(slots)} slots for {len(self.inputs)} inputs {self.inputs}")
+        (self.s_x1, self.s_p1, self.s_p2, self.s_fresh, self.s_en, self.s_u, self.s_e, self.s_v1d, self.s_x2,
+         self.s_emcy, self.s_hb, self.s_st) = slots
+
+    def bind_names(self, names) -> None:
+        """Bind to a signal vector given by its names; a missing input raises ConfigError naming it."""
+        names = tuple(names)
+        missing = [n for n in self.inputs if n not in names]
+        if missing:
+            raise ConfigError([(f"monitor {self.name} input", n, "a signal of the vector: " + ", ".join(names))
+                               for n in missing])
+        self.bind([names.index(n) for n in self.inputs])
+
+    def check(self, sig) -> int:
         if not self.on:
             return 0
-        fb = loop.fb
-        x1 = fb.x1_m
-        p1 = fb.p1_pa
-        p2 = fb.p2_pa
-        fresh = fb.fresh
-        enabled = loop.enabled
-        vals = loop.pipeline.values
+        x1 = sig[self.s_x1]
+        p1 = sig[self.s_p1]
+        p2 = sig[self.s_p2]
+        fresh = sig[self.s_fresh] != 0.0
+        enabled = sig[self.s_en] != 0.0
         bits = 0
         # transducer plausibility first: an implausible reading is not used by the other monitors
         bad1 = self.tp1.update(p1)
@@ -97,8 +118,7 @@ class SafetyMonitor:
             bits |= F.X1_TRANSDUCER
         # the I/O node's own transducer diagnosis: over CAN a broken wire's reading is clamped to the frame's
         # range and looks plausible, and the node's EMCY is what tells which transducer failed
-        health = getattr(loop.backend, "health", None)
-        code = int(health.emcy_code) if health is not None else 0
+        code = int(sig[self.s_emcy])
         if code:
             if code == self.emcy_p1:
                 bits |= F.P1_TRANSDUCER
@@ -108,21 +128,20 @@ class SafetyMonitor:
                 bits |= F.X1_TRANSDUCER
         # the node that carries the feedback: its heartbeat and status PDO (the backend enforces the frame
         # map's timeouts and holds the node-id while one has run out)
-        if health is not None:
-            if health.heartbeat_lost:
-                bits |= F.HEARTBEAT_LOST
-            if health.status_lost:
-                bits |= F.STATUS_PDO_LOST
+        if sig[self.s_hb]:
+            bits |= F.HEARTBEAT_LOST
+        if sig[self.s_st]:
+            bits |= F.STATUS_PDO_LOST
         ok1 = self.tp1.count == 0
         ok2 = self.tp2.count == 0
-        v1d = vals[self.i_v1d] if (enabled and self.i_v1d >= 0) else 0.0
+        v1d = sig[self.s_v1d] if enabled else 0.0
         if v1d - v1d != 0.0:
             v1d = 0.0
         # analytic redundancy: at rest, out of contact, the chamber forces carry the weight (and the known load)
         if self.plaus.update(x1, p1, p2, v1d, fresh and ok1 and ok2 and self.tx1.count == 0, enabled):
             bits |= F.PRESSURE_IMPLAUSIBLE
         self.residual_n = self.plaus.residual
-        u = loop.u_v
+        u = sig[self.s_u]
         moving = enabled and (v1d >= self.v_min or -v1d >= self.v_min or u >= self.u_min or -u >= self.u_min)
         if self.fz1.update(p1, moving and ok1, fresh):
             bits |= F.P1_FROZEN
@@ -138,34 +157,51 @@ class SafetyMonitor:
         if self.force.update(self.a1 * p1 - self.a2 * p2 if (ok1 and ok2) else 0.0):
             bits |= F.OVER_FORCE
         # following error and velocity: only while the loop computes
-        if self.i_e >= 0:
-            e = vals[self.i_e]
-        elif self.i_x1d >= 0:
-            e = x1 - vals[self.i_x1d]
-        else:
-            e = 0.0
-        if self.fe.update(e, v1d, enabled and self.tx1.count == 0):
+        if self.fe.update(sig[self.s_e], v1d, enabled and self.tx1.count == 0):
             bits |= F.FOLLOWING_ERROR
-        x2 = vals[self.i_x2] if (enabled and self.i_x2 >= 0) else 0.0
+        x2 = sig[self.s_x2] if enabled else 0.0
         if self.speed.update(x2 if x2 >= 0.0 else -x2):
             bits |= F.OVER_SPEED
-        # a fault reacting 'hold' that is about to latch: bring the reference to rest (once, on its edge)
-        new = bits & ~loop.fault_bits
-        if new & self.hold_mask and enabled and not (bits & ~self.hold_mask) and not (loop.fault_bits & ~self.hold_mask):
-            loop.pipeline.hold()
         self.last = bits
         return bits
 
 
-__all__ = ["SafetyMonitor", "safety_loop_kwargs"]
+class FunctionMonitor:
+    """A small declared monitor from a function: ``fn(*values) -> fault bits``, called with the values of
+    ``inputs`` (in that order) each cycle; bits outside ``bits`` are dropped by the loop. It allocates a tuple
+    per call: for extensions and tests, not for the production cycle's monitors."""
+
+    __slots__ = ("name", "inputs", "bits", "names", "fn", "slots")
+
+    def __init__(self, name: str, inputs, fn, bits: int = 0, names=None):
+        self.name = str(name)
+        self.inputs = tuple(inputs)
+        self.fn = fn
+        self.bits = int(bits)
+        self.names = dict(names or {})
+        self.slots = None
+
+    def bind(self, slots) -> None:
+        self.slots = tuple(slots)
+
+    def check(self, sig) -> int:
+        return self.fn(*[sig[k] for k in self.slots]) or 0
 
 
-def safety_loop_kwargs(press_config, pipeline, monitors=()) -> dict:
-    """``RtLoop`` keyword arguments that add the safety monitor to ``monitors`` (after them): ``monitors``,
-    ``monitor_names``, ``hold_mask``. A config without a ``safety:`` section gets the declared defaults."""
+def safety_monitor(press_config) -> SafetyMonitor:
+    """The safety monitor of a press configuration (a config without a ``safety:`` section gets the declared
+    defaults)."""
     from presscontrol.safety.params import SafetyParams
 
     sp = getattr(press_config, "safety", None) or SafetyParams()
-    mon = SafetyMonitor(sp, press_config.press, press_config.sensors, pipeline)
-    return {"monitors": tuple(monitors) + (mon,), "monitor_names": dict(SafetyMonitor.names),
-            "hold_mask": mon.hold_mask}
+    return SafetyMonitor(sp, press_config.press, press_config.sensors)
+
+
+def safety_loop_kwargs(press_config, pipeline=None, monitors=()) -> dict:
+    """``RtLoop`` keyword arguments that add the safety monitor to ``monitors`` (after them): ``monitors``,
+    ``hold_mask`` (``pipeline`` is not needed any more: the loop binds the monitor's inputs to its columns)."""
+    mon = safety_monitor(press_config)
+    return {"monitors": tuple(monitors) + (mon,), "hold_mask": mon.hold_mask}
+
+
+__all__ = ["SafetyMonitor", "FunctionMonitor", "safety_monitor", "safety_loop_kwargs"]

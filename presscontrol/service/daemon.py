@@ -26,8 +26,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pressd", description=__doc__.split("\n\n")[0])
     p.add_argument("--version", action="version", version=f"pressd (presscontrol) {__version__}")
     p.add_argument("--config", required=True, metavar="FILE", help="press configuration (YAML; optional 'service:' section)")
-    p.add_argument("--backend", choices=("can", "inprocess"), default="can",
-                   help="plant I/O: 'can' (the press) or 'inprocess' (the simulated press, with --scenario)")
+    from presscontrol.rt.backends import BACKENDS
+
+    p.add_argument("--backend", choices=tuple(BACKENDS), default="can",
+                   help="plant I/O (the backend registry, presscontrol/rt/backends.py): "
+                        + "; ".join(f"'{n}' {d}" for n, (_, d) in BACKENDS.items()) + " ('inprocess' needs --scenario)")
     p.add_argument("--scenario", metavar="FILE", default=None, help="inprocess: which simulated press (a scenario file)")
     p.add_argument("--socket", metavar="PATH", default=DEFAULT_SOCKET, help=f"operator socket (default {DEFAULT_SOCKET})")
     p.add_argument("--record-dir", metavar="DIR", default=None, help="where the event/fault log (events.jsonl) is kept")
@@ -124,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
             from presscontrol.config import load_scenario
 
             load_scenario(args.scenario)
-        else:
+        elif args.backend == "can":
             try:
                 import presscontrol.io.can  # noqa: F401
             except ImportError as exc:

@@ -1,8 +1,12 @@
 """The RT child of pressd: ONE Python thread running :class:`~presscontrol.rt.loop.RtLoop`.
 
 Started by the supervisor (``python -m presscontrol.service.rtchild --fd N ...``) with one end of a
-SOCK_SEQPACKET socketpair. :class:`RtService` is one of the loop's ``monitors``, so it runs every cycle in
-the supervise stage, before the enable check and the reference stage:
+SOCK_SEQPACKET socketpair. The loop is assembled as ``pressctl run`` assembles it
+(:mod:`presscontrol.rt.assemble`); :class:`RtService` is its **mode manager**: not a monitor, it runs at the
+cycle boundary (``RtLoop(boundary=...)``: after write and record, before the next read), so operator
+commands and reference changes never happen inside a stage, and it acts on the loop only through its
+lifecycle calls (``enable``/``disable``/``reset_faults``/``latch_now``/``stop``) and the pipeline's
+reference calls. Each boundary:
 
 1. drain the socketpair with non-blocking ``recv_into`` a preallocated buffer (commands, see
    :mod:`presscontrol.service.protocol`), act on each and answer with a non-blocking ACK. A command read
@@ -10,22 +14,27 @@ the supervise stage, before the enable check and the reference stage:
    answered "did not answer in time" never runs after a stall; every number is checked against its
    physical range again here (``R_BAD_VALUE``), and an ACK that does not fit into the socket is kept and
    re-sent before any further command is read (never dropped: the supervisor's answer must be the truth);
-2. run the state machine (move finished -> HOLDING, jog lease expired or soft limit ahead -> controlled
-   stop, stop finished -> HOLDING; while disabled the hold reference follows the measured position so that
-   the enable is bumpless);
+   what a command changes takes effect from the next cycle's read on;
+2. run the operator modes (move finished -> HOLDING, jog lease expired or soft limit ahead -> controlled
+   stop, stop finished -> HOLDING; while disabled the hold reference follows the measured position, and
+   the enable cycle sets it to that cycle's sample, so that the enable is bumpless);
 3. every ``status_every_cycles`` cycles pack a status record into a preallocated buffer and send it
    non-blocking; when the socket is full the record is dropped (counted), never waited for;
-4. EOF or a broken socketpair (the supervisor died) -> latch SUPERVISOR_LOST (valve null, holding valve
-   closed) and stop the loop; the loop writes safe outputs and the process exits.
+4. EOF or a broken socketpair (the supervisor died) -> latch SUPERVISOR_LOST at once (valve null, holding
+   valve closed written in that boundary) and stop the loop; the loop writes safe outputs and the process
+   exits.
+
+The operator state shown (``state()``): the loop's lifecycle (DISABLED / ENABLING / FAULT, closed loop)
+refined, in closed loop, by the mode (HOLDING / MOVING / JOGGING / STOPPING / CYCLE).
 
 Press cycles: the pipeline is a :class:`~presscontrol.cycle.pipeline.CyclePipeline` without a recipe (the
 configured controller's force-capable variant, in position mode without limits). A ``C_CYCLE`` record
-brings the validated recipe (pickled by the supervisor, never YAML); it is compiled and started in the
-supervise stage of the cycle it arrives in (the axis enabled and holding), so the sequencer acts from that
-cycle's reference stage on. ``stop`` decompresses, then holds (``stop_cycle``); a fault or a disable ends the
-cycle NOK (the fault table's reaction acts as always). At the cycle's end one ``M_RESULT`` record goes to
-the supervisor (non-blocking; kept and re-sent next cycle when the socket is full); the curve stays in the
-shared ring, where the supervisor reads it.
+brings the validated recipe (pickled by the supervisor, never YAML); it is compiled and started at the
+boundary it arrives in (the axis enabled and holding), so the sequencer acts from the next cycle on.
+``stop`` decompresses, then holds (``stop_cycle``); a fault or a disable ends the cycle NOK (the fault
+table's reaction acts as always). At the cycle's end one ``M_RESULT`` record goes to the supervisor
+(non-blocking; kept and re-sent next cycle when the socket is full); the curve stays in the shared ring,
+where the supervisor reads it.
 
 Nothing in the cycle logs, blocks or allocates beyond the unpacking of an arriving command.
 """
@@ -34,7 +43,6 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import dataclasses
 import json
 import math
 import os
@@ -44,12 +52,11 @@ import sys
 import time
 
 from presscontrol.params import Move
-from presscontrol.rt.loop import MONITOR_BASE, fault_names
+from presscontrol.rt.loop import ENABLING, HOLDING, fault_names
+from presscontrol.safety.faults import SUPERVISOR_LOST
 from presscontrol.trajectory import MovesTrajectory
 from presscontrol.service import protocol as P
 from presscontrol.service.motion import MutableHold, VelocityProfile
-
-SUPERVISOR_LOST = MONITOR_BASE  # shown as MONITOR_0 by fault_names()
 
 M_HOLD, M_MOVE, M_JOG, M_STOP, M_CYCLE = 0, 1, 2, 3, 4
 #: points of the sequencer's own curve buffer in the daemon (the stored curve comes from the shared ring)
@@ -96,7 +103,7 @@ class RecordingIO:
 
 
 class RtService:
-    """The daemon's state machine inside the cycle (a loop monitor). See the module docstring."""
+    """The daemon's mode manager, run at the cycle boundary (``boundary(loop)``). See the module docstring."""
 
     def __init__(self, sock: socket.socket, pipeline, backend, limits, sp, sim_faults=()):
         sock.setblocking(False)
@@ -115,7 +122,6 @@ class RtService:
         self.jog_j = float(sp.jog_jerk_mps3)
         self.every = int(sp.status_every_cycles)
         self.mode = M_HOLD
-        self.enable_pending = False
         self.lease_until = -math.inf
         self.move_end_s = 0.0
         self.target_m = math.nan
@@ -139,12 +145,18 @@ class RtService:
         self._pmax = 0.0
         self._lmax = 0.0
         self._cmax = 0.0
-        self._was_enabled = False
+        self._enable_seen = -1  # the loop's enable_cycle this manager last started the modes from
 
-    # ------------------------------------------------------------------ per cycle
-    def __call__(self, loop) -> int:
+    # ------------------------------------------------------------------ per cycle (the boundary)
+    def on_enable(self, loop) -> None:
+        """The loop's enable transition (its supervise stage, right after the pipeline's reset): hold exactly
+        where this cycle measured, the bumpless start."""
+        self.hold.x = loop.fb.x1_m
+
+    def boundary(self, loop) -> None:
         if self.lost:
-            return SUPERVISOR_LOST
+            loop.latch_now(SUPERVISOR_LOST)
+            return
         sock = self.sock
         rx = self._rx
         if self._ack_pending:
@@ -161,7 +173,8 @@ class RtService:
             except OSError:
                 n = 0
             if n == 0:
-                return self._lose(loop)
+                self._lose(loop)
+                return
             if n == P.CMD.size:
                 self._command(loop, *P.CMD.unpack_from(rx))
             elif n > P.CMD.size and rx[0] == P.C_CYCLE:
@@ -181,14 +194,13 @@ class RtService:
         if self._count >= self.every:
             self._count = 0
             self._send_status(loop)
-            if self.lost:
-                return SUPERVISOR_LOST
-        return 0
+        if self.lost:
+            loop.latch_now(SUPERVISOR_LOST)
 
-    def _lose(self, loop) -> int:
+    def _lose(self, loop) -> None:
         self.lost = True
+        loop.latch_now(SUPERVISOR_LOST)
         loop.stop()
-        return SUPERVISOR_LOST
 
     def _step(self, loop) -> None:
         pipe = self.pipe
@@ -202,9 +214,8 @@ class RtService:
                 self._cycle_ended(loop)
                 self.mode = M_HOLD
                 self.target_m = math.nan
-        if loop.fault_bits and loop.enabled and not (loop.fault_bits & ~loop.hold_mask):
-            self.mode = M_HOLD  # a fault reacting 'hold': the safety monitor brought the reference to rest
-            self.enable_pending = False
+        if loop.state == HOLDING:
+            self.mode = M_HOLD  # a fault reacting 'hold': the loop brought the reference to rest
             return
         if loop.fault_bits or not loop.enabled:
             if self.mode != M_HOLD or pipe.trajectory is not self.hold:
@@ -212,13 +223,9 @@ class RtService:
                 pipe.trajectory = self.hold
                 self.target_m = math.nan
             self.hold.x = loop.fb.x1_m
-            if loop.fault_bits:
-                self.enable_pending = False
-            self._was_enabled = False
             return
-        if not self._was_enabled:
-            self._was_enabled = True
-            self.enable_pending = False
+        if loop.enable_cycle != self._enable_seen:  # closed loop since this cycle: holding where it enabled
+            self._enable_seen = loop.enable_cycle
             self.mode = M_HOLD
         mode = self.mode
         if mode == M_MOVE:
@@ -246,7 +253,7 @@ class RtService:
         if loop.fault_bits:
             return P.S_FAULT
         if not loop.enabled:
-            return P.S_ENABLING if self.enable_pending else P.S_DISABLED
+            return P.S_ENABLING if loop.state == ENABLING else P.S_DISABLED
         m = self.mode
         if m == M_MOVE:
             return P.S_MOVING
@@ -386,11 +393,9 @@ class RtService:
             self.mode = M_HOLD
             pipe.trajectory = self.hold
             loop.enable()
-            self.enable_pending = True
             return P.R_OK, 0
         if code == P.C_DISABLE:
             loop.disable()
-            self.enable_pending = False
             return P.R_OK, 0
         if code == P.C_RESET:
             if not loop.fault_bits:
@@ -565,100 +570,39 @@ def _pdeathsig() -> None:
         pass
 
 
-def _paced_lockstep(cls, plant):
-    """The simulated press for pressd, as the HIL rig runs its plant: lock-step (one plant step per command,
-    so the plant's time is the loop's and a stall of the loop is a stall of the press, never a dead time in
-    the control loop) and paced like an I/O node, one sample per period of the wall clock; the loop runs in
-    bus pacing on it (``t_s`` = sample count x period). After a stall the samples resume at the next slot,
-    with no catching up (the press waited too). In the loop's timer pacing with the loop's wall-clock time the
-    reference would run ahead of the ram on every missed slot, which a press cycle reads as a contact."""
-
-    class PacedInProcessIO(cls):
-        def __init__(self, *a, **kw):
-            super().__init__(*a, **kw)
-            self._next = None
-
-        def wait_feedback(self, timeout_s):
-            T = self.plant.dt_s
-            now = time.monotonic()
-            nxt = self._next
-            if nxt is None or nxt < now - T:
-                nxt = now
-            if nxt > now:
-                time.sleep(nxt - now)
-            self._next = nxt + T
-            return True
-
-    return PacedInProcessIO(plant)
-
-
 def build(args, sock, shared_ring: bool = False):
     """(cfg, loop, svc, backend). ``shared_ring``: the loop records into a shared-memory ring
-    (``loop.shared_ring``, :class:`SharedRing`; the caller destroys it), else into a private one."""
-    from presscontrol.control.force import FORCE_CONTROLLERS
-    from presscontrol.control.pipeline import make_pipeline
-    from presscontrol.cycle.pipeline import CyclePipeline
-    from presscontrol.hydraulics import HydraulicModel
-    from presscontrol.params import TrajectoryParams
-    from presscontrol.rt.loop import RtLoop
+    (``loop.shared_ring``, :class:`SharedRing`; the caller destroys it), else into a private one. The loop
+    is the one :mod:`presscontrol.rt.assemble` builds for ``pressctl run`` (the backend from the registry,
+    the safety monitors, the sensors' validity ranges), with this process's mode manager at its boundary."""
+    from presscontrol.rt import assemble
     from presscontrol.service.settings import limits_of, load_daemon_config
 
     cfg, sp = load_daemon_config(args.config)
-    lp = cfg.loop
+    scenario = None
     if args.backend == "inprocess":
         from presscontrol.config import load_scenario
-        from presscontrol.sim.inprocess import InProcessIO
-        from presscontrol.sim.plant import Plant
 
         if not args.scenario:
             raise SystemExit("pressd: --backend inprocess needs --scenario FILE (which simulated press)")
-        loaded = load_scenario(args.scenario)
-        plant = Plant.from_scenario(loaded, dt_s=1.0 / cfg.loop.rate_hz)
-        if getattr(args, "plant_clock", "wall") == "paced":
-            inner = _paced_lockstep(InProcessIO, plant)
-            lp = dataclasses.replace(cfg.loop, pacing="bus")
-        else:
-            inner = InProcessIO(plant, follow_clock=True)  # the press moves on while the loop stalls (as a real one)
-    else:
-        from pathlib import Path
-
-        from presscontrol.frames import load_frame_map
-        from presscontrol.io import can as can_mod
-
-        # as pressctl run builds it: the can: section (when config.py has it), the frame map next to the config
-        params = getattr(cfg, "can", None) or can_mod.CanParams()
-        fmap = load_frame_map((Path(args.config).parent / cfg.frame_map).resolve())
-        inner = can_mod.CanIO(fmap, params, pacing=cfg.loop.pacing)
+        scenario = load_scenario(args.scenario)
+    # wall: the simulated press moves on while the loop stalls (as a real one); paced: lock-step, paced
+    ctx = assemble.context(cfg, args.config, cfg.loop, scenario=scenario,
+                           plant_clock=getattr(args, "plant_clock", "wall") or "wall")
+    inner, lp = assemble.make_backend(args.backend, ctx)
     backend = RecordingIO(inner)
     backend.open()
     x0 = float(getattr(getattr(inner, "plant", None), "x1_m", 0.1))
     x0 = min(max(x0, 0.0), 10.0)
-    name = cfg.control.default_controller
-    if name in FORCE_CONTROLLERS:  # press cycles possible: the force-capable variant, position mode until one
-        pipe = CyclePipeline(HydraulicModel(cfg.press), cfg.control, name, None, x0, auto_start=False)
-    else:
-        pipe = make_pipeline(cfg, None, TrajectoryParams(kind="hold", start_m=x0))
+    pipe = assemble.make_pipeline(cfg, press_cycles=True, x0_m=x0)
     lim = limits_of(cfg, sp)
     svc = RtService(sock, pipe, backend, lim, sp, sim_faults=lim.sim_faults)
-    pos = cfg.sensors.position
-    prange = cfg.sensors.pressure.range_pa
-    from presscontrol.safety.monitor import safety_loop_kwargs
-
-    kw = dict(x1_range_m=(pos.range_min_m, pos.range_max_m),
-              p_range_pa=(-0.02 * prange, 1.04 * prange), **safety_loop_kwargs(cfg, pipe, monitors=(svc,)))
-    # the ring the loop records into lives in shared memory (the supervisor reads it for captures); the
-    # column set is the loop's, so a probe loop (one row) names them first
-    columns = RtLoop(backend, pipe, lp, ring_capacity=1, close_backend=False, **kw).columns
+    # the ring the loop records into lives in shared memory (the supervisor reads it for captures)
     capacity = max(1, int(round(sp.capture_ring_s * cfg.loop.rate_hz)))
-    shared = SharedRing.create(columns, capacity) if shared_ring else None
-    recorder = shared.ring if shared is not None else None
-    try:
-        loop = RtLoop(backend, pipe, lp, recorder=recorder, ring_capacity=None if shared else capacity, **kw)
-    except BaseException:
-        if shared is not None:
-            shared.destroy()
-        raise
-    loop.shared_ring = shared
+    loop = assemble.assemble_loop(cfg, backend, pipe, lp, ring_capacity=capacity, on_enable=svc.on_enable,
+                                  boundary=(svc.boundary,),
+                                  make_ring=(lambda cols: SharedRing.create(cols, capacity)) if shared_ring else None)
+    loop.shared_ring = loop.ring_owner
     return cfg, loop, svc, backend
 
 

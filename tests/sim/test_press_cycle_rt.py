@@ -12,7 +12,7 @@ from presscontrol.cycle.result import part_result
 from presscontrol.rt.clock import FakeClock
 from presscontrol.rt.loop import RtLoop, fault_names
 from presscontrol.safety import faults as F
-from presscontrol.safety.monitor import safety_loop_kwargs
+from presscontrol.safety.monitor import FunctionMonitor, safety_loop_kwargs
 from presscontrol.sim.inprocess import InProcessIO
 from presscontrol.sim.plant import Plant
 
@@ -27,14 +27,14 @@ def _loop(duration, events=()):
     io.open()
     pending = [list(e) for e in events]
 
-    def at(loop):
+    def at():
         for ev in pending:
             if ev[1] is not None and ev[0](pipe):
                 ev[1](plant)
                 ev[1] = None
         return 0
 
-    kw = safety_loop_kwargs(ld.config, pipe, monitors=(at,))
+    kw = safety_loop_kwargs(ld.config, pipe, monitors=(FunctionMonitor("events", (), at),))
     loop = RtLoop(io, pipe, ld.config.loop, clock=FakeClock(), auto_enable=True, ring_capacity=int(duration * 1000) + 5000, **kw)
     res = loop.run(duration_s=duration)
     rows = loop.ring.rows()

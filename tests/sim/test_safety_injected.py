@@ -15,7 +15,7 @@ from presscontrol.params import StepLoad
 from presscontrol.rt.clock import FakeClock
 from presscontrol.rt.loop import RtLoop, fault_names
 from presscontrol.safety import faults as F
-from presscontrol.safety.monitor import safety_loop_kwargs
+from presscontrol.safety.monitor import FunctionMonitor, safety_loop_kwargs
 from presscontrol.safety.params import SafetyParams
 from presscontrol.sim.inprocess import InProcessIO
 from presscontrol.sim.plant import Plant
@@ -39,7 +39,7 @@ class Harness:
         self.io = InProcessIO(self.plant)
         self.io.open()
         self.events = []
-        kw = safety_loop_kwargs(cfg, self.pipe, monitors=(self._events,))
+        kw = safety_loop_kwargs(cfg, self.pipe, monitors=(FunctionMonitor("events", ("t_s",), self._events),))
         self.monitor = kw["monitors"][-1]
         self.duration = duration_s if duration_s is not None else self.loaded.scenario.duration_s
         self.loop = RtLoop(self.io, self.pipe, cfg.loop, clock=FakeClock(), auto_enable=True,
@@ -49,9 +49,10 @@ class Harness:
         self.events.append([t_s, fn])
         return self
 
-    def _events(self, loop) -> int:
+    def _events(self, t_s) -> int:
+        loop = self.loop  # the harness reads the loop's enable time (scaffolding, not a monitor under test)
         if loop.enable_cycle >= 0:
-            t = loop.t_s - loop.enable_t_s
+            t = t_s - loop.enable_t_s
             for ev in self.events:
                 if ev[1] is not None and t >= ev[0]:
                     ev[1](self.plant)

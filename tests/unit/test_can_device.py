@@ -524,11 +524,12 @@ def test_canio_reads_the_permissive_input_and_the_loop_latches_permissive_lost_u
 
     from presscontrol.rt.clock import FakeClock
     from presscontrol.rt.params import LoopParams
+    from presscontrol.safety.monitor import FunctionMonitor
 
     for field, bit, bad, good in (("permissive", PERMISSIVE_LOST, 0.0, 1.0), ("error_passive", BUS_PASSIVE, 1.0, 0.0)):
         sio = ScriptedIO()
         loop = RtLoop(sio, RecordingPipeline(), LoopParams(settle_cycles=0), clock=FakeClock(), auto_enable=True)
-        loop.monitors = (lambda lp, f=field, b=bad, sio=sio: (setattr(sio.health, f, b) if lp.cycle == 20 else None) or 0,)
+        loop.monitors = (FunctionMonitor("inject", ("cycle",), lambda c, f=field, b=bad, sio=sio: (setattr(sio.health, f, b) if c == 20 else None) or 0),)
         loop.run(max_cycles=40)
         assert loop.fault_bits == bit
         # set in cycle 20's supervise stage after the loop's own checks: seen, latched and safe in cycle 21

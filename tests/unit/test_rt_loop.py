@@ -31,6 +31,7 @@ from presscontrol.rt.loop import (  # noqa: E402
     fault_names,
 )
 from presscontrol.rt.params import LoopParams  # noqa: E402
+from presscontrol.safety.monitor import FunctionMonitor  # noqa: E402
 
 T = 1e-3
 
@@ -68,12 +69,12 @@ def test_stages_run_in_the_fixed_order():
     io = OrderIO(log)
     mon_calls = []
 
-    def monitor(loop):
+    def monitor(cycle):
         log.append("supervise")
-        mon_calls.append(loop.cycle)
+        mon_calls.append(int(cycle))
         return 0
 
-    loop, _, _ = make(io, pipe, monitors=(monitor,))
+    loop, _, _ = make(io, pipe, monitors=(FunctionMonitor("order", ("cycle",), monitor),))
     loop.run(max_cycles=3)
     # cycle 0: read, (no estimate before the enable), supervise, reset (the enable), reference, control, limit, write
     assert log[:7] == ["read", "supervise", "reset", "reference", "control", "limit", "write"]
@@ -253,12 +254,12 @@ def test_bus_off_health_latches():
     io = ScriptedIO()
     loop, _, _ = make(io)
 
-    def bus_off_at_4(lp):
-        if lp.cycle == 4:
+    def bus_off_at_4(cycle):
+        if cycle == 4:
             io.health.bus_off = 1.0
         return 0
 
-    loop.monitors = (bus_off_at_4,)
+    loop.monitors = (FunctionMonitor("bus_off_at_4", ("cycle",), bus_off_at_4),)
     loop.run(max_cycles=8)
     assert "BUS_OFF" in fault_names(loop.fault_bits)
 
@@ -314,7 +315,7 @@ def test_exception_in_a_stage_calls_safe_output_and_stops_with_the_error():
 def test_stop_finishes_the_cycle_then_safe_output_and_close():
     io = ScriptedIO()
     loop, _, _ = make(io)
-    loop.monitors = (lambda lp: (lp.stop() if lp.cycle == 7 else None) or 0,)
+    loop.monitors = (FunctionMonitor("stop_at_7", ("cycle",), lambda c: (loop.stop() if c == 7 else None) or 0),)
     loop.run()
     assert loop.cycle == 8
     assert io.safe_calls == 2 and io.closed  # the loop's safe_output, then close() (which calls it too)
@@ -472,3 +473,109 @@ def test_bus_pacing_time_base_is_the_device_sampling():
     assert pipe.dts == pytest.approx([T] * 10)
     assert col(loop, "period_us")[3] == pytest.approx(5000.0)         # the wall period is still recorded
     assert loop.overruns >= 8                                        # and counted against the nominal rate
+
+
+# ------------------------------------------------------------------ lifecycle (issue 8 item 4)
+def _step(loop, n=1):
+    for _ in range(n):
+        t = loop.cycle * T
+        loop.step_cycle(t, t, T, 0.0)
+
+
+def test_the_lifecycle_states_and_what_each_allows():
+    hold_bit = rtloop.MONITOR_BASE << 5
+    force_bit = rtloop.MONITOR_BASE << 6
+    cause = {"bits": 0}
+    mon = FunctionMonitor("m", ("cycle",), lambda c: cause["bits"], bits=hold_bit | force_bit)
+    with pytest.raises(ValueError, match="OVER_SPEED"):   # a monitor may not rename another's bit
+        make(monitors=(FunctionMonitor("m", ("cycle",), lambda c: 0, bits=hold_bit, names={hold_bit: "TEST_HOLD"}),))
+    holds = []
+    io = ScriptedIO()
+    pipe = RecordingPipeline()
+    pipe.hold = lambda: holds.append(True)
+    loop, _, _ = make(io, pipe, settle=3, auto_enable=False, monitors=(mon,), hold_mask=hold_bit)
+    loop._reset_state()
+    assert loop.state == rtloop.DISABLED and loop.state_name == "DISABLED" and not loop.enabled
+    _step(loop, 10)
+    assert loop.armed and loop.arm_cycle == 0 and loop.state == rtloop.DISABLED
+    assert all(w == (0.0, False) for w in io.writes)                     # DISABLED: outputs safe
+    assert loop.enable() and loop.state == rtloop.ENABLING
+    _step(loop)                                                           # settled long ago: enables at once
+    assert loop.state == rtloop.ACTIVE and loop.enabled and loop.active and io.writes[-1][1] is True
+    cause["bits"] = hold_bit                                              # a fault reacting 'hold'
+    _step(loop)
+    assert loop.state == rtloop.HOLDING and loop.holding_fault and loop.enabled and holds == [True]
+    assert io.writes[-1][1] is True                                       # closed loop goes on, holding
+    _step(loop)
+    assert holds == [True]                                                # asked once, on its edge
+    cause["bits"] = 0
+    assert loop.reset_faults() == hold_bit                                # judged on the last cycle: still there
+    _step(loop)
+    assert loop.reset_faults() == 0 and loop.state == rtloop.ACTIVE       # cause gone: closed loop, no fault
+    cause["bits"] = force_bit                                             # a forcing fault
+    _step(loop)
+    assert loop.state == rtloop.FAULT and not loop.enabled and io.writes[-1] == (0.0, False)
+    assert not loop.enable() and loop.state == rtloop.FAULT               # no enable while a fault is latched
+    assert loop.reset_faults() == force_bit                               # the cause is still there
+    cause["bits"] = 0
+    _step(loop)
+    assert loop.reset_faults() == 0 and loop.state == rtloop.DISABLED     # reset: disabled, not enabled
+    _step(loop, 5)
+    assert io.writes[-1] == (0.0, False)
+    loop.enable()
+    _step(loop, 1)
+    assert loop.state == rtloop.ACTIVE
+    loop.disable()
+    _step(loop)
+    assert loop.state == rtloop.DISABLED and io.writes[-1] == (0.0, False)
+    # a hold-reaction fault while not in closed loop is a FAULT (the outputs are safe already)
+    cause["bits"] = hold_bit
+    _step(loop)
+    assert loop.state == rtloop.FAULT and not loop.enabled
+
+
+def test_enabling_waits_for_armed_and_settled_feedback():
+    io = ScriptedIO(silent_from=0)
+    loop, _, _ = make(io, settle=5, startup_timeout_s=1.0)
+    loop._reset_state()
+    assert loop.state == rtloop.ENABLING                                  # auto_enable: asked from the start
+    _step(loop, 20)
+    assert not loop.armed and loop.state == rtloop.ENABLING and all(w == (0.0, False) for w in io.writes)
+    io.silent_from = None
+    _step(loop, 5)
+    assert loop.armed and loop.state == rtloop.ENABLING                  # armed, settling
+    _step(loop, 1)
+    assert loop.state == rtloop.ACTIVE and loop.enable_cycle == loop.arm_cycle + 5
+
+
+def test_boundary_hooks_run_after_write_and_record_before_the_next_read():
+    log: list[str] = []
+    io = ScriptedIO()
+    io.log = log
+    seen = []
+
+    def hook(lp):
+        log.append("boundary")
+        seen.append((lp.stage, lp.ring.count, lp.cycle))
+
+    loop, _, _ = make(io, boundary=(hook,))
+    loop.run(max_cycles=3)
+    assert log[:5] == ["read", "write", "boundary", "read", "write"]
+    assert seen == [("boundary", 1, 1), ("boundary", 2, 2), ("boundary", 3, 3)]   # the row of the cycle is in
+
+
+def test_latch_now_writes_safe_outputs_at_once():
+    io = ScriptedIO()
+    bit = rtloop.MONITOR_BASE
+    calls = []
+
+    def hook(lp):
+        if lp.cycle == 5:
+            lp.latch_now(bit)
+            calls.append(list(io.writes[-1:]))
+
+    loop, _, _ = make(io, boundary=(hook,))
+    loop.run(max_cycles=8)
+    assert loop.fault_bits == bit and fault_names(bit) == ["SUPERVISOR_LOST"]
+    assert calls == [[(0.0, False)]]                                   # written in that boundary, not a cycle later
+    assert io.writes[4][1] is True and all(w == (0.0, False) for w in io.writes[5:])

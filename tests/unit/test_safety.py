@@ -122,21 +122,97 @@ def test_safety_package_is_pure():
                     assert not m.startswith(("presscontrol.io", "presscontrol.rt", "presscontrol.sim", "presscontrol.service")), (f.name, m)
 
 
-def _monitor_on(x1, enabled):
-    """A SafetyMonitor on the shipped config and a stand-in loop with a fixed sample: (monitor, loop, health)."""
-    from types import SimpleNamespace
+class _Signals:
+    """A stand-in for the loop's signal vector with a fixed sample: ``mon(loop)`` -> ``mon.check(vector)``,
+    the health fields copied in each call as the loop copies them."""
 
-    from presscontrol.io.base import Feedback, Health
+    NAMES = ("x1_m", "p1_pa", "p2_pa", "fresh", "enabled", "u_v", "e_m", "v1d_mps", "x2_est_mps",
+             "io_emcy_code", "io_heartbeat_lost", "io_status_lost")
+
+    def __init__(self, mon, x1, enabled, health):
+        self.mon, self.health = mon, health
+        self.sig = [x1, 0.0, 8e6, 1.0, 1.0 if enabled else 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+    def check(self):
+        h = self.health
+        self.sig[9:12] = [h.emcy_code, h.heartbeat_lost, h.status_lost]
+        return self.mon.check(self.sig)
+
+
+def _monitor_on(x1, enabled):
+    """A SafetyMonitor on the shipped config bound to a stand-in signal vector with a fixed sample:
+    (monitor, signals, health); ``mon(signals)`` is one cycle's check."""
+    from presscontrol.io.base import Health
     from presscontrol.safety.monitor import SafetyMonitor
 
     cfg = load_press_config(ROOT / "config" / "press.yaml")
-    mon = SafetyMonitor(cfg.safety, cfg.press, cfg.sensors, columns=("x1d_m", "v1d_mps", "x2_est_mps", "e_m"))
-    fb = Feedback()
-    fb.x1_m, fb.p1_pa, fb.p2_pa, fb.fresh, fb.valid = x1, 0.0, 8e6, True, True
+    mon = SafetyMonitor(cfg.safety, cfg.press, cfg.sensors, columns=_Signals.NAMES)
     health = Health()
-    loop = SimpleNamespace(fb=fb, enabled=enabled, u_v=0.0, fault_bits=0, backend=SimpleNamespace(health=health),
-                           pipeline=SimpleNamespace(values=[x1, 0.0, 0.0, 0.0], hold=lambda: None))
-    return mon, loop, health
+    sigs = _Signals(mon, x1, enabled, health)
+    return (lambda s: s.check()), sigs, health
+
+
+def test_a_misspelt_monitor_input_fails_at_load_naming_it():
+    # a renamed pipeline column used to turn the following-error, over-speed and frozen checks off silently
+    # (a -1 fallback); now the loop binds every declared input when it is built and names what is missing
+    from presscontrol.control.pipeline import make_pipeline
+    from presscontrol.params import TrajectoryParams
+    from presscontrol.rt.clock import FakeClock
+    from presscontrol.rt.loop import RtLoop
+    from presscontrol.safety.monitor import FunctionMonitor, SafetyMonitor
+
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from rt_doubles import ScriptedIO
+
+    cfg = load_press_config(ROOT / "config" / "press.yaml")
+    pipe = make_pipeline(cfg, None, TrajectoryParams(kind="hold"))
+    ok = RtLoop(ScriptedIO(), pipe, cfg.loop, clock=FakeClock(), ring_capacity=10,
+                monitors=(SafetyMonitor(cfg.safety, cfg.press, cfg.sensors),))
+    assert "e_m" in ok.signal_names and "io_emcy_code" in ok.signal_names
+    # the pipeline's column renamed: the safety monitor's input is gone
+    pipe.columns = tuple("err_m" if c == "e_m" else c for c in pipe.columns)
+    with pytest.raises(ConfigError) as ei:
+        RtLoop(ScriptedIO(), pipe, cfg.loop, clock=FakeClock(), ring_capacity=10,
+               monitors=(SafetyMonitor(cfg.safety, cfg.press, cfg.sensors),))
+    assert ei.value.problems[0][:2] == ("monitor safety input", "e_m"), ei.value.problems
+    assert "monitor safety input" in str(ei.value) and "'e_m'" in str(ei.value)
+    # a misspelt input of any monitor, and a stand-alone binding, fail the same way
+    with pytest.raises(ConfigError, match="x1_mm"):
+        RtLoop(ScriptedIO(), make_pipeline(cfg, None, TrajectoryParams(kind="hold")), cfg.loop, clock=FakeClock(),
+               ring_capacity=10, monitors=(FunctionMonitor("mine", ("x1_mm",), lambda x: 0, bits=1 << 31),))
+    with pytest.raises(ConfigError, match="v1d_mps"):
+        SafetyMonitor(cfg.safety, cfg.press, cfg.sensors, columns=("x1_m", "p1_pa", "p2_pa"))
+    # a monitor may set only the bits it declares, monitor bits only, none another monitor claims
+    with pytest.raises(ValueError, match="loop bits"):
+        RtLoop(ScriptedIO(), make_pipeline(cfg, None, TrajectoryParams(kind="hold")), cfg.loop, clock=FakeClock(),
+               ring_capacity=10, monitors=(FunctionMonitor("mine", ("x1_m",), lambda x: 0, bits=1),))
+    with pytest.raises(ValueError, match="FOLLOWING_ERROR"):
+        RtLoop(ScriptedIO(), make_pipeline(cfg, None, TrajectoryParams(kind="hold")), cfg.loop, clock=FakeClock(),
+               ring_capacity=10, monitors=(SafetyMonitor(cfg.safety, cfg.press, cfg.sensors),
+                                           FunctionMonitor("mine", ("x1_m",), lambda x: 0, bits=F.FOLLOWING_ERROR)))
+
+
+def test_a_monitors_undeclared_bits_are_dropped():
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from rt_doubles import RecordingPipeline, ScriptedIO
+
+    from presscontrol.rt.clock import FakeClock
+    from presscontrol.rt.loop import RtLoop
+    from presscontrol.rt.params import LoopParams
+    from presscontrol.safety.monitor import FunctionMonitor
+
+    mine = 1 << 31
+    loop = RtLoop(ScriptedIO(), RecordingPipeline(), LoopParams(settle_cycles=0), clock=FakeClock(), auto_enable=True,
+                  monitors=(FunctionMonitor("mine", ("cycle",), lambda c: (F.OVER_FORCE | 1) if c >= 5 else 0, bits=mine),))
+    loop.run(max_cycles=10)
+    assert loop.fault_bits == 0 and loop.enabled
+    loop.monitors = (FunctionMonitor("mine", ("cycle",), lambda c: mine | F.OVER_FORCE, bits=mine),)
+    loop.step_cycle(0.02, 0.02, 1e-3, 0.0)
+    assert loop.fault_bits == mine and not loop.enabled
 
 
 def test_the_nodes_transducer_emcy_names_the_transducer():

@@ -1,5 +1,5 @@
 """pressd's pieces without processes: the request validation, the online jerk-limited profile, sd_notify,
-and the RT state machine (RtService as a loop monitor) stepped cycle by cycle on the in-process press."""
+and the RT state machine (RtService, the loop's mode manager at the cycle boundary) stepped cycle by cycle on the in-process press."""
 
 from __future__ import annotations
 
