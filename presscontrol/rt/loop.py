@@ -51,8 +51,9 @@ Monitors
     A monitor never gets the loop. It declares ``inputs`` (the names of the signals it reads, from
     :data:`LOOP_SIGNALS`, the pipeline's columns and the ``io_*`` health names), ``bits`` (the fault bits it
     may set, monitor bits >= MONITOR_BASE, no two monitors the same) and ``names`` ({bit: NAME}); the loop
-    binds the inputs when it is built -- ``monitor.bind(slots)``, one index into the signal vector per input,
-    a name that is not there raises ConfigError naming it -- and calls ``monitor.check(sig) -> bits`` every
+    binds the inputs when it is built -- ``monitor.bind(slots, read)``, one index into the signal vector per
+    input and ``read(sig)``, the tuple of their values in the declared order (operator.itemgetter); a name
+    that is not there raises ConfigError naming it -- and calls ``monitor.check(sig) -> bits`` every
     cycle in the supervise stage with the preallocated signal vector ``sig``; bits outside ``bits`` are
     dropped. (presscontrol.safety.monitor.SafetyMonitor; FunctionMonitor for small ones.) Every fault LATCHES:
     the limit stage then forces ``write(0.0, False)`` and the loop keeps running and writing safe outputs
@@ -355,33 +356,28 @@ class RtLoop:
         self._bind_monitors(tuple(monitors), self._pipe_columns)
 
     def _bind_monitors(self, monitors, pcols) -> None:
-        """The signal vector and each monitor's slots in it; a missing input name fails here, naming it."""
+        """The signal vector and each monitor's slots in it; a missing input name fails here, naming it.
+
+        The vector: the loop's own signals, then the pipeline values some monitor reads, then the health
+        fields some monitor reads (each group contiguous, so that one C call per group fills it)."""
         from presscontrol.errors import ConfigError
 
-        names = list(LOOP_SIGNALS)
-        pipe_sig = [(i, c) for i, c in enumerate(pcols) if c not in LOOP_SIGNALS]
-        self._sig_pipe_at = len(names)
-        names += [c for _, c in pipe_sig]
-        self._sig_pipe_idx = tuple(i for i, _ in pipe_sig)
-        self._sig_pipe_slice = len(pipe_sig) == len(pcols)
-        io_at = len(names)
-        names += list(IO_COLUMNS)
-        index = {n: k for k, n in enumerate(names)}
-        self.signal_names = tuple(names)
-        self.sig = [0.0] * len(names)
-        mons = []
+        pipe_idx = {c: i for i, c in enumerate(pcols) if c not in LOOP_SIGNALS}
+        io_names = {"io_" + n: n for n in Health.NAMES}
+        available = list(LOOP_SIGNALS) + list(pipe_idx) + list(io_names)
+        known = set(available)
         claimed = 0
-        io_used = set()
-        pipe_used = False
+        used_pipe: list[str] = []
+        used_io: list[str] = []
         for mon in monitors:
             who = getattr(mon, "name", None) or type(mon).__name__
-            inputs = tuple(getattr(mon, "inputs", None) or ())
             if not hasattr(mon, "check") or not hasattr(mon, "bind"):
-                raise TypeError(f"monitor {who!r} must declare inputs and bits and offer bind(slots) and check(sig) "
+                raise TypeError(f"monitor {who!r} must declare inputs and bits and offer bind(slots, read) and check(sig) "
                                 "(a monitor never gets the loop: presscontrol.safety.FunctionMonitor wraps a function)")
-            missing = [n for n in inputs if n not in index]
+            inputs = tuple(getattr(mon, "inputs", None) or ())
+            missing = [n for n in inputs if n not in known]
             if missing:
-                raise ConfigError([(f"monitor {who} input", n, "a signal of the loop: " + ", ".join(names))
+                raise ConfigError([(f"monitor {who} input", n, "a signal of the loop: " + ", ".join(available))
                                    for n in missing])
             bits = int(getattr(mon, "bits", 0))
             if bits & (MONITOR_BASE - 1):
@@ -389,19 +385,39 @@ class RtLoop:
             if bits & claimed:
                 raise ValueError(f"monitor {who!r} declares fault bits {fault_names(bits & claimed)} another monitor sets")
             claimed |= bits
-            slots = tuple(index[n] for n in inputs)
-            mon.bind(slots)
-            for k in slots:
-                if k >= io_at:
-                    io_used.add(k)
-                elif k >= self._sig_pipe_at:
-                    pipe_used = True
-            mons.append((mon.check, bits))
+            for n in inputs:
+                if n in pipe_idx and n not in used_pipe:
+                    used_pipe.append(n)
+                elif n in io_names and n not in used_io:
+                    used_io.append(n)
+        names = list(LOOP_SIGNALS) + used_pipe + used_io
+        index = {n: k for k, n in enumerate(names)}
+        self.signal_names = tuple(names)
+        self.sig = [0.0] * len(names)
+        mons = []
+        for mon in monitors:
+            slots = tuple(index[n] for n in (getattr(mon, "inputs", None) or ()))
+            if len(slots) > 1:
+                read = operator.itemgetter(*slots)      # one C call: the tuple of the inputs' values
+            elif slots:
+                k0 = slots[0]
+                read = lambda sig, k0=k0: (sig[k0],)  # noqa: E731
+            else:
+                read = lambda sig: ()  # noqa: E731
+            mon.bind(slots, read)
+            mons.append((mon.check, int(getattr(mon, "bits", 0))))
         self._checks = tuple(mons)
         self.monitor_objects = tuple(monitors)
-        self._sig_io = tuple((k, Health.NAMES[k - io_at]) for k in sorted(io_used))
-        self._sig_pipe_on = pipe_used and bool(pipe_sig)
-        self._sig_pipe_end = self._sig_pipe_at + len(pipe_sig)
+        # copied each cycle, only what some monitor reads: [a:b] from pipeline.values, [b:c] from the health
+        a = len(LOOP_SIGNALS)
+        b = a + len(used_pipe)
+        self._sig_pipe_at, self._sig_pipe_end, self._sig_io_end = a, b, len(names)
+        pi = [pipe_idx[n] for n in used_pipe]
+        self._sig_pipe_get = operator.itemgetter(*pi) if len(pi) > 1 else None
+        self._sig_pipe_one = pi[0] if len(pi) == 1 else -1
+        hn = [io_names[n] for n in used_io]
+        self._sig_io_get = operator.attrgetter(*hn) if len(hn) > 1 else None
+        self._sig_io_one = hn[0] if len(hn) == 1 else ""
 
     # ------------------------------------------------------------------ operator-side calls (outside the cycle)
     def stop(self) -> None:
@@ -627,17 +643,14 @@ class RtLoop:
             sig[7] = 1.0 if closed else 0.0
             sig[8] = self.u_v
             sig[9] = self.fault_bits
-            if self._sig_pipe_on:
-                if self._sig_pipe_slice:
-                    sig[self._sig_pipe_at : self._sig_pipe_end] = pipe.values
-                else:
-                    vals = pipe.values
-                    k = self._sig_pipe_at
-                    for i in self._sig_pipe_idx:
-                        sig[k] = vals[i]
-                        k += 1
-            for k, attr in self._sig_io:
-                sig[k] = getattr(health, attr)
+            if self._sig_pipe_get is not None:  # the pipeline values and health fields some monitor reads
+                sig[self._sig_pipe_at : self._sig_pipe_end] = self._sig_pipe_get(pipe.values)
+            elif self._sig_pipe_one >= 0:
+                sig[self._sig_pipe_at] = pipe.values[self._sig_pipe_one]
+            if self._sig_io_get is not None:
+                sig[self._sig_pipe_end : self._sig_io_end] = self._sig_io_get(health)
+            elif self._sig_io_one:
+                sig[self._sig_pipe_end] = getattr(health, self._sig_io_one)
             for check, mbits in self._checks:
                 cond |= check(sig) & mbits
         self.active_bits = cond

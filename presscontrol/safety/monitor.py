@@ -38,7 +38,7 @@ class SafetyMonitor:
     __slots__ = ("table", "hold_mask", "on", "a1", "a2", "fe", "op1", "op2",
                  "force", "speed", "tp1", "tp2", "tx1", "fz1", "fz2", "fzx", "v_min", "u_min", "last", "emcy_x1", "emcy_p1", "emcy_p2",
                  "plaus", "residual_n", "s_x1", "s_p1", "s_p2", "s_fresh", "s_en", "s_u", "s_e", "s_v1d", "s_x2",
-                 "s_emcy", "s_hb", "s_st")
+                 "s_emcy", "s_hb", "s_st", "get")
 
     def __init__(self, params, press, sensors, columns=None):
         self.table = FaultTable(params)
@@ -77,16 +77,19 @@ class SafetyMonitor:
         # not bound yet (bind() is the loop's, when it is built): check() fails rather than read a wrong slot
         self.s_x1 = self.s_p1 = self.s_p2 = self.s_fresh = self.s_en = self.s_u = None
         self.s_e = self.s_v1d = self.s_x2 = self.s_emcy = self.s_hb = self.s_st = None
+        self.get = None
         if columns is not None:  # stand-alone use (tests): the signal vector is given by its names
             self.bind_names(columns)
 
-    def bind(self, slots) -> None:
-        """The index of each of :attr:`inputs` in the loop's signal vector (RtLoop calls it when built)."""
+    def bind(self, slots, read=None) -> None:
+        """The index of each of :attr:`inputs` in the loop's signal vector (RtLoop calls it when built) and
+        ``read(sig)``, the tuple of their values in that order (the loop's is one C call, operator.itemgetter)."""
         slots = tuple(int(k) for k in slots)
         if len(slots) != len(self.inputs):
             raise ValueError(f"SafetyMonitor.bind: {len(slots)} slots for {len(self.inputs)} inputs {self.inputs}")
         (self.s_x1, self.s_p1, self.s_p2, self.s_fresh, self.s_en, self.s_u, self.s_e, self.s_v1d, self.s_x2,
          self.s_emcy, self.s_hb, self.s_st) = slots
+        self.get = read if read is not None else (lambda sig: tuple([sig[k] for k in slots]))
 
     def bind_names(self, names) -> None:
         """Bind to a signal vector given by its names; a missing input raises ConfigError naming it."""
@@ -100,11 +103,9 @@ class SafetyMonitor:
     def check(self, sig) -> int:
         if not self.on:
             return 0
-        x1 = sig[self.s_x1]
-        p1 = sig[self.s_p1]
-        p2 = sig[self.s_p2]
-        fresh = sig[self.s_fresh] != 0.0
-        enabled = sig[self.s_en] != 0.0
+        x1, p1, p2, fresh, enabled, u, e, v1d, x2, code, hb, st = self.get(sig)
+        fresh = fresh != 0.0
+        enabled = enabled != 0.0
         bits = 0
         # transducer plausibility first: an implausible reading is not used by the other monitors
         bad1 = self.tp1.update(p1)
@@ -118,7 +119,7 @@ class SafetyMonitor:
             bits |= F.X1_TRANSDUCER
         # the I/O node's own transducer diagnosis: over CAN a broken wire's reading is clamped to the frame's
         # range and looks plausible, and the node's EMCY is what tells which transducer failed
-        code = int(sig[self.s_emcy])
+        code = int(code)
         if code:
             if code == self.emcy_p1:
                 bits |= F.P1_TRANSDUCER
@@ -128,20 +129,20 @@ class SafetyMonitor:
                 bits |= F.X1_TRANSDUCER
         # the node that carries the feedback: its heartbeat and status PDO (the backend enforces the frame
         # map's timeouts and holds the node-id while one has run out)
-        if sig[self.s_hb]:
+        if hb:
             bits |= F.HEARTBEAT_LOST
-        if sig[self.s_st]:
+        if st:
             bits |= F.STATUS_PDO_LOST
         ok1 = self.tp1.count == 0
         ok2 = self.tp2.count == 0
-        v1d = sig[self.s_v1d] if enabled else 0.0
-        if v1d - v1d != 0.0:
+        if not enabled:
+            v1d = 0.0
+        elif v1d - v1d != 0.0:
             v1d = 0.0
         # analytic redundancy: at rest, out of contact, the chamber forces carry the weight (and the known load)
         if self.plaus.update(x1, p1, p2, v1d, fresh and ok1 and ok2 and self.tx1.count == 0, enabled):
             bits |= F.PRESSURE_IMPLAUSIBLE
         self.residual_n = self.plaus.residual
-        u = sig[self.s_u]
         moving = enabled and (v1d >= self.v_min or -v1d >= self.v_min or u >= self.u_min or -u >= self.u_min)
         if self.fz1.update(p1, moving and ok1, fresh):
             bits |= F.P1_FROZEN
@@ -157,9 +158,10 @@ class SafetyMonitor:
         if self.force.update(self.a1 * p1 - self.a2 * p2 if (ok1 and ok2) else 0.0):
             bits |= F.OVER_FORCE
         # following error and velocity: only while the loop computes
-        if self.fe.update(sig[self.s_e], v1d, enabled and self.tx1.count == 0):
+        if self.fe.update(e, v1d, enabled and self.tx1.count == 0):
             bits |= F.FOLLOWING_ERROR
-        x2 = sig[self.s_x2] if enabled else 0.0
+        if not enabled:
+            x2 = 0.0
         if self.speed.update(x2 if x2 >= 0.0 else -x2):
             bits |= F.OVER_SPEED
         self.last = bits
@@ -181,7 +183,7 @@ class FunctionMonitor:
         self.names = dict(names or {})
         self.slots = None
 
-    def bind(self, slots) -> None:
+    def bind(self, slots, read=None) -> None:
         self.slots = tuple(slots)
 
     def check(self, sig) -> int:
