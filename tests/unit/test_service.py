@@ -639,3 +639,27 @@ def test_rt_side_fuzz_of_command_records(rig):
         if rig.state() == "DISABLED" and rng.random() < 0.3:
             rig.send(P.C_ENABLE)
     assert accepted > 10  # (the fuzz did reach the motion code)
+
+
+def test_commands_act_at_the_cycle_boundary_after_write_and_record(rig):
+    # the mode manager was a loop monitor that changed the reference inside the supervise stage
+    rig.cycles(100)
+    rig.send(P.C_ENABLE)
+    rig.cycles(100)
+    seen = []
+    do = rig.svc._do
+
+    def spy(loop, *a, **kw):
+        seen.append((loop.stage, loop.ring.count, loop.cycle, loop.state_name))
+        return do(loop, *a, **kw)
+
+    rig.svc._do = spy
+    x_held = rig.svc.pipe.x1d
+    assert rig.send(P.C_START, 0.10, 0.02)[0] == P.R_OK
+    stage, rows, cycle, state = seen[0]
+    assert stage == "boundary" and rows == cycle and state == "ACTIVE"   # this cycle was written and recorded
+    x1d = rig.loop.ring.column("x1d_m")
+    assert x1d[-1] == x_held                                               # ... with the old reference
+    assert rig.state() == "MOVING"
+    rig.cycles(50)
+    assert rig.loop.ring.column("x1d_m")[-1] != x_held                      # the move from the next cycle on
