@@ -10,7 +10,7 @@ the recorded columns, the sequencer) infers the mode from the controller's inter
   ``position_limited`` the position law, following the trajectory (the speed/position limit reference of
   :class:`~presscontrol.cycle.sequencer.LeashReference`), limits the pressing command.
 
-F = A1 p1 - A2 p2 (:meth:`~presscontrol.hydraulics.HydraulicModel.load_force`), +F presses (+x). A force-capable
+F = A1 p1 - A2 p2 (:meth:`~presscontrol.hydraulics.HydraulicModel.hydraulic_force_n`), +F presses (+x). A force-capable
 controller (:mod:`presscontrol.control.force`) owns one Setpoint and reads it every sample; the writers are
 :meth:`Setpoint.position` and :meth:`Setpoint.force` (plain floats: per cycle is fine, nothing allocates).
 """

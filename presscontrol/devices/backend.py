@@ -503,6 +503,15 @@ def _nmt_stop(node_id: int):
     return can.Message(arbitration_id=0x000, data=bytes([0x02, node_id]), is_extended_id=False)
 
 
+def create_backend(ctx):
+    """The backend registry's factory (``presscontrol/rt/backends.py``): :func:`open_backend` with the entry
+    point's channel and interface (None: the CANopen configuration's own). Returns ``(backend, loop params)``."""
+    from types import SimpleNamespace
+
+    args = SimpleNamespace(channel=ctx.channel, interface=ctx.interface)
+    return open_backend(ctx.cfg, ctx.cfg_path, args), ctx.loop
+
+
 def open_backend(cfg, cfg_path, args=None) -> CanopenIO:
     """The ``canopen`` backend of a press configuration (``pressctl run --backend canopen``, pressd).
 

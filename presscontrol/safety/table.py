@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from presscontrol.errors import ConfigError
-from presscontrol.safety.faults import CONTROLLED_STOP, FEEDBACK_FAULTS, LOOP_BITS, REACTION_KEYS, SAFE, SAFETY_BITS
+from presscontrol.safety.faults import CONTROLLED_STOP, FEEDBACK_FAULTS, REACTION_KEYS, SAFE
 
 
 class FaultTable:

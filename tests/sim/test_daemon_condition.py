@@ -102,7 +102,7 @@ def _series(d, factors):
         n0 = d.status()["condition"]["intervals"]
         for x in (0.14, 0.10):
             _move(d, x)
-        st = wait_for(lambda: (lambda s: s if s["condition"]["intervals"] >= n0 + 2 else None)(d.status()), 60.0,
+        st = wait_for(lambda n0=n0: (lambda s: s if s["condition"]["intervals"] >= n0 + 2 else None)(d.status()), 60.0,
                       "two condition rows", poll_s=0.1)
         out.append((f, st))
         _recover_overrun(d)
