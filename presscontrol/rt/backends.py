@@ -149,9 +149,9 @@ def can(ctx: BackendContext):
 
 register_backend("inprocess", "presscontrol.rt.backends:inprocess", "the simulated press stepped in-process")
 register_backend("can", "presscontrol.rt.backends:can", "the press over CAN (python-can: socketcan, virtual)")
+register_backend("loopback", "presscontrol.rt.backends:loopback", "the command echoed through the frame map's codecs (timing only)")
 register_backend("canopen", "presscontrol.devices.backend:create_backend",
                  "the CANopen nodes of the configuration's devices.canopen (CiA 408 valve, 404/401 transducers, 401 I/O)")
-register_backend("loopback", "presscontrol.rt.backends:loopback", "the command echoed through the frame map's codecs (timing only)")
 
 
 __all__ = ["BACKENDS", "PLANT_CLOCKS", "BackendContext", "backend_names", "make_backend", "register_backend"]

@@ -24,9 +24,10 @@ PAPER_II = ROOT / "config" / "scenarios" / "paper-II.yaml"
 
 
 def test_the_registry_names_the_backends_and_imports_none_until_one_is_made():
-    assert backends.backend_names()[:3] == ("inprocess", "can", "loopback")
+    assert backends.backend_names()[:4] == ("inprocess", "can", "loopback", "canopen")
     code = ("import sys, presscontrol.rt.assemble as a; "
-            "print(sorted(m for m in ('presscontrol.sim.inprocess', 'presscontrol.io.can', 'presscontrol.io.loopback', 'can')"
+            "print(sorted(m for m in ('presscontrol.sim.inprocess', 'presscontrol.io.can', 'presscontrol.io.loopback', 'can',"
+            " 'presscontrol.devices.backend', 'canopen')"
             " if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert out.returncode == 0, out.stderr

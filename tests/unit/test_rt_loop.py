@@ -198,17 +198,14 @@ def test_a_wake_up_late_by_more_than_the_fault_slots_writes_null_in_that_cycle_n
     io = LoggingStallIO()
     pipe = RecordingPipeline()
     pipe.control = lambda dt_s: 0.7
-    seen = []  # what a monitor (the daemon's status is sent from one) sees: fault bits next to the command
-
-    def monitor(lp):
-        seen.append((lp.fault_bits, lp.u_v, lp.holding_valve_open))
-        return 0
+    seen = []  # what a monitor sees in supervise: fault bits next to the last command (the holding valve: io.writes)
+    monitor = FunctionMonitor("seen", ("fault_bits", "u_v"), lambda f, u: seen.append((f, u)) or 0)
 
     loop, _, _ = make(io=io, pipe=pipe, clock=clock, overrun_fault_slots=5, monitors=(monitor,))
     loop.run(max_cycles=8)
     assert loop.fault_bits & LOOP_OVERRUN
-    assert seen[3] == (LOOP_OVERRUN, 0.0, False)
-    assert all(u == 0.0 and not h for f, u, h in seen if f)
+    assert seen[3] == (LOOP_OVERRUN, 0.0)
+    assert all(u == 0.0 for f, u in seen if f)
     reads = [i for i, w in enumerate(io.writes) if w[0] == "read"]
     assert [io.writes[r + 1] for r in reads[:3]] == [(0.7, True)] * 3   # closed loop before the stall
     # the cycle that woke 10.2 T late: null and closed at the wake-up (before its read: a status sent in its
