@@ -23,6 +23,22 @@ REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config" / "press.yaml"
 SCENARIO = REPO / "config" / "scenarios" / "paper-II.yaml"
 WATCHDOG_USEC = 400_000  # pings every 0.2 s
+# The tests' press (--plant-clock paced) is lock-step: it waits through a stall of this machine, as the HIL
+# rig's does. At the shipped loop.overrun_fault_slots (100 at 1 kHz) a 0.1 s stall of the loaded test machine
+# latched LOOP_OVERRUN in tests that are about something else (seen: FAULT after a refused capture request,
+# while DISABLED). The overrun policy is tested with the wall-clock press and the shipped setting
+# (test_daemon_hardening) and in tests/sim/test_stall.py; with the paced press only a 1 s stall latches.
+PACED_OVERRUN_FAULT_SLOTS = 1000
+
+
+def paced_config_text(text: str | None = None) -> str:
+    """config/press.yaml's text (or ``text``) with loop.overrun_fault_slots set to PACED_OVERRUN_FAULT_SLOTS."""
+    import re
+
+    text = CONFIG.read_text() if text is None else text
+    out, n = re.subn(r"(?m)^(\s+overrun_fault_slots:\s*)\d+", rf"\g<1>{PACED_OVERRUN_FAULT_SLOTS}", text)
+    assert n == 1, "config/press.yaml: no (or more than one) loop.overrun_fault_slots line to change"
+    return out
 
 
 def wait_for(pred, timeout_s, what, poll_s=0.02):
@@ -51,6 +67,9 @@ class Daemon:
         env = dict(os.environ, NOTIFY_SOCKET=self.notify_path, WATCHDOG_USEC=str(WATCHDOG_USEC), PYTHONUNBUFFERED="1")
         env.pop("WATCHDOG_PID", None)
         env.update(extra_env or {})
+        if config is None and plant_clock == "paced":
+            config = tmp_path / f"{name}-press.yaml"
+            config.write_text(paced_config_text())
         self.stderr = open(tmp_path / f"{name}.stderr", "wb")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "presscontrol.service.daemon", "--config", str(config or CONFIG), "--backend", "inprocess",

@@ -21,12 +21,12 @@ from pathlib import Path
 
 import pytest
 
-from test_daemon import CONFIG, REPO, SCENARIO, Daemon, enable, wait_for  # noqa: E402 - tests/sim is on sys.path
+from test_daemon import CONFIG, REPO, SCENARIO, Daemon, enable, paced_config_text, wait_for  # noqa: E402 - tests/sim is on sys.path
 
 
 def config_with(tmp_path: Path, service: str, name: str = "press.yaml") -> Path:
     p = tmp_path / name
-    p.write_text(CONFIG.read_text() + "\nservice:\n" + service)
+    p.write_text(paced_config_text() + "\nservice:\n" + service)   # (the tests' press is the paced one)
     return p
 
 
