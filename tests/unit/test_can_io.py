@@ -199,9 +199,13 @@ def test_age_comes_from_the_receive_timestamp_on_the_callers_clock(rig):
     assert io.health.sensor_age_s == fb.age_s
 
 
-def test_silent_plant_shows_in_missed_cycles_then_stale(rig):
+def test_silent_plant_shows_in_missed_cycles_then_stale(rig, monkeypatch):
     io, dev = rig
     fb = Feedback()
+    # the sample's age counts its transport delay (wall time from the bus's stamp to the read): frozen here, so
+    # that a loaded machine holding this process back between send and read cannot age the sample by itself
+    # (seen: stale one cycle early, 'assert not (3 & 2)')
+    monkeypatch.setattr(C.time, "time", lambda: 1000.0)
     dev.send(sensor_msg())
     t = 10.0
     io.read(t, fb)
