@@ -4,8 +4,11 @@ The same column names appear in the ring buffer, the recorded CSV, the plots and
 (ARCHITECTURE rule 5). A column name ends in its unit: ``x1_m``, ``x2_mps``, ``p1_pa``, ``u_v``, ``t_s``,
 ``compute_us``; flags and counters end in nothing unit-like and are documented where they are produced.
 
-In the 1 kHz path only :meth:`RingBuffer.push` is called: it writes one row into a preallocated float64
-array (no allocation besides the row the caller already holds).
+In the 1 kHz path a row is written in place: :meth:`RingBuffer.begin` gives the byte offset of the slot the
+next row goes into in :attr:`RingBuffer.data` (the rows as bytes), the writer packs the whole row there with
+one precompiled ``struct.pack_into`` (:attr:`RingBuffer.row_struct`, ``<`` + one ``d`` per column), then
+:meth:`RingBuffer.commit` publishes it. :meth:`RingBuffer.push` (any sequence of floats) does the same three
+steps with a numpy row store, for callers off the hot path. Nothing is allocated per row.
 
 Shared rings (another process reads while the RT process writes)
     ``RingBuffer(columns, capacity, buffer=buf)`` lays the ring out in an external writable buffer (a
@@ -33,6 +36,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import struct
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -50,7 +54,11 @@ class RingBuffer:
         self.columns = tuple(columns)
         self.index = {name: i for i, name in enumerate(self.columns)}
         self.capacity = int(capacity)
+        #: one row as packed bytes: ``row_struct.pack_into(data, begin(), *row)``
+        self.row_struct = struct.Struct("<" + "d" * len(self.columns))
+        self.row_nbytes = self.row_struct.size
         self._hdr = None
+        self._hw = None
         if buffer is None:
             self._buf = np.zeros((self.capacity, len(self.columns)), dtype=np.float64)
         else:
@@ -61,33 +69,48 @@ class RingBuffer:
             self._hdr[_H_VERSION] = SHARED_VERSION
             self._hdr[_H_NCOLS] = len(self.columns)
             self._hdr[_H_CAPACITY] = self.capacity
-            self.push = self._push_shared  # the same call, plus the header stores
+            self._hw = memoryview(self._hdr)  # int64 stores through a memoryview: half numpy's cost
+            self.begin = self._begin_shared  # the same calls, plus the header stores
+            self.commit = self._commit_shared
+        self._rows_mv = memoryview(self._buf)
+        #: the rows as writable bytes, row-major (slot k at byte k * row_nbytes)
+        self.data = self._rows_mv.cast("B")
         self._next = 0      # slot the next row goes into
         self.count = 0      # rows ever pushed (so wrapped = count > capacity)
 
-    def _push_shared(self, row) -> None:
-        """push() into a shared buffer: the row first, then the write index and the count (see the module
-        docstring); three int64 stores more than push()."""
-        h = self._hdr
-        c = self.count + 1
-        h[_H_BEGUN] = c
-        n = self._next
-        self._buf[n] = row
-        n += 1
+    # ---- the writer's side (hot path): begin() -> pack the row at that byte offset of data -> commit()
+    def begin(self) -> int:
+        """Byte offset in :attr:`data` of the slot the next row goes into."""
+        return self._next * self.row_nbytes
+
+    def commit(self) -> None:
+        """Publish the row written at :meth:`begin`'s offset (advance the write index and the count)."""
+        n = self._next + 1
+        self._next = 0 if n == self.capacity else n
+        self.count += 1
+
+    def _begin_shared(self) -> int:
+        """begin() of a shared ring: stores ``begun`` = count + 1 before the row (the module docstring)."""
+        self._hw[_H_BEGUN] = self.count + 1
+        return self._next * self.row_nbytes
+
+    def _commit_shared(self) -> None:
+        """commit() of a shared ring: the write index, then the count (the module docstring)."""
+        n = self._next + 1
         if n == self.capacity:
             n = 0
+        c = self.count + 1
         self._next = n
         self.count = c
+        h = self._hw
         h[_H_NEXT] = n
         h[_H_COUNT] = c
 
     def push(self, row) -> None:
         """Store one row (any sequence of len(columns) floats)."""
+        self.begin()
         self._buf[self._next] = row
-        self._next += 1
-        if self._next == self.capacity:
-            self._next = 0
-        self.count += 1
+        self.commit()
 
     @property
     def size(self) -> int:
@@ -124,7 +147,12 @@ class RingBuffer:
     def release(self) -> None:
         """Drop the references into an external buffer (so its owner can close it); the ring is unusable
         afterwards."""
-        self.__dict__.pop("push", None)
+        self.__dict__.pop("begin", None)
+        self.__dict__.pop("commit", None)
+        for mv in (self.__dict__.get("data"), self.__dict__.get("_rows_mv"), self.__dict__.get("_hw")):
+            if mv is not None:
+                mv.release()
+        self.data = self._rows_mv = self._hw = None
         self._hdr = None
         self._buf = None
 
@@ -177,6 +205,11 @@ class SharedRingView(RingBuffer):
 
     def push(self, row) -> None:  # pragma: no cover - a view
         raise TypeError("SharedRingView is read-only")
+
+    def begin(self) -> int:  # pragma: no cover - a view
+        raise TypeError("SharedRingView is read-only")
+
+    commit = begin
 
     def release(self) -> None:
         self._hdr = None

@@ -23,6 +23,10 @@ Overruns (the ros2_control policy)
     period, i.e. it spilled into the next slot). The slots it missed are skipped: the next deadline is
     advanced by whole periods to the first one still ahead (``missed_slots`` counts them), so the loop never
     bursts to catch up. The controller always integrates with the MEASURED period (wake-up to wake-up).
+    In bus pacing a sample that arrives more than the threshold after the previous one plus T is the
+    overrun, and the device's samples in between are the missed slots. One accounting for both
+    (:meth:`RtLoop._overrun`): ``overrun_fault_slots`` missed in one go latch LOOP_OVERRUN, whose null write
+    goes out at once, between the cycles.
 
 Fail safe
     The loop comes up disabled: valve null, holding valve closed (``write(0.0, False)``) every cycle. Once the
@@ -45,9 +49,15 @@ Fail safe
     Any exception inside a cycle: ``safe_output()``, the loop stops, ``error`` tells what and where.
     ``stop()`` (safe from a signal handler) finishes the current cycle, then ``safe_output()`` and close.
 
-Nothing in the cycle logs, blocks (beyond the pacing wait) or keeps allocating: the row written into the
-preallocated :class:`~presscontrol.record.RingBuffer` is one preallocated list, the statistics are
-preallocated histograms.
+Record
+    The recorded columns are declared once, in order, with the expression each one records and its meaning
+    (``LEAD_SPEC``, the pipeline's ``columns``, the backend's ``extra_columns``, ``DIAG_SPEC``, one 0/1 column
+    per named fault, ``IO_COLUMNS``). The record stage is compiled from that specification when the loop is
+    built: the row is packed in place into the ring's next slot (one precompiled ``struct.pack_into`` per run
+    of columns), and the per-stage timing statistics are updated inline.
+
+Nothing in the cycle logs, blocks (beyond the pacing wait) or keeps allocating: the row goes straight into the
+preallocated :class:`~presscontrol.record.RingBuffer`, the statistics are preallocated histograms.
 
 The pipeline (``presscontrol.control.pipeline``) is anything with ``columns``, ``values`` (a list updated in
 place), ``reset(t_s, x1_m, p1_pa, p2_pa)``, ``estimate(t_s, dt_s, x1_m, p1_pa, p2_pa)``, ``reference(t_s)``,
@@ -64,6 +74,7 @@ from __future__ import annotations
 import math
 import operator
 import signal
+import struct
 import traceback
 from typing import Callable, Sequence
 
@@ -79,7 +90,7 @@ from presscontrol.io.base import (
 from presscontrol.record import RingBuffer
 from presscontrol.rt.clock import MonotonicClock
 from presscontrol.rt.params import LoopParams
-from presscontrol.rt.stats import TimingStat
+from presscontrol.rt.stats import TimingStat, add_source
 
 STAGES = ("read", "estimate", "supervise", "reference", "control", "limit", "write", "record")
 
@@ -136,21 +147,65 @@ def fault_names(bits: int) -> list[str]:
     return out
 
 
-# the loop's own leading columns, and the diagnostics after the pipeline's columns
-LEAD_COLUMNS = ("t_s", "x1_m", "p1_pa", "p2_pa", "u_v")
-STAGE_COLUMNS = tuple(f"t_{s}_us" for s in STAGES)
-DIAG_COLUMNS = (
-    ("period_us", "lateness_us", "compute_us")
-    + STAGE_COLUMNS
-    + ("overruns", "missed_slots", "bus_timeouts", "fb_age_s", "fb_fresh", "fault_bits", "active_bits", "enabled", "hold_open",
-       "dt_ctrl_us")
+# ---- what the record stage writes: (column, expression, meaning), in the order of the row. The expressions
+# are over the record stage's inputs (RECORD_INPUTS: the cycle's locals, ``self`` the loop) and the stage
+# times it computes (t_<stage> in us, ``c_us`` = read..write); the stage is compiled from these tables once
+# per loop (:meth:`RtLoop._compile_record`), so a column's name and its value are declared side by side.
+LEAD_SPEC = (
+    ("t_s", "t_s", "the loop's time since run() started [s] (bus pacing: the device's sample time)"),
+    ("x1_m", "x1", "the measured position [m]"),
+    ("p1_pa", "p1", "the measured cap-side pressure [Pa]"),
+    ("p2_pa", "p2", "the measured rod-side pressure [Pa]"),
+    ("u_v", "u", "the valve command written [V] (0 while not enabled or a fault forces safe outputs)"),
 )
+# the pipeline's columns, then the backend's extra_columns, follow the lead columns; then
+DIAG_SPEC = (
+    ("period_us", "dt_s * 1e6", "the measured period, wake-up to wake-up [us]"),
+    ("lateness_us", "lateness_s * 1e6", "the wake-up after the deadline [us] (bus pacing: 0)"),
+    ("compute_us", "c_us", "read..write of this cycle [us]"),
+    ("t_read_us", "t_read", "the read stage [us]"),
+    ("t_estimate_us", "t_estimate", "the estimate stage [us]"),
+    ("t_supervise_us", "t_supervise", "the supervise stage [us]"),
+    ("t_reference_us", "t_reference", "the reference stage [us]"),
+    ("t_control_us", "t_control", "the control stage [us]"),
+    ("t_limit_us", "t_limit", "the limit stage [us]"),
+    ("t_write_us", "t_write", "the write stage [us]"),
+    ("t_record_us", "self._t_record_prev_us", "the record stage of the PREVIOUS cycle [us] (this one's is not over)"),
+    ("overruns", "self.overruns", "overruns so far"),
+    ("missed_slots", "self.missed_slots", "slots skipped so far"),
+    ("bus_timeouts", "self.bus_timeouts", "bus pacing: waits for the sensor frame that timed out, so far"),
+    ("fb_age_s", "fb.age_s", "the age of the sample used [s]"),
+    ("fb_fresh", "1.0 if fresh else 0.0", "1: a new sample this cycle"),
+    ("fault_bits", "self.fault_bits", "the latched fault bits"),
+    ("active_bits", "cond", "the fault conditions present this cycle"),
+    ("enabled", "1.0 if run else 0.0", "1: closed loop (enabled, no fault forcing safe outputs)"),
+    ("hold_open", "1.0 if hold else 0.0", "1: the holding valve commanded open"),
+    ("dt_ctrl_us", "dt_ctrl * 1e6 if compute else 0.0", "the period the pipeline integrated over [us] (0: it did not run)"),
+)
+# then one 0/1 column per named fault (FAULT_COLUMNS, then the monitors' fault_<name>), then IO_COLUMNS
+#: what the compiled record stage is called with (the cycle's locals)
+RECORD_INPUTS = ("self", "backend", "pipe", "fb", "t_s", "x1", "p1", "p2", "u", "dt_s", "lateness_s",
+                 "t0", "t1", "t2", "t3", "t4", "t5", "t6", "t7", "fresh", "cond", "run", "hold", "compute", "dt_ctrl")
+LEAD_COLUMNS = tuple(c for c, _, _ in LEAD_SPEC)
+STAGE_COLUMNS = tuple(f"t_{s}_us" for s in STAGES)
+DIAG_COLUMNS = tuple(c for c, _, _ in DIAG_SPEC)
 # one 0/1 column per named fault of the loop (latched), e.g. fault_feedback_lost
 FAULT_BITS = tuple(sorted(FAULT_NAMES))
 FAULT_COLUMNS = tuple("fault_" + FAULT_NAMES[b].lower() for b in FAULT_BITS)
 IO_COLUMNS = tuple("io_" + n for n in Health.NAMES)
 
 Monitor = Callable[["RtLoop"], int]
+assert DIAG_COLUMNS[3 : 3 + len(STAGES)] == STAGE_COLUMNS, "DIAG_SPEC: one t_<stage>_us column per stage, in order"
+
+
+def _checked(expr: str, column: str, known) -> str:
+    """A record expression that compiles and reads only the record stage's inputs (caught at import)."""
+    import ast
+
+    names = {n.id for n in ast.walk(ast.parse(expr, mode="eval")) if isinstance(n, ast.Name)}
+    if not names <= set(known):
+        raise ValueError(f"record column {column!r}: {expr!r} reads {sorted(names - set(known))}, not a record input")
+    return f"({expr})"
 
 
 class RtLoop:
@@ -217,7 +272,6 @@ class RtLoop:
         pcols = tuple(getattr(pipeline, "columns", ()))
         self._pipe_idx = tuple(i for i, c in enumerate(pcols) if c not in taken)
         self._pipe_cols = tuple(pcols[i] for i in self._pipe_idx)
-        self._pipe_slice = len(self._pipe_idx) == len(pcols)
         taken |= set(self._pipe_cols)
         ecols = tuple(getattr(backend, "extra_columns", ()) or ())
         clash = [c for c in ecols if c in taken]
@@ -225,18 +279,12 @@ class RtLoop:
             raise ValueError(f"backend extra_columns clash with the loop's columns: {clash}")
         self._extra_cols = ecols
         self.columns = LEAD_COLUMNS + self._pipe_cols + ecols + DIAG_COLUMNS + FAULT_COLUMNS + self._mon_cols + IO_COLUMNS
-        self._i_pipe = len(LEAD_COLUMNS)
-        self._i_extra = self._i_pipe + len(self._pipe_cols)
-        self._i_diag = self._i_extra + len(ecols)
-        self._i_fault = self._i_diag + len(DIAG_COLUMNS)
-        self._i_io = self._i_fault + len(FAULT_COLUMNS) + len(self._mon_cols)
         if recorder is None:
             recorder = RingBuffer(self.columns, int(ring_capacity or p.ring_capacity_cycles))
         elif tuple(recorder.columns) != self.columns:
             raise ValueError("recorder columns differ from RtLoop.columns")
         self.ring = recorder
-        self._row = [0.0] * len(self.columns)
-        self._health_get = operator.attrgetter(*Health.NAMES)
+        self._fault_masks = FAULT_BITS + self._mon_bits
         # the pipeline updates ``values`` in its step(); calling the stages one by one, the loop asks it to
         # publish them after limit (``publish(u_ctrl, u_v)``)
         self._publish = getattr(pipeline, "publish", None)
@@ -246,7 +294,77 @@ class RtLoop:
         self.compute = TimingStat("compute")
         self.period = TimingStat("period")
         self.fb = Feedback()
+        self._record = self._compile_record()
         self._reset_state()
+
+    def _compile_record(self):
+        """The record stage, compiled from LEAD_SPEC, the pipeline's and the backend's columns, DIAG_SPEC, the
+        fault columns and IO_COLUMNS: the row is packed in place into the ring's next slot, one precompiled
+        ``struct.pack_into`` per run of columns (its values passed as plain arguments or as one sequence: no
+        per-column stores, no list built), then the timing statistics (inline TimingStat.add). Called as
+        ``self._record(<RECORD_INPUTS>)``."""
+        ns = {"health_get": operator.attrgetter(*Health.NAMES)}
+        stamps = [f"t{k}" for k in range(len(STAGES))]  # t0 .. t7: the start of each stage, t7 the end of write
+        body = [f"t_{st} = ({stamps[k + 1]} - {stamps[k]}) * 1e6" for k, st in enumerate(STAGES[:-1])]
+        body.append(f"c_us = ({stamps[-1]} - {stamps[0]}) * 1e6")
+        known = set(RECORD_INPUTS) | {f"t_{st}" for st in STAGES[:-1]} | {"c_us"}
+        body += ["ring = self.ring", "data = ring.data", "off = ring.begin()"]
+        col = 0  # the column the next run starts at
+
+        def run(n, args, star=None):
+            """pack n columns at ``col``: the scalar expressions ``args``, or the sequence ``star``"""
+            nonlocal col
+            name = f"pack{len([k for k in ns if k.startswith('pack')])}"
+            ns[name] = struct.Struct("<" + "d" * n).pack_into
+            at = f"off + {8 * col}" if col else "off"
+            body.append(f"{name}(data, {at}, {', '.join(args) if star is None else '*' + star})")
+            col += n
+
+        run(len(LEAD_SPEC), [_checked(e, c, known) for c, e, _ in LEAD_SPEC])
+        if self._pipe_cols:
+            body.append("vals = pipe.values")
+            idx = self._pipe_idx
+            k = 0
+            while k < len(idx):  # contiguous runs of the pipeline's values (its u_v is the loop's)
+                j = k
+                while j + 1 < len(idx) and idx[j + 1] == idx[j] + 1:
+                    j += 1
+                whole = idx[k] == 0 and j == len(idx) - 1 and len(idx) == len(getattr(self.pipeline, "columns", ()))
+                run(j - k + 1, None, "vals" if whole else f"vals[{idx[k]}:{idx[j] + 1}]")
+                k = j + 1
+        if self._extra_cols:
+            run(len(self._extra_cols), None, "backend.extra_values")
+        run(len(DIAG_SPEC), [_checked(e, c, known) for c, e, _ in DIAG_SPEC])
+        # the fault columns change only when a fault latches or is reset: their packed bytes are kept
+        nf = len(self._fault_masks)
+        body += ["if self.fault_bits != self._row_fault_bits:", "    self._set_fault_row()",
+                 f"data[off + {8 * col}:off + {8 * (col + nf)}] = self._fault_row"]
+        col += nf
+        run(len(IO_COLUMNS), None, "health_get(backend.health)")
+        assert col == len(self.columns), (col, len(self.columns))
+        body.append("ring.commit()")
+        timed = [(f"s_{st}", f"t_{st}") for st in STAGES[:-1]] + [
+            ("s_compute", "c_us"), ("s_lateness", "lateness_s * 1e6"), ("s_period", "dt_s * 1e6")]
+        stats = [self.stats[st] for st in STAGES[:-1]] + [self.compute, self.lateness, self.period]
+        for (name, v), stat in zip(timed, stats):
+            ns[name] = stat
+            ns["b" + name] = stat.bins
+            if not v.isidentifier():
+                body.append(f"v = {v}")
+                v = "v"
+            body += add_source(name, "b" + name, v).splitlines()
+        body.append("self.cycle += 1")
+        src = f"def record({', '.join(RECORD_INPUTS)}):\n" + "".join(f"    {line}\n" for line in body)
+        self._record_source = src  # for the curious: what the record stage runs
+        exec(compile(src, f"<RtLoop record stage: {len(self.columns)} columns>", "exec"), ns)
+        return ns["record"]
+
+    def _set_fault_row(self) -> None:
+        """The fault columns' values (0/1 per named bit) for the latched bits; the record stage calls it
+        only when ``fault_bits`` changed."""
+        fbits = self.fault_bits
+        self._fault_row = struct.pack(f"<{len(self._fault_masks)}d", *(1.0 if fbits & b else 0.0 for b in self._fault_masks))
+        self._row_fault_bits = fbits
 
     # ------------------------------------------------------------------ state
     def _reset_state(self) -> None:
@@ -278,6 +396,7 @@ class RtLoop:
         self._stop = False
         self._t_record_prev_us = 0.0
         self._row_fault_bits = -1
+        self._fault_row = bytes(8 * len(self._fault_masks))
         self._t_used = 0.0
         self._u_last = 0.0
         self._t_bus = -self.period_s
@@ -338,6 +457,20 @@ class RtLoop:
             self.hold_open = False
             self.backend.write(0.0, False)
 
+    def _overrun(self, late_s: float, missed: int) -> None:
+        """The overrun accounting of both pacing modes: a cycle that ended (timer) or a sample that arrived
+        (bus) ``late_s`` after its slot is an overrun when that is more than the threshold; ``missed`` slots
+        were skipped (timer: to the first deadline still ahead; bus: the device's samples in between).
+        ``overrun_fault_slots`` of them in one go latch LOOP_OVERRUN, and its null write goes out at once."""
+        if late_s > self.overrun_after_s:
+            self.overruns += 1
+        if missed > 0:
+            self.missed_slots += missed
+            if missed > self.max_missed_in_one:
+                self.max_missed_in_one = missed
+            if self.overrun_fault_slots and missed >= self.overrun_fault_slots:
+                self._latch_between_cycles(LOOP_OVERRUN)
+
     # ------------------------------------------------------------------ the cycle
     def run(self, duration_s: float | None = None, max_cycles: int | None = None) -> dict:
         """Run cycles until ``stop()``, ``max_cycles`` cycles, or ``duration_s`` of closed loop (counted from
@@ -350,6 +483,7 @@ class RtLoop:
         T = self.period_s
         bus = self.bus_pacing
         overrun_after = self.overrun_after_s
+        check_after = min(overrun_after, T)  # timer pacing: below this a cycle neither overran nor missed a slot
         limit_cycles = max_cycles if max_cycles is not None else -1
         give_up_s = math.inf
         if duration_s is not None:
@@ -366,14 +500,9 @@ class RtLoop:
                     wake = now()
                     late = 0.0
                     dt = wake - prev_wake
-                    if dt > T + overrun_after:
-                        self.overruns += 1
-                        n = int(dt / T + 0.5) - 1
-                        self.missed_slots += n
-                        if n > self.max_missed_in_one:
-                            self.max_missed_in_one = n
-                        if self.overrun_fault_slots and n >= self.overrun_fault_slots:
-                            self._latch_between_cycles(LOOP_OVERRUN)
+                    if dt - T > overrun_after:
+                        # the sample came late: the device's samples in between were missed
+                        self._overrun(dt - T, int(dt / T + 0.5) - 1)
                 else:
                     wake = clock.sleep_until(deadline)
                     late = wake - deadline
@@ -382,18 +511,13 @@ class RtLoop:
                 step(wake - t_start, wake, dt, late)
                 if not bus:
                     end = now()
-                    nxt = deadline + T
-                    if end > deadline + overrun_after:
-                        self.overruns += 1
-                    if end > nxt:
-                        n = int(math.ceil((end - nxt) / T))
-                        nxt += n * T
-                        self.missed_slots += n
-                        if n > self.max_missed_in_one:
-                            self.max_missed_in_one = n
-                        if self.overrun_fault_slots and n >= self.overrun_fault_slots:
-                            self._latch_between_cycles(LOOP_OVERRUN)
-                    deadline = nxt
+                    over = end - deadline
+                    deadline += T
+                    if over > check_after:
+                        # the cycle ended late: skip the slots already past, to the first deadline ahead
+                        n = int(math.ceil((end - deadline) / T)) if end > deadline else 0
+                        deadline += n * T
+                        self._overrun(over, n)
                 if self.cycle == limit_cycles:
                     break
                 if duration_s is not None:
@@ -576,82 +700,13 @@ class RtLoop:
             self.tx_fail_cycles = 0
         t7 = now()
 
-        # ---- record
+        # ---- record (compiled from the column specification: LEAD_SPEC, DIAG_SPEC, ...)
         self.stage = "record"
-        row = self._row
-        row[0] = t_s
-        row[1] = x1
-        row[2] = p1
-        row[3] = p2
-        row[4] = u
-        i = self._i_pipe
-        if self._pipe_cols:
-            vals = pipe.values
-            if self._pipe_slice:
-                row[i : self._i_extra] = vals
-            else:
-                for k in self._pipe_idx:
-                    row[i] = vals[k]
-                    i += 1
-        if self._extra_cols:
-            row[self._i_extra : self._i_diag] = backend.extra_values
-        j = self._i_diag
-        row[j] = dt_s * 1e6
-        row[j + 1] = lateness_s * 1e6
-        c_us = (t7 - t0) * 1e6
-        row[j + 2] = c_us
-        tr = (t1 - t0) * 1e6
-        te = (t2 - t1) * 1e6
-        ts = (t3 - t2) * 1e6
-        tf = (t4 - t3) * 1e6
-        tc = (t5 - t4) * 1e6
-        tl = (t6 - t5) * 1e6
-        tw = (t7 - t6) * 1e6
-        row[j + 3] = tr
-        row[j + 4] = te
-        row[j + 5] = ts
-        row[j + 6] = tf
-        row[j + 7] = tc
-        row[j + 8] = tl
-        row[j + 9] = tw
-        row[j + 10] = self._t_record_prev_us  # the record stage of the previous cycle
-        row[j + 11] = self.overruns
-        row[j + 12] = self.missed_slots
-        row[j + 13] = self.bus_timeouts
-        row[j + 14] = fb.age_s
-        row[j + 15] = 1.0 if fresh else 0.0
-        row[j + 16] = self.fault_bits
-        row[j + 17] = cond
-        row[j + 18] = 1.0 if run else 0.0
-        row[j + 19] = 1.0 if hold else 0.0
-        row[j + 20] = dt_ctrl * 1e6 if compute else 0.0
-        fbits = self.fault_bits
-        if fbits != self._row_fault_bits:  # the row persists: rewrite the fault columns only on a change
-            j = self._i_fault
-            for b in FAULT_BITS:
-                row[j] = 1.0 if fbits & b else 0.0
-                j += 1
-            for b in self._mon_bits:
-                row[j] = 1.0 if fbits & b else 0.0
-                j += 1
-            self._row_fault_bits = fbits
-        row[self._i_io :] = self._health_get(backend.health)
-        self.ring.push(row)
-        stats = self.stats
-        stats["read"].add(tr)
-        stats["estimate"].add(te)
-        stats["supervise"].add(ts)
-        stats["reference"].add(tf)
-        stats["control"].add(tc)
-        stats["limit"].add(tl)
-        stats["write"].add(tw)
-        self.compute.add(c_us)
-        self.lateness.add(lateness_s * 1e6)
-        self.period.add(dt_s * 1e6)
-        self.cycle += 1
+        self._record(self, backend, pipe, fb, t_s, x1, p1, p2, u, dt_s, lateness_s, t0, t1, t2, t3, t4, t5, t6, t7,
+                     fresh, cond, run, hold, compute, dt_ctrl)
         t8 = now()
-        self._t_record_prev_us = (t8 - t7) * 1e6
-        stats["record"].add(self._t_record_prev_us)
+        self._t_record_prev_us = v = (t8 - t7) * 1e6
+        self.stats["record"].add(v)
         self.stage = ""
 
     # ------------------------------------------------------------------ results (off the hot path)

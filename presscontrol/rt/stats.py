@@ -144,6 +144,22 @@ class TimingStat:
         return out
 
 
+def add_source(stat: str, bins: str, v: str) -> str:
+    """Python source that does what ``stat.add(v)`` does, for a record stage compiled once from its column
+    specification (:mod:`presscontrol.rt.loop`): ``stat``, ``bins`` and ``v`` are the names the compiled
+    function binds to a TimingStat, its ``bins`` list and the value [us]. Saves a method call per value."""
+    return (
+        f"{stat}.last = {v}\n"
+        f"if {v} > {stat}.max:\n    {stat}.max = {v}\n"
+        f"if {v} < {stat}.min:\n    {stat}.min = {v}\n"
+        f"{stat}.count += 1\n"
+        f"{stat}.sum += {v}\n"
+        f"if {v} < {FINE_LIMIT_US!r}:\n    {bins}[int({v} * {_INV_FINE!r}) if {v} > 0.0 else 0] += 1\n"
+        f"elif {v} < {COARSE_LIMIT_US!r}:\n    {bins}[{_N_FINE} + int(({v} - {FINE_LIMIT_US!r}) * {_INV_COARSE!r})] += 1\n"
+        f"else:\n    {bins}[{N_BINS - 1}] += 1\n"
+    )
+
+
 def _r(v: float) -> float:
     return round(v, 2) if v == v and v not in (float("inf"), float("-inf")) else v
 
@@ -166,4 +182,4 @@ class StageStats:
             s.reset()
 
 
-__all__ = ["TimingStat", "StageStats", "N_BINS", "bin_index", "bin_upper_us"]
+__all__ = ["TimingStat", "StageStats", "N_BINS", "bin_index", "bin_upper_us", "add_source"]

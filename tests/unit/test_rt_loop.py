@@ -472,3 +472,55 @@ def test_bus_pacing_time_base_is_the_device_sampling():
     assert pipe.dts == pytest.approx([T] * 10)
     assert col(loop, "period_us")[3] == pytest.approx(5000.0)         # the wall period is still recorded
     assert loop.overruns >= 8                                        # and counted against the nominal rate
+
+
+# ------------------------------------------------------------------ the compiled record stage
+def test_every_recorded_column_holds_what_its_specification_says():
+    """The record stage is compiled from the column specification: check each column of a cycle against the
+    loop's own state, the pipeline's values, the fault bits and the backend's health."""
+    from presscontrol.io.base import Health
+
+    clock = FakeClock(tick_s=1e-6)
+    io = ScriptedIO(silent_from=12)
+    loop, _, pipe = make(io, clock=clock)
+    loop.run(max_cycles=20)
+    rows = loop.ring.rows()
+    c = {n: i for i, n in enumerate(loop.columns)}
+    last = rows[-1]
+    assert last[c["t_s"]] == pytest.approx(loop.t_s) and last[c["u_v"]] == 0.0
+    assert last[c["x1_m"]] == 0.1 and last[c["p1_pa"]] == 5e6 and last[c["p2_pa"]] == 8e6
+    assert last[c["x1d_m"]] == pipe.values[0] and last[c["e_m"]] == pipe.values[1]
+    assert last[c["fault_bits"]] == loop.fault_bits == FEEDBACK_LOST
+    assert last[c["fault_feedback_lost"]] == 1.0
+    assert sum(last[c[n]] for n in rtloop.FAULT_COLUMNS) == 1.0
+    assert last[c["enabled"]] == 0.0 and last[c["hold_open"]] == 0.0 and last[c["fb_fresh"]] == 0.0
+    for n in Health.NAMES:
+        assert last[c["io_" + n]] == float(getattr(io.health, n)), n
+    # the stage times add up to compute_us; t_record_us is the previous cycle's record stage
+    stages = [c[f"t_{s}_us"] for s in rtloop.STAGES[:-1]]
+    for r in rows[1:]:
+        assert sum(r[stages]) == pytest.approx(r[c["compute_us"]])
+        assert r[c["compute_us"]] > 0.0 and r[c["t_record_us"]] > 0.0
+    # a cycle in closed loop: fresh, enabled, the holding valve open, dt_ctrl the period
+    r5 = rows[5]
+    assert r5[c["fb_fresh"]] == 1.0 and r5[c["enabled"]] == 1.0 and r5[c["hold_open"]] == 1.0
+    assert r5[c["dt_ctrl_us"]] == pytest.approx(1000.0, abs=20.0) and r5[c["fault_feedback_lost"]] == 0.0
+    assert r5[c["u_v"]] == pytest.approx(io.writes[5][0])
+
+
+def test_a_record_expression_reading_an_unknown_name_fails_at_compile():
+    with pytest.raises(ValueError, match="fb_agee"):
+        rtloop._checked("fb_agee.age_s", "fb_age_s", rtloop.RECORD_INPUTS)
+
+
+def test_the_record_stage_writes_into_a_shared_ring():
+    from presscontrol.record import SharedRingView, shared_nbytes
+
+    loop0, _, _ = make()
+    buf = bytearray(shared_nbytes(len(loop0.columns), 8))
+    ring = RingBuffer(loop0.columns, 8, buffer=buf)
+    loop, _, _ = make(recorder=ring)
+    loop.run(max_cycles=11)
+    gen, rows = SharedRingView(loop.columns, buf).snapshot()
+    assert gen == 3 and len(rows) == 8
+    assert list(rows[:, loop.columns.index("t_s")]) == pytest.approx([k * 1e-3 for k in range(3, 11)])

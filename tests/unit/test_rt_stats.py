@@ -85,3 +85,18 @@ def test_ring_buffer_wrap_order_and_dropped_count():
         rb2.push([k])
     assert rb2.rows()[:, 0].tolist() == [3, 4, 5]
     assert isinstance(rb2.rows(), np.ndarray)
+
+
+def test_inline_add_source_does_what_add_does():
+    """The record stage's inline statistics (add_source) keep exactly what TimingStat.add keeps."""
+    from presscontrol.rt.stats import add_source
+
+    ns: dict = {}
+    exec("def add(s, b, v):\n" + "".join("    " + ln + "\n" for ln in add_source("s", "b", "v").splitlines()), ns)
+    ref, fast = TimingStat("ref"), TimingStat("fast")
+    for v in (-3.0, 0.0, 0.05, 0.1, 7.77, 99.99, 100.0, 150.5, 9999.9, 10000.0, 123456.0, 42.0):
+        ref.add(v)
+        ns["add"](fast, fast.bins, v)
+    for k in ("last", "max", "min", "count", "sum"):
+        assert getattr(fast, k) == getattr(ref, k), k
+    assert fast.bins == ref.bins
