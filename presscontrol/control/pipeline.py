@@ -165,6 +165,13 @@ class Pipeline:
         self.t0 = t_s
         self.holding = False
 
+    def rehearsal_copy(self) -> "Pipeline":
+        """An independent copy (nothing mutable shared) for the RT loop's rehearsal (LoopParams.rehearse):
+        the loop runs the stages on it in the spin window before a deadline and throws its results away."""
+        import copy
+
+        return copy.deepcopy(self)
+
     # ---- the stages (per cycle)
     def estimate(self, t_s: float, dt_s: float, x1_m: float, p1_pa: float, p2_pa: float) -> float:
         self.x1 = x1_m

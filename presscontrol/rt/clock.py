@@ -22,6 +22,8 @@ import time
 
 CLOCK_MONOTONIC = 1
 TIMER_ABSTIME = 1
+#: ``before_spin`` runs only when at least this much of the spin window is left after the wake-up [s]
+BEFORE_SPIN_MIN_S = 30e-6
 
 
 class _Timespec(ctypes.Structure):
@@ -52,7 +54,10 @@ class MonotonicClock:
         if self.spin_s > 0.0:
             self.method += f" + spin {self.spin_s * 1e6:g} us"
 
-    def sleep_until(self, deadline_s: float) -> float:
+    def sleep_until(self, deadline_s: float, before_spin=None) -> float:
+        """Sleep to ``deadline_s - spin_s``, call ``before_spin()`` (if given, and at least BEFORE_SPIN_MIN_S
+        of the spin window is left after the wake-up: work done in the spin window, the loop's rehearsal),
+        then spin to ``deadline_s``. Returns the time at wake-up."""
         now = self.now
         target = deadline_s - self.spin_s
         if now() < target:
@@ -70,6 +75,9 @@ class MonotonicClock:
                 dt = target - now()
                 if dt > 0.0:
                     time.sleep(dt)
+            # only when the wake-up left room for it (the kernel's wake-up lateness eats into the window)
+            if before_spin is not None and now() < deadline_s - BEFORE_SPIN_MIN_S:
+                before_spin()
         t = now()
         while t < deadline_s:
             t = now()
@@ -103,8 +111,10 @@ class FakeClock:
         self._stalls.append((float(t_s), float(duration_s)))
         self._stalls.sort()
 
-    def sleep_until(self, deadline_s: float) -> float:
+    def sleep_until(self, deadline_s: float, before_spin=None) -> float:
         self.sleeps += 1
+        if before_spin is not None:
+            before_spin()  # no time passes in it: the fake clock moves only as the docstring says
         if deadline_s > self.t:
             self.t = deadline_s
         if self._stalls and deadline_s >= self._stalls[0][0]:
@@ -120,7 +130,9 @@ class NoSleepClock:
     def __init__(self):
         self.now = time.monotonic
 
-    def sleep_until(self, deadline_s: float) -> float:  # noqa: ARG002 - never waits
+    def sleep_until(self, deadline_s: float, before_spin=None) -> float:  # noqa: ARG002 - never waits
+        if before_spin is not None:
+            before_spin()
         return self.now()
 
 

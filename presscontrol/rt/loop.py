@@ -295,6 +295,14 @@ class RtLoop:
         self.period = TimingStat("period")
         self.fb = Feedback()
         self._record = self._compile_record()
+        # the rehearsal (LoopParams.rehearse): a private copy of the pipeline run in the spin window
+        self._shadow = None
+        copy_of = getattr(pipeline, "rehearsal_copy", None)
+        if p.rehearse and copy_of is not None and not self.bus_pacing and p.spin_us > 0.0:
+            try:
+                self._shadow = copy_of()
+            except Exception:  # noqa: BLE001 - a pipeline that cannot be copied is run without rehearsal
+                self._shadow = None
         self._reset_state()
 
     def _compile_record(self):
@@ -397,6 +405,8 @@ class RtLoop:
         self._t_record_prev_us = 0.0
         self._row_fault_bits = -1
         self._fault_row = bytes(8 * len(self._fault_masks))
+        self._shadow_enable = -2   # the enable cycle the rehearsal's copy was last reset for
+        self.rehearsals = 0
         self._t_used = 0.0
         self._u_last = 0.0
         self._t_bus = -self.period_s
@@ -457,6 +467,31 @@ class RtLoop:
             self.hold_open = False
             self.backend.write(0.0, False)
 
+    def _rehearse(self) -> None:
+        """In the spin window before a deadline (timer pacing): run estimate..limit once on the pipeline's
+        private copy (``rehearsal_copy()``), fed the last sample and the next cycle's time, while closed loop
+        computes. Its results are thrown away; it only brings the cycle's code and the interpreter's state
+        for it into the caches, which a sleep of most of a period has emptied (the read..write time after a
+        sleep is about twice the hot one on these VMs; benchmarks/bench_loop.py). The copy is reset from the
+        measurement at each enable. If it ever raises, rehearsals stop; the cycle is not concerned."""
+        sh = self._shadow
+        if sh is None or not self.enabled or self.fault_bits & self._force_mask:
+            return
+        fb = self.fb
+        T = self.period_s
+        t = self.t_s + T
+        try:
+            if self._shadow_enable != self.enable_cycle:
+                self._shadow_enable = self.enable_cycle
+                sh.reset(t, fb.x1_m, fb.p1_pa, fb.p2_pa)
+            sh.estimate(t, T, fb.x1_m, fb.p1_pa, fb.p2_pa)
+            sh.reference(t)
+            u = sh.control(T)
+            sh.publish(u, sh.limit(u))
+            self.rehearsals += 1
+        except Exception:  # noqa: BLE001 - a rehearsal never disturbs the loop
+            self._shadow = None
+
     def _overrun(self, late_s: float, missed: int) -> None:
         """The overrun accounting of both pacing modes: a cycle that ended (timer) or a sample that arrived
         (bus) ``late_s`` after its slot is an overrun when that is more than the threshold; ``missed`` slots
@@ -492,6 +527,7 @@ class RtLoop:
         deadline = t_start
         prev_wake = t_start - T
         step = self.step_cycle
+        rehearse = self._rehearse if self._shadow is not None else None
         try:
             while not self._stop:
                 if bus:
@@ -504,7 +540,7 @@ class RtLoop:
                         # the sample came late: the device's samples in between were missed
                         self._overrun(dt - T, int(dt / T + 0.5) - 1)
                 else:
-                    wake = clock.sleep_until(deadline)
+                    wake = clock.sleep_until(deadline, rehearse)
                     late = wake - deadline
                     dt = wake - prev_wake
                 prev_wake = wake
@@ -729,6 +765,7 @@ class RtLoop:
             "period_us": self.period.summary(),
             "stages": {s: st.summary() for s, st in self.stats.items()},
             "ring_dropped": self.ring.dropped,
+            "rehearsals": self.rehearsals,
         }
 
 

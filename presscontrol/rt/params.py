@@ -24,6 +24,7 @@ class LoopParams:
     cpu_affinity: tuple[int, ...] = param([], "-", "CPUs the loop may run on (empty = leave as is); an isolated CPU (isolcpus=) is best", 0, 1023)
     mlockall: bool = param(True, "-", "lock all current and future memory (mlockall MCL_CURRENT|MCL_FUTURE; needs CAP_IPC_LOCK or LimitMEMLOCK=infinity)")
     timer_slack_ns: int = param(1, "ns", "timer slack requested with prctl(PR_SET_TIMERSLACK) (0 = leave; the default is 50000 ns; SCHED_FIFO ignores slack)", 0, 10_000_000)
+    rehearse: bool = param(True, "-", "timer pacing with spin_us > 0: at the start of the spin window, run the pipeline's estimate..limit once on a private copy of it (its rehearsal_copy(), fed the last sample; its results are thrown away), so that the cycle's code is in the caches at the deadline: the read..write time after a sleep is about halved, for no CPU beyond the spin already paid (benchmarks/bench_loop.py)")
     gc_freeze: bool = param(True, "-", "after start-up: gc.collect(); gc.freeze(); gc.disable() (a full collection costs milliseconds)")
     ring_capacity_cycles: int = param(120_000, "cycles", "per-cycle rows kept in the preallocated ring buffer (oldest overwritten; 120000 = 2 min at 1 kHz)", 1, 100_000_000)
     overrun_threshold_us: float = param(0.0, "us", "a cycle counts as an overrun when it ends later than its deadline plus this (0 = one period: the cycle spilled into the next slot)", 1.0, 1e6, zero_ok=True)
