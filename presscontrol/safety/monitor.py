@@ -85,16 +85,19 @@ class SafetyMonitor:
         enabled = loop.enabled
         vals = loop.pipeline.values
         bits = 0
-        # transducer plausibility first: an implausible reading is not used by the other monitors
-        bad1 = self.tp1.update(p1)
-        bad2 = self.tp2.update(p2)
-        badx = self.tx1.update(x1)
-        if bad1:
-            bits |= F.P1_TRANSDUCER
-        if bad2:
-            bits |= F.P2_TRANSDUCER
-        if badx:
-            bits |= F.X1_TRANSDUCER
+        # transducer plausibility first: an implausible reading is not used by the other monitors. The fast
+        # path of each range check (value in range, time filter already clear: update() would change nothing
+        # and return False) skips the call; the monitors' states are exactly those of calling update()
+        tp1, tp2, tx1 = self.tp1, self.tp2, self.tx1
+        if tp1.count or not tp1.lo <= p1 <= tp1.hi:
+            if tp1.update(p1):
+                bits |= F.P1_TRANSDUCER
+        if tp2.count or not tp2.lo <= p2 <= tp2.hi:
+            if tp2.update(p2):
+                bits |= F.P2_TRANSDUCER
+        if tx1.count or not tx1.lo <= x1 <= tx1.hi:
+            if tx1.update(x1):
+                bits |= F.X1_TRANSDUCER
         # the I/O node's own transducer diagnosis: over CAN a broken wire's reading is clamped to the frame's
         # range and looks plausible, and the node's EMCY is what tells which transducer failed
         health = getattr(loop.backend, "health", None)
@@ -113,13 +116,14 @@ class SafetyMonitor:
                 bits |= F.HEARTBEAT_LOST
             if health.status_lost:
                 bits |= F.STATUS_PDO_LOST
-        ok1 = self.tp1.count == 0
-        ok2 = self.tp2.count == 0
+        ok1 = tp1.count == 0
+        ok2 = tp2.count == 0
+        okx = tx1.count == 0
         v1d = vals[self.i_v1d] if (enabled and self.i_v1d >= 0) else 0.0
         if v1d - v1d != 0.0:
             v1d = 0.0
         # analytic redundancy: at rest, out of contact, the chamber forces carry the weight (and the known load)
-        if self.plaus.update(x1, p1, p2, v1d, fresh and ok1 and ok2 and self.tx1.count == 0, enabled):
+        if self.plaus.update(x1, p1, p2, v1d, fresh and ok1 and ok2 and okx, enabled):
             bits |= F.PRESSURE_IMPLAUSIBLE
         self.residual_n = self.plaus.residual
         u = loop.u_v
@@ -128,14 +132,20 @@ class SafetyMonitor:
             bits |= F.P1_FROZEN
         if self.fz2.update(p2, moving and ok2, fresh):
             bits |= F.P2_FROZEN
-        if self.fzx.update(x1, moving and self.tx1.count == 0, fresh):
+        if self.fzx.update(x1, moving and okx, fresh):
             bits |= F.X1_FROZEN
-        # over-pressure / over-force on plausible readings
-        if self.op1.update(p1 if ok1 else 0.0):
+        # over-pressure / over-force on plausible readings (the same fast paths)
+        v = p1 if ok1 else 0.0
+        op = self.op1
+        if (op.count or not v <= op.limit) and op.update(v):
             bits |= F.P1_OVER_PRESSURE
-        if self.op2.update(p2 if ok2 else 0.0):
+        v = p2 if ok2 else 0.0
+        op = self.op2
+        if (op.count or not v <= op.limit) and op.update(v):
             bits |= F.P2_OVER_PRESSURE
-        if self.force.update(self.a1 * p1 - self.a2 * p2 if (ok1 and ok2) else 0.0):
+        v = self.a1 * p1 - self.a2 * p2 if (ok1 and ok2) else 0.0
+        fw = self.force
+        if (fw.count or not fw.lo <= v <= fw.hi) and fw.update(v):
             bits |= F.OVER_FORCE
         # following error and velocity: only while the loop computes
         if self.i_e >= 0:
@@ -144,10 +154,12 @@ class SafetyMonitor:
             e = x1 - vals[self.i_x1d]
         else:
             e = 0.0
-        if self.fe.update(e, v1d, enabled and self.tx1.count == 0):
+        if self.fe.update(e, v1d, enabled and okx):
             bits |= F.FOLLOWING_ERROR
         x2 = vals[self.i_x2] if (enabled and self.i_x2 >= 0) else 0.0
-        if self.speed.update(x2 if x2 >= 0.0 else -x2):
+        v = x2 if x2 >= 0.0 else -x2
+        sp = self.speed
+        if (sp.count or not v <= sp.limit) and sp.update(v):
             bits |= F.OVER_SPEED
         # a fault reacting 'hold' that is about to latch: bring the reference to rest (once, on its edge)
         new = bits & ~loop.fault_bits

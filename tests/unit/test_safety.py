@@ -298,3 +298,85 @@ def test_the_monitor_names_heartbeat_and_status_pdo_lost_from_the_backend_health
     for key in ("heartbeat_lost_reaction", "status_pdo_lost_reaction", "pressure_implausible_reaction"):
         with pytest.raises(ConfigError):
             FaultTable(dataclasses.replace(SafetyParams(), **{key: "hold"}))
+
+
+def _reference_call(self, loop):
+    """SafetyMonitor.__call__ as it was before its range checks got fast paths: every monitor's update()
+    called every cycle. The model the fast paths must match exactly (bits and every monitor's state)."""
+    fb = loop.fb
+    x1, p1, p2, fresh, enabled = fb.x1_m, fb.p1_pa, fb.p2_pa, fb.fresh, loop.enabled
+    vals = loop.pipeline.values
+    bits = 0
+    if self.tp1.update(p1):
+        bits |= F.P1_TRANSDUCER
+    if self.tp2.update(p2):
+        bits |= F.P2_TRANSDUCER
+    if self.tx1.update(x1):
+        bits |= F.X1_TRANSDUCER
+    ok1, ok2, okx = self.tp1.count == 0, self.tp2.count == 0, self.tx1.count == 0
+    v1d = vals[self.i_v1d] if (enabled and self.i_v1d >= 0) else 0.0
+    if v1d - v1d != 0.0:
+        v1d = 0.0
+    if self.plaus.update(x1, p1, p2, v1d, fresh and ok1 and ok2 and okx, enabled):
+        bits |= F.PRESSURE_IMPLAUSIBLE
+    u = loop.u_v
+    moving = enabled and (v1d >= self.v_min or -v1d >= self.v_min or u >= self.u_min or -u >= self.u_min)
+    if self.fz1.update(p1, moving and ok1, fresh):
+        bits |= F.P1_FROZEN
+    if self.fz2.update(p2, moving and ok2, fresh):
+        bits |= F.P2_FROZEN
+    if self.fzx.update(x1, moving and okx, fresh):
+        bits |= F.X1_FROZEN
+    if self.op1.update(p1 if ok1 else 0.0):
+        bits |= F.P1_OVER_PRESSURE
+    if self.op2.update(p2 if ok2 else 0.0):
+        bits |= F.P2_OVER_PRESSURE
+    if self.force.update(self.a1 * p1 - self.a2 * p2 if (ok1 and ok2) else 0.0):
+        bits |= F.OVER_FORCE
+    e = vals[self.i_e] if self.i_e >= 0 else 0.0
+    if self.fe.update(e, v1d, enabled and okx):
+        bits |= F.FOLLOWING_ERROR
+    x2 = vals[self.i_x2] if (enabled and self.i_x2 >= 0) else 0.0
+    if self.speed.update(x2 if x2 >= 0.0 else -x2):
+        bits |= F.OVER_SPEED
+    return bits
+
+
+def test_the_range_checks_fast_paths_leave_every_monitor_as_calling_update_would():
+    fast, loop_f, _ = _monitor_on(0.1, True)
+    ref, loop_r, _ = _monitor_on(0.1, True)
+    rng = np.random.default_rng(8)
+    names = ("tp1", "tp2", "tx1", "op1", "op2", "force", "speed", "fe", "fz1", "fz2", "fzx", "plaus")
+    seen = 0
+    for k in range(6000):
+        # mostly in range, with spikes and episodes (30 cycles in every 300) past every limit, NaNs, and the
+        # enable toggling
+        ep = (k // 300) % 8 if k % 300 < 30 else -1
+        x1 = 0.1 + 0.02 * math.sin(k / 300.0) + (rng.choice([0.0, 0.5, -0.05]) if rng.random() < 0.02 else 0.0)
+        x1 += 0.5 if ep == 0 else 0.0
+        p1 = 5e6 + 2e6 * math.sin(k / 50.0) + (rng.choice([3e7, -2e6, 2e7]) if rng.random() < 0.02 else 0.0)
+        p1 = {1: 4e7, 2: 2.45e7, 3: math.nan}.get(ep, p1)
+        p2 = 8e6 + (rng.choice([3e7, math.nan, 2.6e7]) if rng.random() < 0.02 else 0.0)
+        p2 = {2: 0.0, 4: -3e6, 5: 2.45e7}.get(ep, p2)
+        vals = [x1 + rng.normal(0.0, 3e-3), 0.05 * math.sin(k / 100.0) * (3.0 if rng.random() < 0.05 else 1.0),
+                0.2 * math.cos(k / 100.0) * (10.0 if rng.random() < 0.02 else 1.0) * (20.0 if ep == 6 else 1.0),
+                rng.normal(0.0, 2e-3) * (1e3 if ep == 7 else 1.0)]
+        enabled = (k // 700) % 3 != 2
+        for lp in (loop_f, loop_r):
+            lp.fb.x1_m, lp.fb.p1_pa, lp.fb.p2_pa, lp.fb.fresh = x1, p1, p2, rng.random() > 0.01 or lp is loop_r
+            lp.enabled = enabled
+            lp.pipeline.values[:] = vals
+        loop_f.fb.fresh = loop_r.fb.fresh
+        b_f = fast(loop_f)
+        b_r = _reference_call(ref, loop_r)
+        assert b_f == b_r, k
+        seen |= b_f
+        for n in names:
+            a, b = getattr(fast, n), getattr(ref, n)
+            for slot in type(a).__slots__:
+                va, vb = getattr(a, slot), getattr(b, slot)
+                assert va == vb or (va != va and vb != vb), (k, n, slot)
+    # the sequence did exercise the range checks (not only the fast paths)
+    missing = [n for b, n in F.SAFETY_FAULT_NAMES.items() if not seen & b]
+    for bit in (F.P1_TRANSDUCER, F.P2_TRANSDUCER, F.X1_TRANSDUCER, F.P1_OVER_PRESSURE, F.OVER_FORCE, F.OVER_SPEED):
+        assert seen & bit, (F.SAFETY_FAULT_NAMES[bit], missing)
