@@ -524,3 +524,32 @@ def test_the_record_stage_writes_into_a_shared_ring():
     gen, rows = SharedRingView(loop.columns, buf).snapshot()
     assert gen == 3 and len(rows) == 8
     assert list(rows[:, loop.columns.index("t_s")]) == pytest.approx([k * 1e-3 for k in range(3, 11)])
+
+
+def test_bus_pacing_shares_the_overrun_accounting_a_long_gap_latches_loop_overrun_and_writes_null_at_once():
+    """The same accounting as the timer pacing (RtLoop._overrun): a sensor sample 10.2 periods late is one
+    overrun with 9 missed samples, and with overrun_fault_slots = 5 LOOP_OVERRUN latches before the next
+    cycle runs, its null write going out at once."""
+
+    class GapBusIO(LoggingStallIO):
+        def __init__(self, clock):
+            super().__init__()
+            self.clock = clock
+
+        def wait_feedback(self, timeout_s):
+            self.clock.advance(10.2e-3 if self.reads == 6 else 1e-3)
+            return True
+
+    clock = FakeClock()
+    io = GapBusIO(clock)
+    pipe = RecordingPipeline()
+    pipe.u_override = 0.7
+    loop, _, _ = make(io, pipe, clock=clock, pacing="bus", bus_timeout_s=0.02, overrun_fault_slots=5)
+    loop.run(max_cycles=10)
+    assert loop.overruns == 1 and loop.missed_slots == 9 and loop.max_missed_in_one == 9
+    assert loop.fault_bits & LOOP_OVERRUN
+    reads = [i for i, w in enumerate(io.writes) if w[0] == "read"]
+    # cycle 5 wrote the live command; the late sample of cycle 6 latched the fault: null before its read
+    assert io.writes[reads[5] + 1] == (0.7, True)
+    assert io.writes[reads[6] - 1] == (0.0, False)
+    assert all(w == (0.0, False) for w in io.writes[reads[6]:] if w[0] != "read")
