@@ -618,3 +618,84 @@ def test_latch_now_writes_safe_outputs_at_once():
     assert loop.fault_bits == bit and fault_names(bit) == ["SUPERVISOR_LOST"]
     assert calls == [[(0.0, False)]]                                   # written in that boundary, not a cycle later
     assert io.writes[4][1] is True and all(w == (0.0, False) for w in io.writes[5:])
+
+
+# ------------------------------------------------------------------ the compiled record stage
+def test_every_recorded_column_holds_what_its_specification_says():
+    """The record stage is compiled from the column specification: check each column of a cycle against the
+    loop's own state, the pipeline's values, the fault bits and the backend's health."""
+    from presscontrol.io.base import Health
+
+    clock = FakeClock(tick_s=1e-6)
+    io = ScriptedIO(silent_from=12)
+    loop, _, pipe = make(io, clock=clock)
+    loop.run(max_cycles=20)
+    rows = loop.ring.rows()
+    c = {n: i for i, n in enumerate(loop.columns)}
+    last = rows[-1]
+    assert last[c["t_s"]] == pytest.approx(loop.t_s) and last[c["u_v"]] == 0.0
+    assert last[c["x1_m"]] == 0.1 and last[c["p1_pa"]] == 5e6 and last[c["p2_pa"]] == 8e6
+    assert last[c["x1d_m"]] == pipe.values[0] and last[c["e_m"]] == pipe.values[1]
+    assert last[c["fault_bits"]] == loop.fault_bits == FEEDBACK_LOST
+    assert last[c["fault_feedback_lost"]] == 1.0
+    assert sum(last[c[n]] for n in rtloop.FAULT_COLUMNS) == 1.0
+    assert last[c["enabled"]] == 0.0 and last[c["holding_valve_open"]] == 0.0 and last[c["fb_fresh"]] == 0.0
+    for n in Health.NAMES:
+        assert last[c["io_" + n]] == float(getattr(io.health, n)), n
+    # the stage times add up to compute_us; t_record_us is the previous cycle's record stage
+    stages = [c[f"t_{s}_us"] for s in rtloop.STAGES[:-1]]
+    for r in rows[1:]:
+        assert sum(r[stages]) == pytest.approx(r[c["compute_us"]])
+        assert r[c["compute_us"]] > 0.0 and r[c["t_record_us"]] > 0.0
+    # a cycle in closed loop: fresh, enabled, the holding valve open, dt_ctrl the period
+    r5 = rows[5]
+    assert r5[c["fb_fresh"]] == 1.0 and r5[c["enabled"]] == 1.0 and r5[c["holding_valve_open"]] == 1.0
+    assert r5[c["dt_ctrl_us"]] == pytest.approx(1000.0, abs=20.0) and r5[c["fault_feedback_lost"]] == 0.0
+    assert r5[c["u_v"]] == pytest.approx(io.writes[5][0])
+
+
+def test_a_record_expression_reading_an_unknown_name_fails_at_compile():
+    with pytest.raises(ValueError, match="fb_agee"):
+        rtloop._checked("fb_agee.age_s", "fb_age_s", rtloop.RECORD_INPUTS)
+
+
+def test_the_record_stage_writes_into_a_shared_ring():
+    from presscontrol.record import SharedRingView, shared_nbytes
+
+    loop0, _, _ = make()
+    buf = bytearray(shared_nbytes(len(loop0.columns), 8))
+    ring = RingBuffer(loop0.columns, 8, buffer=buf)
+    loop, _, _ = make(recorder=ring)
+    loop.run(max_cycles=11)
+    gen, rows = SharedRingView(loop.columns, buf).snapshot()
+    assert gen == 3 and len(rows) == 8
+    assert list(rows[:, loop.columns.index("t_s")]) == pytest.approx([k * 1e-3 for k in range(3, 11)])
+
+
+def test_bus_pacing_shares_the_overrun_accounting_a_long_gap_latches_loop_overrun_and_writes_null_at_once():
+    """The same accounting as the timer pacing (RtLoop._overrun): a sensor sample 10.2 periods late is one
+    overrun with 9 missed samples, and with overrun_fault_slots = 5 LOOP_OVERRUN latches before the next
+    cycle runs, its null write going out at once."""
+
+    class GapBusIO(LoggingStallIO):
+        def __init__(self, clock):
+            super().__init__()
+            self.clock = clock
+
+        def wait_feedback(self, timeout_s):
+            self.clock.advance(10.2e-3 if self.reads == 6 else 1e-3)
+            return True
+
+    clock = FakeClock()
+    io = GapBusIO(clock)
+    pipe = RecordingPipeline()
+    pipe.u_override = 0.7
+    loop, _, _ = make(io, pipe, clock=clock, pacing="bus", bus_timeout_s=0.02, overrun_fault_slots=5)
+    loop.run(max_cycles=10)
+    assert loop.overruns == 1 and loop.missed_slots == 9 and loop.max_missed_in_one == 9
+    assert loop.fault_bits & LOOP_OVERRUN
+    reads = [i for i, w in enumerate(io.writes) if w[0] == "read"]
+    # cycle 5 wrote the live command; the late sample of cycle 6 latched the fault: null before its read
+    assert io.writes[reads[5] + 1] == (0.7, True)
+    assert io.writes[reads[6] - 1] == (0.0, False)
+    assert all(w == (0.0, False) for w in io.writes[reads[6]:] if w[0] != "read")
