@@ -3,8 +3,9 @@
     pressctl tune --controller NAME --scenario FILE... [--held-out FILE...] [--budget N] [--seed S]
                   [--window S] [--plants K] [--spread-scenario FILE] [--jobs N] [--json FILE] --out FILE
 
-Minimises J = tracking error + valve activity + a penalty for losing the margin or diverging on K plants
-drawn from the declared spread of real presses (presscontrol/tuning/tuner.py, docs/tuning.md), by bounded
+Minimises J = tracking error (max|e| and RMS) + valve activity + penalties for losing the margin or
+diverging on K plants drawn from the declared spread of real presses and for a command kick above 50 mV at an
+enable at rest (presscontrol/tuning/tuner.py, docs/tuning.md), by bounded
 Nelder-Mead over each gain on a log scale within the search ranges of presscontrol/tuning/space.py, from the
 gains of the scenarios' press configuration. Every evaluation is printed. The training scenarios (--scenario)
 run over their first --window seconds; the held-out scenarios (default: the other *.yaml files beside the
@@ -155,14 +156,21 @@ def run(args) -> int:
 
 def _report(name, start, best, held) -> str:
     lines = [f"{name}: J start {start.J:.3f}, tuned {best.J:.3f} (evaluation {best.index})"]
-    hdr = f"  {'set':<9}{'run':<24}{'start max|e| um':>16}{'tuned':>9}{'start du mV':>13}{'tuned':>8}"
+    hdr = (f"  {'set':<9}{'run':<24}{'start max|e| um':>16}{'tuned':>9}{'start RMS um':>14}{'tuned':>8}"
+           f"{'start du mV':>13}{'tuned':>8}")
     lines.append(hdr)
 
     def rows(label, a_runs, b_runs):
         for a, b in zip(a_runs, b_runs):
+            if a["tag"].endswith(":enable"):
+                # the bumpless-enable check: the largest |u| [mV] after an enable at rest, start and tuned
+                lines.append(f"  {label:<9}{'enable at rest, |u| mV':<24}{_mv(a, 'enable_kick_v'):>16}"
+                             f"{_mv(b, 'enable_kick_v'):>9}")
+                continue
             what = a["scenario"] if a["tag"].endswith(":scenario") else f"{a['scenario']} {a['tag'].split(':')[1]}"
             flag = "  DIVERGED" if b["diverged"] else ""
-            lines.append(f"  {label:<9}{what:<24}{_um(a):>16}{_um(b):>9}{_mv(a):>13}{_mv(b):>8}{flag}")
+            lines.append(f"  {label:<9}{what:<24}{_um(a):>16}{_um(b):>9}{_um(a, 'rms_error_m'):>14}"
+                         f"{_um(b, 'rms_error_m'):>8}{_mv(a):>13}{_mv(b):>8}{flag}")
 
     rows("train", start.runs, best.runs)
     if held:
@@ -171,12 +179,15 @@ def _report(name, start, best, held) -> str:
     return "\n".join(lines)
 
 
-def _um(r) -> str:
-    e = r.get("max_abs_error_outside_steps_m")
-    e = r.get("max_abs_error_m") if e is None else e
-    return "inf" if e is None or not math.isfinite(e) else f"{e * 1e6:.1f}"
+def _um(r, key=None) -> str:
+    if key is None:
+        e = r.get("max_abs_error_outside_steps_m")
+        e = r.get("max_abs_error_m") if e is None else e
+    else:
+        e = r.get(key)
+    return "inf" if e is None or not math.isfinite(e) else f"{e * 1e6:.1f}" if e >= 1e-5 else f"{e * 1e6:.2f}"
 
 
-def _mv(r) -> str:
-    v = r.get("rms_du_v")
+def _mv(r, key="rms_du_v") -> str:
+    v = r.get(key)
     return "-" if v is None or not math.isfinite(v) else f"{v * 1e3:.1f}"

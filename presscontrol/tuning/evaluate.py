@@ -11,6 +11,10 @@ the nominal model and gets only the gain overrides) and the plant from the pertu
   change), as in ``pressctl compare``;
 * ``finite`` (position and command stayed finite, the plant never got a non-finite command) and
   ``diverged``: not finite, or max|e| above :data:`DIVERGED_M` (1 mm).
+
+A case of ``kind="enable"`` is the bumpless-enable check instead (:func:`enable_kick`): the scenario's press
+(unperturbed) at rest at :data:`ENABLE_HOLD_M`, the controller enabled holding there, and the largest |u| in
+the first :data:`ENABLE_WINDOW_S` as ``enable_kick_v`` (tests/sim/test_closed_loop.py requires < 50 mV).
 """
 
 from __future__ import annotations
@@ -26,6 +30,9 @@ from presscontrol.tuning.spread import PlantSample, perturb
 DIVERGED_M = 1e-3
 #: the most processes any tool here uses (the machine is shared)
 MAX_JOBS = 2
+#: the bumpless-enable check: the ram at rest here [m], the command watched this long [s] after the enable
+ENABLE_HOLD_M = 0.1
+ENABLE_WINDOW_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -36,6 +43,7 @@ class Case:
     plant: PlantSample | None = None
     duration_s: float | None = None  # None: the scenario's duration_s
     tag: str = ""
+    kind: str = "track"  # "track": the scenario's run; "enable": the bumpless-enable check (enable_kick)
 
 
 _loaded: dict = {}
@@ -65,9 +73,40 @@ def with_gains(config, controller: str, gains) -> object:
     return dataclasses.replace(config, control=dataclasses.replace(config.control, **{controller: rec2}))
 
 
+def enable_kick(case: Case) -> dict:
+    """The bumpless-enable check of a ``kind="enable"`` case (module docstring): ``enable_kick_v``, the
+    largest |u| [V] in the :data:`ENABLE_WINDOW_S` after the controller is enabled on the press at rest."""
+    from presscontrol.control.pipeline import make_pipeline
+    from presscontrol.params import TrajectoryParams
+    from presscontrol.sim.plant import Plant
+
+    base = _load(case.scenario)
+    cfg = with_gains(base.config, case.controller, case.gains)
+    hold = TrajectoryParams(kind="hold", start_m=ENABLE_HOLD_M)
+    scn = dataclasses.replace(base.scenario, trajectory=hold,
+                              plant=dataclasses.replace(base.scenario.plant, initial_position_m=ENABLE_HOLD_M))
+    loaded = dataclasses.replace(base, scenario=scn)
+    pipe = make_pipeline(cfg, case.controller, hold)
+    dt = 1.0 / cfg.loop.rate_hz
+    plant = Plant.from_scenario(loaded, dt_s=dt)
+    x, p1, p2 = plant.measure()
+    pipe.reset(0.0, x, p1, p2)
+    kick = 0.0
+    for k in range(int(round(ENABLE_WINDOW_S / dt))):
+        x, p1, p2 = plant.measure()
+        u = pipe.step(k * dt, dt, x, p1, p2)
+        kick = max(kick, abs(u)) if math.isfinite(u) else math.inf
+        plant.step(u)
+    return {"enable_kick_v": kick, "finite": math.isfinite(kick), "diverged": False, "scenario": base.name,
+            "controller": case.controller, "tag": case.tag}
+
+
 def run_case(case: Case) -> dict:
     """Run one case in this process; the figures of the module docstring plus the case's identity."""
     import numpy as np
+
+    if case.kind == "enable":
+        return enable_kick(case)
 
     from presscontrol.control.pipeline import make_pipeline
     from presscontrol.sim.plant import Plant
