@@ -75,23 +75,23 @@ control:
   dp_floor_pa: 2.0e+5             # Pa, floor of the sqrt arguments in the EDO's f2
   hold_decel_mps2: 1.0            # m/s^2, smooth stop when told to hold in motion
   default_controller: edo
-  edo:                            # hand-set (docs/control.md); the tuner's set fails bumpless enable (docs/tuning.md)
-    observer_bandwidth_radps: 200.0   # rad/s, w1 = 2 m w_o, k12 = m^2 w_o^2 (overrides w1_nspm, k12)
+  edo:                            # pressctl tune, objective v2 (docs/tuning.md, 2026-12-15: budget 40, seed 1, 8 plants)
+    observer_bandwidth_radps: 500.0   # rad/s, w1 = 2 m w_o, k12 = m^2 w_o^2 (overrides w1_nspm, k12)
     k11: 5.0e+5                   # kg N s/m^3
     k2: 100.0                     # -
     k31: 1.0                      # -
-    lam_ps: 150.0                 # 1/s, lambda
-    lam_i_ps2: 3000.0             # 1/s^2, integral term (not in the paper)
+    lam_ps: 307.5                 # 1/s, lambda
+    lam_i_ps2: 1.0e+4             # 1/s^2, integral term (not in the paper)
     c1_ps: 20.0                   # 1/s
     c2_mps2: 10.0                 # m/s^2 (switching force m c2 = 1750 N)
-    phi_mps: 0.026                # m/s, tanh boundary layer (K = c1 + c2/phi = 405 1/s)
-    c3_ps: 300.0                  # 1/s, force loop
+    phi_mps: 0.02351              # m/s, tanh boundary layer (K = c1 + c2/phi = 445 1/s)
+    c3_ps: 226.4                  # 1/s, force loop
     b0_nspm: 1.0e+5               # N s/m, b_hat(0)
     b_min_nspm: 5.0e+4            # N s/m, projection: 0.5 b (the declared spread; null = 0.5 x press b)
     b_max_nspm: 2.0e+5            # N s/m, 2 b
     d_min_n: null                 # N, projection (12); null: from the press, A1 pt - A2 ps + G - Fc = -59.9 kN
     d_max_n: null                 # N; null: A1 ps - A2 pt + G + Fc = 103.4 kN (a workpiece is a legitimate load)
-    flow_window_s: 0.5            # s, window of the valve flow-gain/leakage estimate (edo.py; null: off)
+    flow_window_s: 0.1634         # s, window of the valve flow-gain/leakage estimate (edo.py; null: off)
     velocity_observer_radps: null  # rad/s, model-based velocity estimate (no filter lag; better on fast moves, worse with model errors: edo.py); null = the filtered x2
   edo_paper:                      # the paper's Table 2, literally; sgn(s)
     observer_bandwidth_radps: null # use w1_nspm and k12 as written
@@ -109,7 +109,7 @@ control:
     b0_nspm: 1.0e+5               # N s/m
     flow_window_s: null           # no flow-gain/leakage estimate (not in the paper)
     disturbance_rate: false       # -, no ramp-tracking observer
-  arc:                            # pressctl tune (docs/tuning.md, 2026-12-15)
+  arc:                            # pressctl tune (docs/tuning.md, 2026-12-15; the second objective's set lost on the held-out runs, so not taken)
     k1_per_s: 136.8               # 1/s
     k2_per_s: 284.4               # 1/s (k2s = m k2)
     k3_per_s: 466.4               # 1/s
@@ -128,7 +128,7 @@ control:
     kp_v_per_m: 1800.0            # V/m
     ki_v_per_m_s: 300.0           # V/(m s)
     kd_v_s_per_m: 10.0            # V s/m
-  pid_ff:                         # pressctl tune (docs/tuning.md, 2026-12-15)
+  pid_ff:                         # pressctl tune (docs/tuning.md, 2026-12-15; the second objective's set lost on the held-out runs, so not taken)
     kp_v_per_m: 4610.0            # V/m
     ki_v_per_m_s: 8.227e+4        # V/(m s)
     kd_v_s_per_m: 1.015           # V s/m
