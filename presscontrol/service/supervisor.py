@@ -1179,6 +1179,16 @@ class Supervisor:
             return None
         return path
 
+    def _fits_link(self, cl, obj, req, cmd: str, code: int) -> bool:
+        """A validated recipe/stroke that fits one RT-link record (MAX_CYCLE_RECORD); else refused naming
+        'recipe' (never the ValueError of encode_cycle out of the request handler, which ends the daemon)."""
+        try:
+            P.encode_cycle(0, obj, 0.0, code=code)
+        except ValueError as exc:
+            self._bad(cl, f"field 'recipe': {exc}", None, req, cmd)
+            return False
+        return True
+
     def _request_cycle(self, cl, fields, req) -> None:
         from presscontrol.cycle.recipe import load_recipe
         from presscontrol.errors import PressControlError
@@ -1191,10 +1201,7 @@ class Supervisor:
         except (PressControlError, OSError, ValueError) as exc:
             self._bad(cl, f"field 'recipe': {exc}"[:2000], None, req, "cycle")
             return
-        try:
-            P.encode_cycle(0, recipe, 0.0)
-        except ValueError as exc:
-            self._bad(cl, f"field 'recipe': {exc}", None, req, "cycle")
+        if not self._fits_link(cl, recipe, req, "cycle", P.C_CYCLE):
             return
         rid = self._send_child(P.C_CYCLE, "cycle", fields, cl, req, recipe=recipe)
         if rid:
@@ -1249,6 +1256,8 @@ class Supervisor:
             return
         if self.ident["running"] is not None:
             self._reply(cl, {"ok": False, "cmd": "identify", "error": "an identification stroke is running"}, req)
+            return
+        if not self._fits_link(cl, stroke, req, "identify", P.C_IDENTIFY):  # (a 1000-chirp stroke is 65 kB)
             return
         rid = self._send_child(P.C_IDENTIFY, "identify", fields, cl, req, stroke=stroke)
         if rid:
