@@ -130,6 +130,16 @@ def run(args) -> int:
     return 0
 
 
+def _interrupted(c) -> int:
+    """Ctrl-C during the move to the window centre or the stroke: stop (the controller holds), exit 1."""
+    from presscontrol.commands.operator import EXIT_REFUSED
+
+    r = c.request({"cmd": "stop"})
+    print(f"pressctl identify: interrupted: stop {'sent (the controller holds)' if r.get('ok') else 'refused: ' + str(r.get('error'))}",
+          file=sys.stderr)
+    return EXIT_REFUSED
+
+
 def run_stroke(args) -> int:
     """``--stroke RECIPE``: run the identification stroke through pressd (the daemon checks the recipe against
     its press configuration; the axis must be enabled). A move to the window's centre first (if the ram is not
@@ -183,20 +193,28 @@ def run_stroke(args) -> int:
         if x is None or abs(x - stroke.centre_m) > 0.1 * stroke.window_m:
             rep = c.request({"cmd": "start", "to_m": stroke.centre_m, "speed_mps": args.speed * 1e-3})
             if not rep.get("ok"):
+                err = str(rep.get("error"))
+                if err.startswith("field 'speed_mps'"):  # a bad --speed: the daemon's limits named, exit 2
+                    return usage(f"--speed {args.speed:g} mm/s: refused by pressd: {err}")
                 print(f"pressctl identify: the move to the window centre {stroke.centre_m * 1e3:g} mm was refused: "
-                      f"{rep.get('error')}", file=sys.stderr)
+                      f"{err}", file=sys.stderr)
                 return EXIT_REFUSED
             say(f"identify: moving to the window centre {stroke.centre_m * 1e3:g} mm")
             t_end = time.monotonic() + args.timeout
-            while True:
-                time.sleep(0.1)
-                st = c.request({"cmd": "status"})
-                if st.get("state") == "HOLDING":
-                    break
-                if st.get("state") != "MOVING" or time.monotonic() > t_end:
-                    print(f"pressctl identify: the move to the centre ended {st.get('state')}"
-                          + (f" ({', '.join(st.get('faults') or [])})" if st.get("faults") else ""), file=sys.stderr)
-                    return EXIT_REFUSED
+            try:
+                while True:
+                    time.sleep(0.1)
+                    st = c.request({"cmd": "status"})
+                    if st.get("state") == "HOLDING":
+                        break
+                    if st.get("state") != "MOVING" or time.monotonic() > t_end:
+                        print(f"pressctl identify: the move to the centre ended {st.get('state')}"
+                              + (f" ({', '.join(st.get('faults') or [])})" if st.get("faults") else ""), file=sys.stderr)
+                        if st.get("state") == "MOVING":  # timed out: never leave the ram moving
+                            c.request({"cmd": "stop"})
+                        return EXIT_REFUSED
+            except KeyboardInterrupt:
+                return _interrupted(c)
         rep = c.request({"cmd": "identify", "recipe": path})
         if not rep.get("ok"):
             err = str(rep.get("error"))
@@ -216,10 +234,7 @@ def run_stroke(args) -> int:
                     print(f"pressctl identify: no record after {args.timeout:g} s (state {st.get('state')})", file=sys.stderr)
                     return EXIT_REFUSED
         except KeyboardInterrupt:
-            r = c.request({"cmd": "stop"})
-            print(f"pressctl identify: interrupted: stop {'sent (the controller holds)' if r.get('ok') else 'refused: ' + str(r.get('error'))}",
-                  file=sys.stderr)
-            return EXIT_REFUSED
+            return _interrupted(c)
         last = idn.get("last") or {}
         if args.json:
             print(json.dumps({"ok": bool(last.get("done") and not last.get("error")), "cmd": "identify", **last}))
