@@ -38,6 +38,9 @@ import numpy as np
 from presscontrol.ident.monitor import ConditionMonitor, MonitorParams, estimate_friction, estimate_leakage
 from presscontrol.params import param
 
+#: the least configured commissioning values (0: learned): 1/3000 of the model's null leakage, 1 N of friction
+COMMISSIONING_LEAKAGE_MIN = 1e-16
+COMMISSIONING_FRICTION_MIN_N = 1.0
 KEYS = ("leakage", "friction_n")
 WARNINGS = ("LEAKAGE_HIGH", "FRICTION_HIGH")
 
@@ -70,6 +73,14 @@ class ConditionParams:
             if r - self.hysteresis < 1.0:
                 out.append(("hysteresis", self.hysteresis, f"less than {key} - 1 ({r - 1.0:g}): a warning must clear "
                                                            "above the commissioning value"))
+        # a configured commissioning value is a divisor of every trend: one near zero (1e-300) would raise its
+        # warning for ever; 0 means learned, anything else at least a physical floor far below any real valve/seal
+        for key, floor, unit in (("commissioning_leakage", COMMISSIONING_LEAKAGE_MIN, "m^3/(s Pa)"),
+                                 ("commissioning_friction_n", COMMISSIONING_FRICTION_MIN_N, "N")):
+            v = getattr(self, key)
+            if 0.0 < v < floor:
+                out.append((key, v, f"0 (learned) or at least {floor:g} {unit} (a commissioning value this small "
+                                    f"would keep its warning raised for ever)"))
         if self.rest_window_s > self.interval_s:
             out.append(("rest_window_s", self.rest_window_s, f"at most interval_s ({self.interval_s:g} s)"))
         return out

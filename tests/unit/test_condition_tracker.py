@@ -163,3 +163,22 @@ def test_a_database_without_the_condition_table_reads_as_none(tmp_path):
 def test_model_is_the_press(cfg):
     tr = ConditionTracker(ConditionParams(), cfg.press, RATE)
     assert tr.model.kqv == HydraulicModel(cfg.press).kqv
+
+
+@pytest.mark.parametrize("key,value", [("commissioning_leakage", 1e-300), ("commissioning_friction_n", 1e-300),
+                                       ("commissioning_leakage", 1e-17), ("commissioning_friction_n", 0.5)])
+def test_a_commissioning_value_near_zero_is_refused_naming_the_key(tmp_path, capsys, key, value):
+    # a divisor of every trend: 1e-300 passed the declared [0, ...] range and kept its warning raised for ever
+    from presscontrol.cli import main
+
+    root = Path(__file__).resolve().parents[2]
+    p = tmp_path / "p.yaml"
+    p.write_text(f"patch_of: {root / 'config' / 'press.yaml'}\ncondition:\n  {key}: {value!r}\n")
+    assert main(["config", "check", str(p)]) == 2
+    err = capsys.readouterr()
+    assert f"condition.{key}" in err.out + err.err and "learned" in err.out + err.err
+
+
+def test_commissioning_values_zero_or_physical_are_accepted():
+    assert ConditionParams(commissioning_leakage=0.0, commissioning_friction_n=0.0).check() == []
+    assert ConditionParams(commissioning_leakage=3e-13, commissioning_friction_n=400.0).check() == []
