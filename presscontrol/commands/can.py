@@ -299,6 +299,12 @@ def simulate(args) -> int:
                 lose_at = math.nan
             if not (math.isfinite(lose_at) and lose_at >= 0.0):
                 raise ConfigError([("--lose-at-s", args.lose_at_s, "a number of seconds >= 0")])
+            if lose is None:  # a drill that would silently lose nothing
+                raise ConfigError([("--lose-at-s", args.lose_at_s, "a time for --lose-node NAME (which node falls off "
+                                                                   "the bus); none was given")])
+            if duration is not None and lose_at >= duration:
+                raise ConfigError([("--lose-at-s", args.lose_at_s, f"a time before the end of the run (--duration "
+                                                                   f"{args.duration} s): the node would never go")])
         lose_now = []
         sig.signal(sig.SIGHUP, lambda *_: lose_now.append(1))
         sig.signal(sig.SIGUSR1, lambda *_: permissive(0x01))

@@ -240,6 +240,12 @@ def test_simulate_refuses_bad_arguments_naming_them(tmp_path):
     with pytest.raises(ConfigError) as e:
         can_cmd.simulate(ns(lose_node="io", lose_at_s="soon"))
     assert "--lose-at-s" in str(e.value) and "soon" in str(e.value)
+    with pytest.raises(ConfigError) as e:  # no --lose-node: the drill would lose nothing, silently
+        can_cmd.simulate(ns(lose_at_s="0.01"))
+    assert "--lose-at-s" in str(e.value) and "--lose-node" in str(e.value)
+    with pytest.raises(ConfigError) as e:  # after the end of the run: the node would never go
+        can_cmd.simulate(ns(lose_node="io", lose_at_s="5"))
+    assert "--lose-at-s" in str(e.value) and "--duration" in str(e.value)
 
 
 def test_pressctl_run_backend_canopen_with_a_node_missing_exits_2_naming_it(tmp_path, capsys):
