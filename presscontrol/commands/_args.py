@@ -57,6 +57,12 @@ def output_file(flag: str, value, suffix: str | None = None, not_same_as=()):
     from presscontrol.errors import ConfigError
 
     p = Path(value)
+    try:
+        os.lstat(p)
+    except (FileNotFoundError, NotADirectoryError):
+        pass
+    except (OSError, ValueError) as exc:  # a name too long (pathlib's is_symlink/is_dir raise it), a NUL byte
+        raise ConfigError([(flag, str(value), f"a usable file name ({getattr(exc, 'strerror', None) or exc})")]) from None
     if p.is_symlink():
         raise ConfigError([(flag, str(value), "a file name that is not a symbolic link (the output would be written "
                             f"through it to {os.readlink(p)})")])

@@ -33,6 +33,7 @@ works. The bitrate is the interface's business (socketcan: ``ip link set can0 ty
 
 from __future__ import annotations
 
+import os
 import json
 import math
 import sys
@@ -250,7 +251,7 @@ def simulate(args) -> int:
         from presscontrol.config import load_scenario
         from presscontrol.sim.plant import Plant
 
-        if not Path(args.scenario).is_file():
+        if not os.path.isfile(args.scenario):
             raise ConfigError([("--scenario", args.scenario, "an existing scenario YAML file")])
         scaling = signal_scaling(cfg)
         missing = [name for name in ("u_v", "x1_m", "p1_pa", "p2_pa", "holding_valve_open") if name not in scaling]

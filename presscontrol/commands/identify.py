@@ -18,6 +18,7 @@ dynamics and the computation delay (its plant's deviations are not used). Bad in
 
 from __future__ import annotations
 
+import os
 import argparse
 import json
 import math
@@ -87,12 +88,12 @@ def run(args) -> int:
     inputs = (args.csv, args.config, args.scenario)
     out = _out_path("--out", args.out, inputs)
     scn_out = _out_path("--scenario-out", args.scenario_out, inputs + (args.out,))
-    if not Path(args.config).is_file():
+    if not os.path.isfile(args.config):
         raise ConfigError([("--config", args.config, "an existing press configuration file")])
     cfg = load_press_config(args.config)
     scn = None
     if args.scenario is not None:
-        if not Path(args.scenario).is_file():
+        if not os.path.isfile(args.scenario):
             raise ConfigError([("--scenario", args.scenario, "an existing scenario YAML file")])
         scn = load_scenario(args.scenario).scenario
     elif scn_out is not None:

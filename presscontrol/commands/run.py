@@ -32,12 +32,13 @@ lateness p50/p99, compute p99, faults, and which real-time settings took effect.
 
 from __future__ import annotations
 
+import os
 import dataclasses
 import json
 import math
 from pathlib import Path
 
-from presscontrol.commands._args import CONTROLLER_HELP, controller_problems
+from presscontrol.commands._args import CONTROLLER_HELP, controller_problems, output_file_problems
 from presscontrol.errors import ConfigError
 
 TRAJECTORIES = ("paper-I", "paper-II", "hold")
@@ -81,13 +82,15 @@ def _check_args(args) -> None:
         problems.append(("--duration", args.duration, "a positive, finite number of seconds"))
     if args.scenario is None and args.trajectory is None:
         problems.append(("--scenario", None, "a scenario file or --trajectory paper-I|paper-II|hold"))
-    if args.scenario is not None and not Path(args.scenario).is_file():
+    if args.scenario is not None and not os.path.isfile(args.scenario):
         problems.append(("--scenario", args.scenario, "an existing scenario YAML file"))
-    if not Path(args.config).is_file():
+    if not os.path.isfile(args.config):
         problems.append(("--config", args.config, "an existing press configuration file"))
     out = Path(args.out)
-    if out.is_dir() or not out.parent.exists():
+    if os.path.isdir(out) or not os.path.exists(out.parent):
         problems.append(("--out", args.out, "a file in an existing directory"))
+    else:  # a name too long, a symlink, a device: refused before the run, not after it
+        problems += output_file_problems("--out", args.out)
     if args.clock == "fake" and args.backend in ("can", "canopen"):
         problems.append(("--clock", "fake", f"'real' with --backend {args.backend} (the bus runs in real time)"))
     if args.controller is not None:

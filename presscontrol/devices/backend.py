@@ -40,6 +40,7 @@ heartbeat must report OPERATIONAL within its consumer time after NMT start and n
 
 from __future__ import annotations
 
+import os
 import dataclasses
 import select
 import time
@@ -526,7 +527,7 @@ def open_backend(cfg, cfg_path, args=None) -> CanopenIO:
         raise ConfigError([("devices.canopen", rel, "a CANopen configuration (e.g. canopen/press-3nodes.yaml, relative to "
                             "this file) for --backend canopen")], source=str(cfg_path))
     path = Path(rel) if Path(rel).is_absolute() else cfg_path.parent / rel
-    if not path.is_file():
+    if not os.path.isfile(path):  # (os.path: False, never OSError, for a name too long)
         raise ConfigError([("devices.canopen", rel, f"an existing CANopen configuration file ({path} is not one)")], source=str(cfg_path))
     co = load_canopen_config(path)
     changes = {k: getattr(args, k) for k in ("interface", "channel") if getattr(args, k, None) is not None}

@@ -13,6 +13,7 @@ scaling ``physical [unit] = raw * scale + offset`` to SI units, exactly as in ``
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -212,7 +213,7 @@ def _resolve_eds(text: str, base: Path | None) -> Path | None:
     p = Path(text)
     candidates = [p] if p.is_absolute() else [*(base / p for base in ([base] if base else [])), REPO_ROOT / p]
     for c in candidates:
-        if c.is_file():
+        if os.path.isfile(c):  # (never OSError: a name too long is no file)
             return c
     return None
 

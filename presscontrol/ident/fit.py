@@ -30,6 +30,7 @@ poorly excited one.
 
 from __future__ import annotations
 
+import os
 import dataclasses
 import math
 import time
@@ -246,7 +247,7 @@ def read_recording(path) -> Recording:
     refused naming its ``x1_meas_m``). Problems name the file, the column and the row (limits: MAX_ROWS,
     MAX_CSV_BYTES)."""
     src = str(path)
-    if not Path(path).is_file():
+    if not os.path.isfile(path):
         raise ConfigError([("--csv", src, "an existing CSV file of a recorded stroke")])
     header, data = _read_table(path, src)
     old = legacy_problem(header)

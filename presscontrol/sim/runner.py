@@ -21,6 +21,7 @@ state then (free of sensor noise).
 
 from __future__ import annotations
 
+import os
 import csv
 import math
 import operator
@@ -297,7 +298,7 @@ def read_valve_csv(path, u_max_v: float):
     of an older ``pressctl sim`` (``x1_meas_m``: its ``x1_m`` was the truth) is refused, naming the column."""
     path = Path(path)
     src = str(path)
-    if not path.is_file():
+    if not os.path.isfile(path):
         raise ConfigError([("--valve-file", src, "an existing CSV file with columns t_s, u_v")])
     with open(path, newline="") as fh:
         rows = list(csv.reader(fh))

@@ -1,0 +1,54 @@
+"""Path arguments that once tracebacked (OSError: File name too long, from pathlib's is_file/is_symlink, which
+only swallow ENOENT-like errors) or were written through: each exits 2 naming the option, before anything runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from presscontrol.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+CFG = str(ROOT / "config" / "press.yaml")
+CO = str(ROOT / "config" / "canopen" / "press-3nodes.yaml")
+LONG = "a" * 3000  # longer than NAME_MAX / PATH_MAX
+
+
+@pytest.mark.parametrize("argv,flag", [
+    (["identify", "--csv", "x.csv", "--config", LONG], "--config"),
+    (["identify", "--csv", "x.csv", "--scenario", LONG], "--scenario"),
+    (["identify", "--csv", "/tmp/" + LONG], "--csv"),
+    (["run", "--config", LONG, "--backend", "canopen", "--trajectory", "hold", "--out", "o.csv"], "--config"),
+    (["run", "--config", CFG, "--backend", "inprocess", "--scenario", LONG, "--out", "o.csv"], "--scenario"),
+    (["can", "simulate", "--config", CO, "--interface", "virtual", "--channel", "attack2-long", "--scenario", LONG,
+      "--duration", "0.05"], "--scenario"),
+])
+def test_a_path_too_long_exits_2_naming_the_option(argv, flag, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert flag in err and "Traceback" not in err
+
+
+def test_run_out_too_long_or_a_symlink_is_refused_before_the_run(tmp_path, capsys):
+    for out, why in ((tmp_path / LONG, "usable file name"), (tmp_path / "link.csv", "symbolic link")):
+        if why == "symbolic link":
+            out.symlink_to(tmp_path / "elsewhere.csv")
+        rc = main(["run", "--config", CFG, "--backend", "inprocess", "--trajectory", "hold", "--clock", "fake",
+                   "--duration", "0.05", "--no-rt", "--out", str(out)])
+        err = capsys.readouterr().err
+        assert rc == 2 and "--out" in err and why in err, err
+    assert not (tmp_path / "elsewhere.csv").exists()  # nothing written through the link
+
+
+def test_devices_canopen_too_long_exits_2_naming_the_key(tmp_path, capsys):
+    text = (ROOT / "config" / "press.yaml").read_text()
+    import re
+
+    cfg = tmp_path / "press.yaml"
+    cfg.write_text(re.sub(r"^  canopen: .*$", f"  canopen: {LONG}", text, flags=re.M).replace(
+        "frame_map: frames/", f"frame_map: {ROOT}/config/frames/"))
+    rc = main(["run", "--config", str(cfg), "--backend", "canopen", "--trajectory", "hold", "--duration", "0.1",
+               "--no-rt", "--interface", "virtual", "--channel", "attack2-co", "--out", str(tmp_path / "o.csv")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "devices.canopen" in err and "Traceback" not in err, err
