@@ -86,6 +86,14 @@ class ConditionParams:
         return out
 
 
+def _floored(key: str, value: float) -> float:
+    """A learned commissioning value (the first estimates, or the database's meta) at least the configured
+    value's floor: a value near zero (a press with almost no leakage, a hand-edited database) would otherwise be
+    the divisor of every later trend and keep its warning raised for ever."""
+    floor = COMMISSIONING_LEAKAGE_MIN if key == "leakage" else COMMISSIONING_FRICTION_MIN_N
+    return max(float(value), floor)
+
+
 def _nanmedian(xs) -> float:
     xs = [x for x in xs if math.isfinite(x)]
     return float(np.median(xs)) if xs else math.nan
@@ -112,7 +120,7 @@ class ConditionTracker:
             if v > 0.0:
                 self.commissioning[key], self.source[key] = v, "config"
             elif key in learned and math.isfinite(learned[key]) and learned[key] > 0.0:
-                self.commissioning[key], self.source[key] = float(learned[key]), "learned"
+                self.commissioning[key], self.source[key] = _floored(key, learned[key]), "learned"
             else:
                 self.source[key] = "learning"
         self._learn = {k: [] for k in KEYS}
@@ -250,7 +258,7 @@ class ConditionTracker:
             if self.source[key] == "learning" and x is not None and math.isfinite(x) and x > 0.0:
                 self._learn[key].append(float(x))
                 if len(self._learn[key]) >= self.p.learn_points:
-                    self.commissioning[key] = learned[key] = float(np.median(self._learn[key]))
+                    self.commissioning[key] = learned[key] = _floored(key, float(np.median(self._learn[key])))
                     self.source[key] = "learned"
                     self.monitor.commissioning[key] = self.commissioning[key]
         before = set(self.monitor.active)

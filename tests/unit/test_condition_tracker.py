@@ -182,3 +182,16 @@ def test_a_commissioning_value_near_zero_is_refused_naming_the_key(tmp_path, cap
 def test_commissioning_values_zero_or_physical_are_accepted():
     assert ConditionParams(commissioning_leakage=0.0, commissioning_friction_n=0.0).check() == []
     assert ConditionParams(commissioning_leakage=3e-13, commissioning_friction_n=400.0).check() == []
+
+
+def test_a_learned_commissioning_value_near_zero_is_floored(cfg):
+    # the database's meta (or the first estimates) saying 1e-300: without the floor every later trend was
+    # ~1e287 x the commissioning value, the warning raised for ever
+    from presscontrol.ident.condition import COMMISSIONING_FRICTION_MIN_N, COMMISSIONING_LEAKAGE_MIN
+
+    tr = ConditionTracker(ConditionParams(), cfg.press, RATE, commissioning={"leakage": 1e-300, "friction_n": 1e-300})
+    assert tr.commissioning == {"leakage": COMMISSIONING_LEAKAGE_MIN, "friction_n": COMMISSIONING_FRICTION_MIN_N}
+    params = ConditionParams(interval_s=1.0, rest_window_s=0.5, learn_points=1, trend_points=1)
+    tr = ConditionTracker(params, cfg.press, RATE)
+    tr.add({"leakage": 1e-30, "friction_n": math.nan})
+    assert tr.commissioning["leakage"] == COMMISSIONING_LEAKAGE_MIN
