@@ -127,7 +127,10 @@ def main(argv: list[str] | None = None) -> int:
             from presscontrol.config import load_scenario
 
             load_scenario(args.scenario)
-        elif args.backend == "canopen":  # the device configuration and its EDS files, checked before the RT child
+        elif args.scenario:  # never let a simulated press be believed in front of a real one
+            raise ConfigError([("--scenario", args.scenario, f"no scenario with --backend {args.backend}: a scenario "
+                                f"picks the simulated press of --backend inprocess; {args.backend} is the press itself")])
+        if args.backend == "canopen":  # the device configuration and its EDS files, checked before the RT child
             from presscontrol.devices.backend import open_backend
 
             open_backend(cfg, args.config)

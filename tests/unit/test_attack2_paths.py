@@ -52,3 +52,17 @@ def test_devices_canopen_too_long_exits_2_naming_the_key(tmp_path, capsys):
                "--no-rt", "--interface", "virtual", "--channel", "attack2-co", "--out", str(tmp_path / "o.csv")])
     err = capsys.readouterr().err
     assert rc == 2 and "devices.canopen" in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("backend", ["loopback", "can", "canopen"])
+def test_pressd_refuses_a_scenario_with_a_backend_that_is_not_the_simulator(backend, tmp_path):
+    # pressd --backend can --scenario X came up on the real bus, the scenario silently ignored
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "presscontrol.service.daemon", "--config", CFG, "--backend", backend,
+                        "--scenario", str(ROOT / "config" / "scenarios" / "identify.yaml"), "--socket",
+                        str(tmp_path / "s.sock"), "--record-dir", str(tmp_path / "rec"), "--no-rt"],
+                       capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 2 and "--scenario" in r.stderr and "inprocess" in r.stderr, r.stderr[-2000:]
+    assert not (tmp_path / "s.sock").exists()
