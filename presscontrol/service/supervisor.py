@@ -51,6 +51,7 @@ import errno
 import fcntl
 import grp
 import json
+import math
 import os
 import queue
 import selectors
@@ -201,6 +202,10 @@ def group_id(name: str, key: str) -> int | None:
         raise StartupError(f"service.{key}: {name!r}: no such group on this machine") from None
 
 
+#: the status's velocity outside closed loop: the position's slope over this many newest cycles
+STATUS_SLOPE_ROWS = 21
+
+
 def _status_extras(rep: dict, cfg, ring) -> None:
     """What operators read besides the RT status record: the hydraulic force A1 p1 - A2 p2 [N], the
     velocity estimate of the newest cycle [m/s] and the per-cycle ring (name, columns, rate) that
@@ -210,7 +215,16 @@ def _status_extras(rep: dict, cfg, ring) -> None:
                                                                              cfg.press.area_rod_m2)
     rep["x2_est_mps"] = None
     if ring is not None:
-        if "x2_est_mps" in ring.view.index:
+        idx = ring.view.index
+        if "enabled" in idx and "x1_m" in idx and "t_s" in idx and ring.view.newest("enabled") < 0.5:
+            # not in closed loop (disabled, a fault): the estimator is not stepped and its column keeps the
+            # value of the cycle before (a ram at rest shown at 37 mm/s); the measured position's slope instead
+            rows = ring.view.snapshot(last=STATUS_SLOPE_ROWS)[1]
+            if rows.shape[0] >= 2:
+                dt = float(rows[-1, idx["t_s"]] - rows[0, idx["t_s"]])
+                v = float(rows[-1, idx["x1_m"]] - rows[0, idx["x1_m"]]) / dt if dt > 0.0 else math.nan
+                rep["x2_est_mps"] = v if math.isfinite(v) else None
+        elif "x2_est_mps" in idx:
             v = ring.view.newest("x2_est_mps")
             rep["x2_est_mps"] = v if v == v else None
         rep["ring"] = {"name": ring.name, "path": ring.path, "columns": list(ring.columns), "rate_hz": ring.rate_hz,
