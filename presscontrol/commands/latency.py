@@ -41,10 +41,18 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+#: the shortest --seconds: ten cycles of the default 1 kHz loop
+MIN_SECONDS = 0.01
+
+
 def _check(args):
     problems = []
-    if not (args.seconds > 0.0 and args.seconds <= 86400.0):
-        problems.append(("--seconds", args.seconds, "a duration in (0, 86400] s"))
+    if not (MIN_SECONDS <= args.seconds <= 86400.0):  # (1e-300 s ran a handful of cycles and judged the floors on them)
+        problems.append(("--seconds", args.seconds, f"a duration in [{MIN_SECONDS:g}, 86400] s"))
+    for flag in ("max_compute_p99_us", "max_lateness_p50_us"):  # a NaN floor was 'MISSED' whatever was measured
+        v = getattr(args, flag)
+        if not (0.0 <= v <= 1e9):
+            problems.append(("--" + flag.replace("_", "-"), v, "a floor in [0, 1e9] us"))
     if args.rate is not None and not (1.0 <= args.rate <= 10000.0):
         problems.append(("--rate", args.rate, "a rate in [1, 10000] Hz"))
     if args.spin_us is not None and not (0.0 <= args.spin_us <= 10000.0):

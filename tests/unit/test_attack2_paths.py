@@ -66,3 +66,16 @@ def test_pressd_refuses_a_scenario_with_a_backend_that_is_not_the_simulator(back
                        capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert r.returncode == 2 and "--scenario" in r.stderr and "inprocess" in r.stderr, r.stderr[-2000:]
     assert not (tmp_path / "s.sock").exists()
+
+
+@pytest.mark.parametrize("argv,flag", [
+    (["--seconds", "1e-300"], "--seconds"),
+    (["--max-compute-p99-us", "nan"], "--max-compute-p99-us"),
+    (["--max-lateness-p50-us", "-5"], "--max-lateness-p50-us"),
+    (["--max-lateness-p50-us", "inf"], "--max-lateness-p50-us"),
+])
+def test_latency_refuses_a_meaningless_duration_or_floor(argv, flag, capsys):
+    # each ran: a NaN or negative floor reported MISSED whatever was measured, 1e-300 s judged a few cycles
+    assert main(["latency", "--no-rt", *argv]) == 2
+    err = capsys.readouterr().err
+    assert flag in err and "Traceback" not in err
