@@ -146,7 +146,11 @@ class CanopenIO(PlantIO):
             try:
                 self.bus = can.Bus(**bus_kwargs(self.cfg.params))
             except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
-                raise IOSetupError(f"cannot open the CAN bus ({bus_kwargs(self.cfg.params)}): {exc}") from None
+                hint = ""
+                if not self.cfg.params.interface or not self.cfg.params.channel:  # null: python-can's own configuration
+                    hint = (f" (interface/channel are null in {self.cfg.source}: python-can's configuration was used; set "
+                            f"them there, or pass --interface and --channel)")
+                raise IOSetupError(f"cannot open the CAN bus ({bus_kwargs(self.cfg.params)}): {exc}{hint}") from None
         if self.set_up_nodes:
             try:
                 self.setup_reports = configure(self.bus, self.cfg)

@@ -79,3 +79,15 @@ def test_latency_refuses_a_meaningless_duration_or_floor(argv, flag, capsys):
     assert main(["latency", "--no-rt", *argv]) == 2
     err = capsys.readouterr().err
     assert flag in err and "Traceback" not in err
+
+
+def test_canopen_with_no_interface_anywhere_names_the_keys_and_the_options(monkeypatch, capsys, tmp_path):
+    # was only 'Unknown interface type "None"' from python-can: nothing said where to set it
+    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_CONFIG"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))  # no ~/can.conf
+    monkeypatch.chdir(tmp_path)                # no ./can.ini
+    rc = main(["run", "--config", CFG, "--backend", "canopen", "--trajectory", "hold", "--duration", "0.1", "--no-rt",
+               "--out", str(tmp_path / "o.csv")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "press-3nodes.yaml" in err and "--interface" in err, err
