@@ -517,6 +517,31 @@ def create_backend(ctx):
     return open_backend(ctx.cfg, ctx.cfg_path, args), ctx.loop
 
 
+def controller_signal_problems(co: CanopenConfig) -> list:
+    """(key, value, expected) for each signal the loop needs (frames.CONTROLLER_RX_SIGNALS from the nodes'
+    TPDOs, CONTROLLER_TX_SIGNALS in their RPDOs) that no mapped entry carries: a missing command signal was
+    written into a dummy slot (``signal: hold_open``, its old name: the holding valve never commanded), a
+    missing feedback one failed with a KeyError. An old name gets its "did you mean"."""
+    from presscontrol.frames import CONTROLLER_RX_SIGNALS, CONTROLLER_TX_SIGNALS, RENAMED_SIGNALS
+
+    from .framemap import derive_frames
+
+    have = {"rx": set(), "tx": set()}
+    for f in derive_frames(co):
+        have.setdefault(f.direction, set()).update(s.name for s in f.signals)
+    out = []
+    for want, names in (("rx", CONTROLLER_RX_SIGNALS), ("tx", CONTROLLER_TX_SIGNALS)):
+        for sig in names:
+            if sig in have[want]:
+                continue
+            old = [o for o, new in RENAMED_SIGNALS.items() if new == sig and o in have["rx"] | have["tx"]]
+            hint = f" (did you mean to rename {old[0]!r}? it is called {sig!r} now)" if old else ""
+            pdo = "a TPDO (node -> controller)" if want == "rx" else "an RPDO (controller -> node)"
+            out.append(("nodes", sig, f"a mapped entry with signal: {sig} in {pdo}{hint}: the loop needs "
+                                      f"{', '.join(CONTROLLER_RX_SIGNALS)} and {', '.join(CONTROLLER_TX_SIGNALS)}"))
+    return out
+
+
 def open_backend(cfg, cfg_path, args=None) -> CanopenIO:
     """The ``canopen`` backend of a press configuration (``pressctl run --backend canopen``, pressd).
 
@@ -537,6 +562,9 @@ def open_backend(cfg, cfg_path, args=None) -> CanopenIO:
     changes = {k: getattr(args, k) for k in ("interface", "channel") if getattr(args, k, None) is not None}
     if changes:
         co = CanopenConfig(dataclasses.replace(co.params, **changes), co.source, co.ods, co.eds_paths)
+    problems = controller_signal_problems(co)
+    if problems:
+        raise ConfigError(problems, source=co.source)
     period = 1.0 / cfg.loop.rate_hz
     if abs(co.params.sync_period_s - period) > 1e-9 * period:
         raise ConfigError([("sync_period_s", co.params.sync_period_s, f"the loop's period 1/loop.rate_hz = {period:g} s "

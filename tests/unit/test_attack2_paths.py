@@ -91,3 +91,24 @@ def test_canopen_with_no_interface_anywhere_names_the_keys_and_the_options(monke
                "--out", str(tmp_path / "o.csv")])
     err = capsys.readouterr().err
     assert rc == 2 and "press-3nodes.yaml" in err and "--interface" in err, err
+
+
+@pytest.mark.parametrize("old,new,needle", [
+    ("signal: holding_valve_open}", "signal: hold_open}", "did you mean to rename 'hold_open'"),  # the old name
+    ("signal: x1_m,", "signal: x1_mm,", "x1_m"),                                                # a typo
+])
+def test_canopen_nodes_without_a_signal_the_loop_needs_exit_2_before_the_bus(tmp_path, capsys, old, new, needle):
+    # 'hold_open' (the old name) was written into a dummy slot: the holding valve never commanded, no error
+    import shutil
+
+    shutil.copytree(ROOT / "config", tmp_path / "config")
+    co = tmp_path / "config" / "canopen" / "press-3nodes.yaml"
+    text = co.read_text()
+    assert old in text
+    co.write_text(text.replace(old, new))
+    rc = main(["run", "--config", str(tmp_path / "config" / "press.yaml"), "--backend", "canopen", "--trajectory",
+               "hold", "--duration", "0.1", "--no-rt", "--interface", "virtual", "--channel", "attack2-sig",
+               "--out", str(tmp_path / "o.csv")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "press-3nodes.yaml" in err and needle in err and "Traceback" not in err, err
+    assert not (tmp_path / "o.csv").exists()
