@@ -366,10 +366,21 @@ def plant_step_problems(scn, press) -> list:
 
 def load_any(path):
     """Load a file as whatever it is (used by ``pressctl config check``): a scenario if it has scenario keys,
-    a frame map if it has ``frames``, otherwise a press configuration. Returns (kind, object)."""
+    a frame map if it has ``frames``, a CANopen configuration if it has ``nodes``, otherwise a press configuration.
+    Returns (kind, object)."""
     data = read_yaml(path)
     if "steps" in data:
         return "recipe", load_recipe(path)
+    if "nodes" in data:  # (it has bitrate_bps too: it was checked, and refused, as a frame map)
+        from presscontrol.devices.params import load_canopen_config
+
+        from presscontrol.devices.backend import controller_signal_problems
+
+        co = load_canopen_config(path)
+        problems = controller_signal_problems(co)  # what --backend canopen refuses, found here first
+        if problems:
+            raise ConfigError(problems, source=str(path))
+        return "CANopen configuration", co
     if {"frames", "bitrate_bps", "node_id"} & set(data):  # also a frame map truncated before its frames
         return "frame map", load_frame_map(path)
     if "identify" in data and not ({"trajectory", "plant", "press_config"} & set(data)):

@@ -76,6 +76,10 @@ def _describe(kind, obj):
         yield f"m {p.mass_kg:g} kg, A1 {p.area_cap_m2 * 1e4:.3f} cm^2, A2 {p.area_rod_m2 * 1e4:.3f} cm^2, stroke {p.stroke_m * 1e3:g} mm, ps {p.supply_pressure_pa / 1e6:g} MPa, beta {p.bulk_modulus_pa / 1e9:g} GPa"
     elif kind == "recipe":
         yield f"{obj.name} v{obj.version}: " + " -> ".join(f"{st.name} ({st.TYPE})" for st in obj.steps)
+    elif kind == "CANopen configuration":
+        p = obj.params
+        yield (f"bus {p.interface or '(python-can configuration)'} {p.channel or ''}, SYNC {p.sync_period_s * 1e3:g} ms; nodes "
+               + ", ".join(f"{n.name} 0x{n.node_id:02X} ({n.profile})" for n in obj.params.nodes))
     elif kind == "frame map":
         from presscontrol.frames import describe
 

@@ -112,3 +112,18 @@ def test_canopen_nodes_without_a_signal_the_loop_needs_exit_2_before_the_bus(tmp
     err = capsys.readouterr().err
     assert rc == 2 and "press-3nodes.yaml" in err and needle in err and "Traceback" not in err, err
     assert not (tmp_path / "o.csv").exists()
+
+
+def test_config_check_knows_a_canopen_configuration(tmp_path, capsys):
+    # it was taken for a frame map (it has bitrate_bps) and refused key by key: no way to check one
+    co = ROOT / "config" / "canopen" / "press-3nodes.yaml"
+    assert main(["config", "check", str(co)]) == 0
+    assert "CANopen configuration" in capsys.readouterr().out
+    import shutil
+
+    shutil.copytree(ROOT / "config", tmp_path / "config")
+    bad = tmp_path / "config" / "canopen" / "press-3nodes.yaml"
+    bad.write_text(bad.read_text().replace("signal: holding_valve_open}", "signal: hold_open}"))
+    assert main(["config", "check", str(bad)]) == 2
+    out = capsys.readouterr()
+    assert "did you mean to rename 'hold_open'" in out.out + out.err
