@@ -283,7 +283,9 @@ def _load_value(tp, value, path, meta, problems):
         choices = (meta or {}).get("choices")
         if choices and value not in choices:
             new = ((meta or {}).get("renamed_choices") or {}).get(value)
-            hint = f" (did you mean {new!r}? {value!r} is its old name)" if new else ""
+            close = None if new else _close_match(value, choices)  # a misspelt name: as --controller says
+            hint = (f" (did you mean {new!r}? {value!r} is its old name)" if new else
+                    f" (did you mean {close!r}?)" if close else "")
             problems.append((path, value, "one of " + ", ".join(repr(c) for c in choices) + hint))
             return None
         return value

@@ -127,3 +127,12 @@ def test_config_check_knows_a_canopen_configuration(tmp_path, capsys):
     assert main(["config", "check", str(bad)]) == 2
     out = capsys.readouterr()
     assert "did you mean to rename 'hold_open'" in out.out + out.err
+
+
+def test_a_misspelt_default_controller_gets_a_did_you_mean(tmp_path, capsys):
+    # --controller edoo said "did you mean 'edo'?", control.default_controller: edoo only listed the names
+    p = tmp_path / "p.yaml"
+    p.write_text(f"patch_of: {CFG}\ncontrol:\n  default_controller: edoo\n")
+    assert main(["config", "check", str(p)]) == 2
+    out = capsys.readouterr()
+    assert "control.default_controller" in out.out + out.err and "did you mean 'edo'?" in out.out + out.err
