@@ -33,6 +33,7 @@ works. The bitrate is the interface's business (socketcan: ``ip link set can0 ty
 
 from __future__ import annotations
 
+import os
 import json
 import math
 import sys
@@ -250,7 +251,7 @@ def simulate(args) -> int:
         from presscontrol.config import load_scenario
         from presscontrol.sim.plant import Plant
 
-        if not Path(args.scenario).is_file():
+        if not os.path.isfile(args.scenario):
             raise ConfigError([("--scenario", args.scenario, "an existing scenario YAML file")])
         scaling = signal_scaling(cfg)
         missing = [name for name in ("u_v", "x1_m", "p1_pa", "p2_pa", "holding_valve_open") if name not in scaling]
@@ -299,6 +300,12 @@ def simulate(args) -> int:
                 lose_at = math.nan
             if not (math.isfinite(lose_at) and lose_at >= 0.0):
                 raise ConfigError([("--lose-at-s", args.lose_at_s, "a number of seconds >= 0")])
+            if lose is None:  # a drill that would silently lose nothing
+                raise ConfigError([("--lose-at-s", args.lose_at_s, "a time for --lose-node NAME (which node falls off "
+                                                                   "the bus); none was given")])
+            if duration is not None and lose_at >= duration:
+                raise ConfigError([("--lose-at-s", args.lose_at_s, f"a time before the end of the run (--duration "
+                                                                   f"{args.duration} s): the node would never go")])
         lose_now = []
         sig.signal(sig.SIGHUP, lambda *_: lose_now.append(1))
         sig.signal(sig.SIGUSR1, lambda *_: permissive(0x01))

@@ -51,6 +51,7 @@ import errno
 import fcntl
 import grp
 import json
+import math
 import os
 import queue
 import selectors
@@ -201,6 +202,10 @@ def group_id(name: str, key: str) -> int | None:
         raise StartupError(f"service.{key}: {name!r}: no such group on this machine") from None
 
 
+#: the status's velocity outside closed loop: the position's slope over this many newest cycles
+STATUS_SLOPE_ROWS = 21
+
+
 def _status_extras(rep: dict, cfg, ring) -> None:
     """What operators read besides the RT status record: the hydraulic force A1 p1 - A2 p2 [N], the
     velocity estimate of the newest cycle [m/s] and the per-cycle ring (name, columns, rate) that
@@ -210,7 +215,16 @@ def _status_extras(rep: dict, cfg, ring) -> None:
                                                                              cfg.press.area_rod_m2)
     rep["x2_est_mps"] = None
     if ring is not None:
-        if "x2_est_mps" in ring.view.index:
+        idx = ring.view.index
+        if "enabled" in idx and "x1_m" in idx and "t_s" in idx and ring.view.newest("enabled") < 0.5:
+            # not in closed loop (disabled, a fault): the estimator is not stepped and its column keeps the
+            # value of the cycle before (a ram at rest shown at 37 mm/s); the measured position's slope instead
+            rows = ring.view.snapshot(last=STATUS_SLOPE_ROWS)[1]
+            if rows.shape[0] >= 2:
+                dt = float(rows[-1, idx["t_s"]] - rows[0, idx["t_s"]])
+                v = float(rows[-1, idx["x1_m"]] - rows[0, idx["x1_m"]]) / dt if dt > 0.0 else math.nan
+                rep["x2_est_mps"] = v if math.isfinite(v) else None
+        elif "x2_est_mps" in idx:
             v = ring.view.newest("x2_est_mps")
             rep["x2_est_mps"] = v if v == v else None
         rep["ring"] = {"name": ring.name, "path": ring.path, "columns": list(ring.columns), "rate_hz": ring.rate_hz,
@@ -1179,6 +1193,16 @@ class Supervisor:
             return None
         return path
 
+    def _fits_link(self, cl, obj, req, cmd: str, code: int) -> bool:
+        """A validated recipe/stroke that fits one RT-link record (MAX_CYCLE_RECORD); else refused naming
+        'recipe' (never the ValueError of encode_cycle out of the request handler, which ends the daemon)."""
+        try:
+            P.encode_cycle(0, obj, 0.0, code=code)
+        except ValueError as exc:
+            self._bad(cl, f"field 'recipe': {exc}", None, req, cmd)
+            return False
+        return True
+
     def _request_cycle(self, cl, fields, req) -> None:
         from presscontrol.cycle.recipe import load_recipe
         from presscontrol.errors import PressControlError
@@ -1191,10 +1215,7 @@ class Supervisor:
         except (PressControlError, OSError, ValueError) as exc:
             self._bad(cl, f"field 'recipe': {exc}"[:2000], None, req, "cycle")
             return
-        try:
-            P.encode_cycle(0, recipe, 0.0)
-        except ValueError as exc:
-            self._bad(cl, f"field 'recipe': {exc}", None, req, "cycle")
+        if not self._fits_link(cl, recipe, req, "cycle", P.C_CYCLE):
             return
         rid = self._send_child(P.C_CYCLE, "cycle", fields, cl, req, recipe=recipe)
         if rid:
@@ -1249,6 +1270,8 @@ class Supervisor:
             return
         if self.ident["running"] is not None:
             self._reply(cl, {"ok": False, "cmd": "identify", "error": "an identification stroke is running"}, req)
+            return
+        if not self._fits_link(cl, stroke, req, "identify", P.C_IDENTIFY):  # (a 1000-chirp stroke is 65 kB)
             return
         rid = self._send_child(P.C_IDENTIFY, "identify", fields, cl, req, stroke=stroke)
         if rid:
