@@ -246,7 +246,6 @@ def simulate(args) -> int:
     cfg = _load_cfg(args)
     plant, scaling = None, {}
     if args.scenario is not None:
-        from pathlib import Path
 
         from presscontrol.config import load_scenario
         from presscontrol.sim.plant import Plant

@@ -90,6 +90,16 @@ IDENT_MARGIN_S = 2.0      # s on top of the stroke's nominal duration (the guard
 IDENT_RING_SHARE = 0.9    # the stroke plus that margin must fit in this share of the ring
 
 
+def ident_record_truncated(first_t_s, t0_s: float, rate_hz: float) -> bool:
+    """Whether the stroke's record lost rows it should have: its first row (``first_t_s``, None: no row) is
+    later than ``t0_s`` (the stroke's start minus IDENT_PRE_S) by more than one and a half periods. A stroke
+    started less than IDENT_PRE_S after the loop's own start (its time 0: the ring holds every row since) has
+    nothing before the loop to lose, so the record from the loop's first row is whole."""
+    if first_t_s is None:
+        return True
+    return bool(first_t_s > max(t0_s, 0.0) + 1.5 / rate_hz)
+
+
 class StartupError(Exception):
     """pressd cannot start (another daemon holds the press, the socket path is taken, ...): one line, exit 2."""
 
@@ -1302,7 +1312,8 @@ class Supervisor:
         rows = ring.view.snapshot(last=n)[1]
         tt = rows[:, ring.view.index["t_s"]]
         rows = rows[(tt >= t0 - 1e-9) & (tt <= t1 + 1e-9)]
-        out["truncated"] = bool(rows.shape[0] == 0 or rows[0, ring.view.index["t_s"]] > t0 + 1.5 / ring.rate_hz)
+        out["truncated"] = ident_record_truncated(rows[0, ring.view.index["t_s"]] if rows.shape[0] else None, t0,
+                                                  ring.rate_hz)
         CAP.write_rows(path, ring.columns, rows)
         out.update(CAP.summary(rows, ring))
         out["removed"] = CAP.prune(path.parent, int(self.sp.capture_keep))

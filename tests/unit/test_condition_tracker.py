@@ -195,3 +195,16 @@ def test_a_learned_commissioning_value_near_zero_is_floored(cfg):
     tr = ConditionTracker(params, cfg.press, RATE)
     tr.add({"leakage": 1e-30, "friction_n": math.nan})
     assert tr.commissioning["leakage"] == COMMISSIONING_LEAKAGE_MIN
+
+
+def test_an_identify_record_from_the_loops_first_row_is_not_truncated():
+    """A stroke started less than IDENT_PRE_S after the loop's start (a fast daemon test) has no rows before the
+    loop to lose: its record starts at the loop's first row (t 0, or one period in bus pacing) and is whole. A
+    record that starts later than the stroke's start minus IDENT_PRE_S is truncated (the ring wrapped)."""
+    from presscontrol.service.supervisor import ident_record_truncated
+
+    assert not ident_record_truncated(0.0, 0.16 - 0.2, 1000.0)     # timer pacing's first row at 0
+    assert not ident_record_truncated(0.001, 0.16 - 0.2, 1000.0)   # bus pacing's first row at one period
+    assert not ident_record_truncated(4.8, 5.0 - 0.2, 1000.0)
+    assert ident_record_truncated(4.9, 5.0 - 0.2, 1000.0)          # rows the ring no longer had
+    assert ident_record_truncated(None, 5.0 - 0.2, 1000.0)
