@@ -371,7 +371,10 @@ class CanopenIO(PlantIO):
             fb.fresh = newest > fb.stamp_s
             fb.stamp_s = newest
             fb.age_s = now - newest
-            fb.valid = True
+            # valid only while every node's heartbeat says OPERATIONAL: before that a node ignores its RPDOs (a
+            # valve not yet started would not take the command), so the loop must not arm and enable on the
+            # transducers' samples alone; after the arm, a node leaving OPERATIONAL latches MEASUREMENT_INVALID
+            fb.valid = state == 5.0
             if fb.fresh:
                 fb.seq += samples if samples > 0 else 1   # one per displacement sample: bus pacing's time base
             h.sensor_age_s = fb.age_s
