@@ -47,7 +47,7 @@ def _latency_loop(seconds, monitors=()):
     pipe = make_pipeline(cfg, None, TrajectoryParams(kind="paper"))
     io = LoopbackIO("integrator", x0_m=0.125, stroke_m=cfg.press.stroke_m, period_s=1.0 / lp.rate_hz)
     io.open()
-    kw = safety_loop_kwargs(cfg, pipe, monitors)
+    kw = safety_loop_kwargs(cfg, monitors)
     loop = RtLoop(io, pipe, lp, auto_enable=True, ring_capacity=int(seconds * lp.rate_hz) + 200, **kw)
     return lp, pipe, loop
 

@@ -58,7 +58,7 @@ def once(root: Path, cycles: int):
                     frame_map=load_frame_map(root / "config" / cfg.frame_map))
     io.open()
     loop = RtLoop(io, pipe, lp, clock=PacedNoSleepClock(), auto_enable=True, ring_capacity=cycles + 10,
-                  **safety_loop_kwargs(cfg, pipe))
+                  **safety_loop_kwargs(cfg))
     loop.run(max_cycles=cycles)
     c = loop.ring.column("compute_us")[100:]
     s = loop.ring.column("t_supervise_us")[100:]

@@ -69,16 +69,14 @@ def assemble_loop(cfg, backend, pipeline, loop_params=None, *, clock=None, auto_
 
     lp = loop_params or getattr(cfg, "loop", None) or LoopParams()
     x1_range, p_range = validity_ranges(cfg.sensors)
-    mons = tuple(monitors)
-    hold_mask = 0
     if safety:
-        from presscontrol.safety.monitor import safety_monitor
+        from presscontrol.safety.monitor import safety_loop_kwargs
 
-        mon = safety_monitor(cfg)
-        mons += (mon,)
-        hold_mask = mon.hold_mask
+        mon_kw = safety_loop_kwargs(cfg, monitors)
+    else:
+        mon_kw = {"monitors": tuple(monitors), "hold_mask": 0}
     kw = dict(clock=clock, auto_enable=auto_enable, x1_range_m=x1_range, p_range_pa=p_range, on_enable=on_enable,
-              monitors=mons, hold_mask=hold_mask, boundary=tuple(boundary), close_backend=close_backend)
+              boundary=tuple(boundary), close_backend=close_backend, **mon_kw)
     if make_ring is None:
         loop = RtLoop(backend, pipeline, lp, ring_capacity=ring_capacity, **kw)
         loop.ring_owner = None

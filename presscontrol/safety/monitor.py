@@ -211,9 +211,9 @@ def safety_monitor(press_config) -> SafetyMonitor:
     return SafetyMonitor(sp, press_config.press, press_config.sensors)
 
 
-def safety_loop_kwargs(press_config, pipeline=None, monitors=()) -> dict:
+def safety_loop_kwargs(press_config, monitors=()) -> dict:
     """``RtLoop`` keyword arguments that add the safety monitor to ``monitors`` (after them): ``monitors``,
-    ``hold_mask`` (``pipeline`` is not needed any more: the loop binds the monitor's inputs to its columns)."""
+    ``hold_mask`` (the loop binds the monitor's inputs to its columns when it is built)."""
     mon = safety_monitor(press_config)
     return {"monitors": tuple(monitors) + (mon,), "hold_mask": mon.hold_mask}
 

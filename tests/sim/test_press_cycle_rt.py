@@ -34,7 +34,7 @@ def _loop(duration, events=()):
                 ev[1] = None
         return 0
 
-    kw = safety_loop_kwargs(ld.config, pipe, monitors=(FunctionMonitor("events", (), at),))
+    kw = safety_loop_kwargs(ld.config, monitors=(FunctionMonitor("events", (), at),))
     loop = RtLoop(io, pipe, ld.config.loop, clock=FakeClock(), auto_enable=True, ring_capacity=int(duration * 1000) + 5000, **kw)
     res = loop.run(duration_s=duration)
     rows = loop.ring.rows()

@@ -39,7 +39,7 @@ class Harness:
         self.io = InProcessIO(self.plant)
         self.io.open()
         self.events = []
-        kw = safety_loop_kwargs(cfg, self.pipe, monitors=(FunctionMonitor("events", ("t_s",), self._events),))
+        kw = safety_loop_kwargs(cfg, monitors=(FunctionMonitor("events", ("t_s",), self._events),))
         self.monitor = kw["monitors"][-1]
         self.duration = duration_s if duration_s is not None else self.loaded.scenario.duration_s
         self.loop = RtLoop(self.io, self.pipe, cfg.loop, clock=FakeClock(), auto_enable=True,

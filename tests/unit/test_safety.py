@@ -240,7 +240,7 @@ def _real_loop(x1=0.1):
     io = ScriptedIO(x1=x1, p1=1.0e6, p2=1.0e6 * cfg.press.area_cap_m2 / cfg.press.area_rod_m2
                     + cfg.press.mass_kg * cfg.press.gravity_mps2 / cfg.press.area_rod_m2)
     loop = RtLoop(io, pipe, dataclasses.replace(cfg.loop, settle_cycles=0), clock=FakeClock(), auto_enable=True,
-                  ring_capacity=2000, **safety_loop_kwargs(cfg, pipe))
+                  ring_capacity=2000, **safety_loop_kwargs(cfg))
     return loop, io, pipe
 
 
